@@ -1,0 +1,86 @@
+"""The paper's Figure 2 (and a sliding-surface panel) from a Trajectory, with matplotlib (Agg)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')  # no display on our machines; the files are the product
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .results import Trajectory  # noqa: E402
+
+_JOINT_COLOURS = ('tab:blue', 'tab:red')
+_MAX_POINTS = 20_000
+
+
+def _decimate(trajectory: Trajectory) -> slice:
+    """Plot at most about _MAX_POINTS points per line; 120,000 samples are unreadable anyway."""
+    return slice(None, None, max(1, len(trajectory.t) // _MAX_POINTS))
+
+
+def _mark_events(axis: plt.Axes, trajectory: Trajectory, label: bool) -> None:
+    mass_label = 'mass change' if label else None
+    parameter_label = 'parameter change' if label else None
+    for event in trajectory.events:
+        if event.kind == 'mass' and event.values.get('source') == 'initial':
+            continue
+        if event.kind == 'mass':
+            axis.axvline(event.time, color='k', linestyle='--', linewidth=1.0, label=mass_label)
+            mass_label = None
+        else:
+            axis.axvline(event.time, color='tab:green', linestyle=':', linewidth=1.0,
+                         label=parameter_label)
+            parameter_label = None
+
+
+def plot_figure2(
+    trajectory: Trajectory, path: str | Path, sigma_panel: bool = False, title: str = '',
+) -> None:
+    """Write the paper's Figure 2: (a) position errors, (b) control torques, (c) trajectories.
+
+    With `sigma_panel`, a fourth panel (d) shows ||sigma(k)|| with the epsilon boundary layer.
+    Mass changes are dashed black lines, parameter changes dotted green lines.
+    """
+    panels = 4 if sigma_panel else 3
+    figure, axes = plt.subplots(panels, 1, figsize=(9, 3.0 * panels), sharex=True,
+                                constrained_layout=True)
+    every = _decimate(trajectory)
+    t = trajectory.t[every]
+    error = trajectory.error[every]
+    for index, name in enumerate(trajectory.joints):
+        colour = _JOINT_COLOURS[index % len(_JOINT_COLOURS)]
+        axes[0].plot(t, error[:, index], color=colour, label=f'e{index + 1} ({name})')
+        axes[1].plot(t, trajectory.tau[every, index], color=colour,
+                     label=f'tau{index + 1} ({name})')
+        axes[2].plot(t, trajectory.q[every, index], color=colour,
+                     label=f'q{index + 1} ({name})')
+        axes[2].plot(t, trajectory.qd[every, index], color=colour, linestyle='--',
+                     linewidth=1.0, label=f'qd{index + 1} (reference)')
+    axes[0].set_ylabel('position error [rad]')
+    axes[0].set_title('(a) position errors e = q - qd')
+    axes[1].set_ylabel('torque [N m]')
+    axes[1].set_title('(b) control torques')
+    axes[2].set_ylabel('angle [rad]')
+    axes[2].set_title('(c) link trajectories and reference')
+    if sigma_panel:
+        norm = np.hypot(trajectory.sigma[every, 0], trajectory.sigma[every, 1])
+        axes[3].plot(t, norm, color='tab:purple', label='||sigma||')
+        for index in range(trajectory.sigma.shape[1]):
+            axes[3].plot(t, trajectory.sigma[every, index], linewidth=0.8,
+                         color=_JOINT_COLOURS[index % 2], alpha=0.7, label=f'sigma{index + 1}')
+        axes[3].axhspan(-trajectory.epsilon, trajectory.epsilon, color='tab:orange', alpha=0.2,
+                        label=f'+/- epsilon = {trajectory.epsilon:g} rad')
+        axes[3].set_ylabel('sliding surface [rad]')
+        axes[3].set_title('(d) sliding surface sigma(k) = e(k) + Lambda e(k-1)')
+    for index, axis in enumerate(axes):
+        _mark_events(axis, trajectory, label=True)
+        axis.grid(True, alpha=0.3)
+        axis.legend(loc='upper right', fontsize='small', ncol=2)
+    axes[-1].set_xlabel('time [s]')
+    if title:
+        figure.suptitle(title)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

@@ -1,0 +1,79 @@
+"""The one params format: ROS 2 params YAML, read by the offline tools like rcl reads it."""
+import math
+from pathlib import Path
+
+import pytest
+
+from dsmc_ros.config import (
+    CONTROLLER_NODE, CONTROLLER_PARAMETERS, ConfigError, load_params_file, load_scenario,
+    PLANT_NODE, PLANT_PARAMETERS, SPECS, validate)
+from dsmc_ros.laws import Law
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+
+
+def test_paper_yaml_is_the_papers_scenario():
+    plant, controller = load_scenario(CONFIG / 'paper.yaml')
+    assert (plant.arm.l1, plant.arm.l2, plant.arm.m1, plant.arm.m2) == (1.0, 1.0, 1.0, 1.0)
+    assert (plant.mass_change_time, plant.mass_change_m1, plant.mass_change_m2) == (6.0, 1.5,
+                                                                                    1.25)
+    assert plant.sample_time == 1e-4 and plant.sample_count == 120_000
+    assert plant.initial_position == (1.0, 0.8)
+    assert plant.initial_velocity == pytest.approx((0.2 * math.pi, 0.0), abs=1e-15)
+    gains = controller.gains
+    assert gains.law is Law.MODEL_FREE_DSMC
+    assert gains.eta_eq + gains.eta_sm == 55.0 and gains.epsilon == 0.03
+    qd, dqd, _ = controller.reference.evaluate([0.0, 0.25])
+    assert qd[0] == pytest.approx((1.0, 0.8))
+    assert qd[1] == pytest.approx((1 + 0.2 * math.sin(math.pi * 0.25),
+                                   1 - 0.2 * math.cos(math.pi * 0.25)))
+    assert dqd[0] == pytest.approx(plant.initial_velocity)  # the arm starts on the reference
+
+
+def test_realtime_yaml_has_its_own_sample_time_and_lambda():
+    plant, controller = load_scenario(CONFIG / 'realtime.yaml')
+    paper_plant, paper_controller = load_scenario(CONFIG / 'paper.yaml')
+    assert plant.sample_time == 1e-3 and plant.mode == 'realtime'
+    assert controller.gains.lambdas != paper_controller.gains.lambdas
+
+
+def test_wildcard_and_namespaced_sections(tmp_path):
+    params = tmp_path / 'p.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    sample_time: 0.001\n    joints: [a, b]\n'
+                      '/arm/dsmc_controller:\n  ros__parameters:\n    epsilon: 0.05\n')
+    nodes = load_params_file(params)
+    assert nodes[PLANT_NODE] == {'sample_time': 0.001, 'joints': ['a', 'b']}
+    assert nodes[CONTROLLER_NODE]['epsilon'] == 0.05
+    plant, controller = load_scenario(params)
+    assert controller.gains.epsilon == 0.05 and plant.joints == ('a', 'b')
+
+
+@pytest.mark.parametrize('text, reason', [
+    ('dsmc_plant:\n  ros__parameters:\n    sample_time: 0.001\n', 'sample_time differs'),
+    ('dsmc_controller:\n  ros__parameters:\n    lambda: [1.0, 0.0]\n', 'lambda'),
+    ('dsmc_controller:\n  ros__parameters:\n    epsilon: .nan\n', 'finite'),
+    ('dsmc_controller:\n  ros__parameters:\n    eta_sm: fast\n', 'number'),
+    ('dsmc_controller:\n  ros__parameters:\n    law: pid\n', 'law'),
+    ('dsmc_plant:\n  ros__parameters:\n    m1: -1.0\n', 'm1'),
+    ('dsmc_plant:\n  ros__parameters:\n    no_such: 1\n', 'no_such'),
+    ('dsmc_plant: 3\n', 'ros__parameters'),
+    ('[1, 2', 'cannot read'),
+])
+def test_bad_params_files_give_clear_errors(tmp_path, text, reason):
+    params = tmp_path / 'bad.yaml'
+    params.write_text(text)
+    with pytest.raises(ConfigError, match=reason):
+        load_scenario(params)
+
+
+def test_every_parameter_has_description_and_a_valid_default():
+    for node, specs in ((PLANT_NODE, PLANT_PARAMETERS), (CONTROLLER_NODE, CONTROLLER_PARAMETERS)):
+        for spec in specs:
+            assert spec.description and spec.check(spec.default) is None, spec.name
+        assert validate(node, {s.name: s.default for s in specs})
+    assert SPECS[CONTROLLER_NODE]['epsilon'].check(0.0) is not None
+    assert SPECS[CONTROLLER_NODE]['lambda'].check([0.5, -1.0]) is not None
+    assert SPECS[CONTROLLER_NODE]['eta_sm'].check(True) is not None
+    assert SPECS[PLANT_NODE]['substeps'].check(1.5) is not None
+    assert SPECS[PLANT_NODE]['joints'].check(['a', 'a']) is not None
+    assert validate(CONTROLLER_NODE, {'eta_sm': 3})['eta_sm'] == 3.0
