@@ -162,6 +162,10 @@ PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('torque_limit', 200.0, 'Largest accepted |effort command| per joint [N m]; '
                   'larger commands are rejected', minimum=0.0, maximum=1e6,
                   exclusive_minimum=True),
+    ParameterSpec('start_subscribers', 1, 'Matched joint_states subscribers to wait for before '
+                  'the first sample (the controller; 2 with a recorder, whose /clock and '
+                  'mass_change subscriptions are awaited too)', minimum=1, maximum=100,
+                  read_only=True),
 )
 
 CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -294,6 +298,7 @@ class PlantConfig:
     mass_change_m1: float
     mass_change_m2: float
     torque_limit: float
+    start_subscribers: int = 1
 
     @property
     def sample_count(self) -> int:
@@ -344,6 +349,7 @@ def plant_config(values: Mapping[str, Any]) -> PlantConfig:
         mass_change_m1=merged['mass_change_m1'],
         mass_change_m2=merged['mass_change_m2'],
         torque_limit=merged['torque_limit'],
+        start_subscribers=merged['start_subscribers'],
     )
 
 

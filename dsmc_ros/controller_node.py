@@ -1,0 +1,227 @@
+"""`controller_node` (node `dsmc_controller`): the paper's DSMC as a live, tunable ROS 2 node.
+
+Subscribes `joint_states` (sensor_msgs/JointState, matched by joint name), computes tau(k) with
+the law of the `law` parameter (eq. (28) by default, or (16), (13)) through
+dsmc_ros.laws.DiscreteSlidingModeController, and publishes per answered state:
+
+- `effort_controller/commands` (std_msgs/Float64MultiArray): tau(k) [N m], in `joints` order;
+- `~/reference` (sensor_msgs/JointState): qd(k) [rad], dqd(k) [rad/s], ddqd(k) [rad/s^2];
+- `~/sliding_surface` (sensor_msgs/JointState): position = sigma(k) [rad] per joint;
+
+both stamped with the stamp of the state they answer. Gains are ROS parameters, validated on
+set and applied from the next sample on. Bad states are rejected (counted on /diagnostics)
+and never reach the law; a non-finite torque is never published.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import SetParametersResult
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from .config import (
+    CONTROLLER_NODE, CONTROLLER_PARAMETERS, controller_config, controller_gains, nominal_from,
+    reference_from, SPECS)
+from .laws import DiscreteSlidingModeController
+from .ros_common import (
+    check_parameters, CountedParametersNode, declare_parameters, Diagnostics, plain_value,
+    STATE_QOS, stamp_to_seconds)
+from .simulation import make_controller
+
+_GAIN_NAMES = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
+_REFERENCE_NAMES = {'reference_offset', 'reference_amplitude', 'reference_frequency',
+                    'reference_phase'}
+_NOMINAL_NAMES = {'nominal_m1', 'nominal_m2', 'nominal_l1', 'nominal_l2', 'nominal_g'}
+_GRID_TOLERANCE = 1e-3
+"""A stamp must lie within 0.1 % of a sample of the Ts grid (else sample_time mismatches)."""
+
+
+class DsmcController(CountedParametersNode):
+    """The controller node: one answer (command, reference, sigma) per accepted state."""
+
+    def __init__(self, **node_options: Any) -> None:
+        super().__init__(CONTROLLER_NODE, **node_options)
+        self.diagnostics = Diagnostics(self, CONTROLLER_NODE)
+        self._specs = SPECS[CONTROLLER_NODE]
+        self._values = {k: plain_value(v) for k, v in
+                        declare_parameters(self, CONTROLLER_PARAMETERS).items()}
+        config = controller_config(self._values)
+        self.joints = config.joints
+        self.sample_time = config.sample_time
+        self.state_timeout = config.state_timeout
+        self.reference = config.reference
+        self.controller: DiscreteSlidingModeController = make_controller(config)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        self._command_publisher = self.create_publisher(
+            Float64MultiArray, 'effort_controller/commands', STATE_QOS)
+        self._reference_publisher = self.create_publisher(JointState, '~/reference', STATE_QOS)
+        self._sigma_publisher = self.create_publisher(JointState, '~/sliding_surface',
+                                                      STATE_QOS)
+        self._subscription = self.create_subscription(
+            JointState, 'joint_states', self._on_joint_state, STATE_QOS)
+        self._command = Float64MultiArray()
+        self._reference_message = JointState(name=list(self.joints))
+        self._sigma_message = JointState(name=list(self.joints))
+        self._last_sample: int | None = None
+        self._last_valid_wall = time.monotonic()
+        self._stale = True  # nothing received yet: the first state starts the controller
+        self.answered = 0
+        self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
+        self.diagnostics.set_status(self.diagnostics.level, 'waiting for joint_states')
+        self.get_logger().info(
+            f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
+            f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}')
+
+    # -- parameters -------------------------------------------------------------------------
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        result = check_parameters(self._specs, parameters)
+        if result.successful:
+            proposed = dict(self._values)
+            proposed.update({p.name: plain_value(p.value) for p in parameters})
+            try:  # cross-field checks, exactly as the next sample will use them
+                controller_gains(proposed)
+                reference_from(proposed)
+                nominal_from(proposed)
+            except ValueError as error:
+                result = SetParametersResult(successful=False, reason=str(error))
+        return result
+
+    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
+        names = {p.name for p in parameters}
+        self._values.update({p.name: plain_value(p.value) for p in parameters
+                             if p.name in self._specs})
+        if names & _GAIN_NAMES:
+            self.controller.gains = controller_gains(self._values)
+        if names & _REFERENCE_NAMES:
+            self.reference = reference_from(self._values)
+        if names & _NOMINAL_NAMES:
+            self.controller.set_nominal(nominal_from(self._values))
+        if 'state_timeout' in names:
+            self.state_timeout = float(self._values['state_timeout'])
+        changed = ', '.join(f'{p.name} = {plain_value(p.value)}' for p in parameters)
+        self.get_logger().info(f'parameters changed: {changed} (from the next sample on)')
+
+    # -- state input ------------------------------------------------------------------------
+
+    def _read_state(self, message: JointState) -> tuple[str, str] | tuple[list[float], ...]:
+        """Return (q, dq) in `joints` order, or (counter, reason) of a rejection."""
+        names = list(message.name)
+        count = len(names)
+        if count == 0:
+            return 'joint_states_empty', 'joint_states has no joint names'
+        if len(message.position) != count or len(message.velocity) != count:
+            return ('joint_states_length',
+                    f'joint_states arrays differ in length: {count} names, '
+                    f'{len(message.position)} positions, {len(message.velocity)} velocities')
+        if len(message.effort) not in (0, count):
+            return ('joint_states_length',
+                    f'joint_states has {len(message.effort)} efforts for {count} names')
+        try:
+            indices = [names.index(joint) for joint in self.joints]
+        except ValueError:
+            missing = [joint for joint in self.joints if joint not in names]
+            return ('joint_states_names',
+                    f'joint_states lacks joint(s) {", ".join(missing)} (got {names})')
+        if len(set(names)) != count:
+            return 'joint_states_names', f'joint_states repeats a joint name: {names}'
+        q = [message.position[i] for i in indices]
+        dq = [message.velocity[i] for i in indices]
+        if not all(math.isfinite(v) for v in q + dq):
+            return 'joint_states_non_finite', f'non-finite position or velocity: {q}, {dq}'
+        return q, dq
+
+    def _on_joint_state(self, message: JointState) -> None:
+        state = self._read_state(message)
+        if isinstance(state[0], str):
+            self.diagnostics.reject(*state)
+            return
+        q, dq = state
+        t = stamp_to_seconds(message.header.stamp)
+        sample = round(t / self.sample_time)
+        if abs(t / self.sample_time - sample) > _GRID_TOLERANCE:
+            self.diagnostics.reject(
+                'joint_states_stamp', f'stamp {t:.9f} s is not on the Ts = '
+                f'{self.sample_time:g} s grid (does sample_time match the plant?)')
+            return
+        if not self._stale and self._last_sample is not None and sample <= self._last_sample:
+            self.diagnostics.reject(
+                'joint_states_stamp', f'stamp of sample {sample} is not newer than the last '
+                f'answered sample {self._last_sample} (repeated or backwards)')
+            return
+        sample_time = self.sample_time
+        if self._stale or not self.controller.started:
+            previous, _, _ = self.reference.evaluate((sample - 1) * sample_time)
+            self.controller.start(q, dq, previous.tolist())
+            if self.answered:
+                self.get_logger().info(f'joint_states back: restarting at sample {sample}')
+            self._stale = False
+            self.diagnostics.set_status(self.diagnostics.OK_LEVEL, 'running')
+        position, velocity, acceleration = self.reference.evaluate(
+            (sample * sample_time, (sample + 1) * sample_time))
+        qd1, qd2 = position[0].tolist()
+        next_qd1, next_qd2 = position[1].tolist()
+        tau1, tau2, sigma1, sigma2 = self.controller.update(q[0], q[1], qd1, qd2,
+                                                            next_qd1, next_qd2)
+        if not all(math.isfinite(v) for v in (tau1, tau2, sigma1, sigma2)):
+            self.diagnostics.reject('non_finite_output', f'law gave tau = ({tau1}, {tau2}): '
+                                    'not published; restarting the controller state')
+            self.controller.previous_error = None
+            return
+        self._last_sample = sample
+        self._last_valid_wall = time.monotonic()
+        self._command.data = [tau1, tau2]
+        self._command_publisher.publish(self._command)
+        reference = self._reference_message
+        reference.header.stamp = message.header.stamp
+        reference.position = [qd1, qd2]
+        reference.velocity = velocity[0].tolist()
+        reference.effort = acceleration[0].tolist()
+        self._reference_publisher.publish(reference)
+        sigma = self._sigma_message
+        sigma.header.stamp = message.header.stamp
+        sigma.position = [sigma1, sigma2]
+        self._sigma_publisher.publish(sigma)
+        self.answered += 1
+
+    def _watch(self) -> None:
+        """Stop commanding (and forget e(k-1)) when joint_states have gone stale."""
+        if self._stale:
+            return
+        silent = time.monotonic() - self._last_valid_wall
+        if silent > self.state_timeout:
+            self._stale = True
+            self.controller.previous_error = None
+            self.diagnostics.counts['state_timeouts'] += 1
+            self.diagnostics.set_status(
+                self.diagnostics.WARN_LEVEL, f'no valid joint_states for {silent:.2f} s')
+            self.get_logger().warning(
+                f'no valid joint_states for {silent:.2f} s (state_timeout '
+                f'{self.state_timeout:g} s): stopped commanding until the plant is back')
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the controller node until shutdown."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = DsmcController()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

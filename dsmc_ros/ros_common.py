@@ -1,0 +1,187 @@
+"""rclpy glue shared by the nodes: parameters from the spec table, QoS, time, diagnostics."""
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+import math
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+from .config import ParameterSpec
+
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+"""joint_states, commands, reference, sliding surface, /clock: reliable, the last 10."""
+
+EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Mass-change events: late joiners (a recorder started later) still get them."""
+
+_TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETER_INTEGER,
+          'str': ParameterType.PARAMETER_STRING,
+          'float_list': ParameterType.PARAMETER_DOUBLE_ARRAY,
+          'str_list': ParameterType.PARAMETER_STRING_ARRAY}
+
+
+def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
+    """ParameterDescriptor of a spec: description with unit and range, read_only, ranges."""
+    text = spec.description
+    if spec.kind != 'str_list':
+        text = f'{text}; range: {spec.range_text()}'
+    if spec.read_only:
+        text = f'{text} (read-only: fixed at start-up)'
+    result = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind], description=text,
+                                 read_only=spec.read_only)
+    if spec.kind == 'float' and spec.minimum is not None and spec.maximum is not None:
+        result.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+    elif spec.kind == 'int' and spec.minimum is not None and spec.maximum is not None:
+        result.integer_range = [IntegerRange(
+            from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
+    if spec.choices:
+        result.additional_constraints = f'one of: {", ".join(spec.choices)}'
+    return result
+
+
+def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, Any]:
+    """Declare every spec'd parameter (overrides from --params-file apply); return values."""
+    values = {}
+    for spec in specs:
+        parameter = node.declare_parameter(spec.name, spec.default, descriptor(spec))
+        values[spec.name] = parameter.value
+    return values
+
+
+def check_parameters(
+    specs: Mapping[str, ParameterSpec], parameters: Sequence[Parameter],
+) -> SetParametersResult:
+    """On-set validation against the spec table: type, finiteness, range, choices, length."""
+    for parameter in parameters:
+        spec = specs.get(parameter.name)
+        if spec is None:
+            continue  # e.g. use_sim_time: rclpy's own parameters validate themselves
+        value = parameter.value
+        if parameter.type_ == Parameter.Type.DOUBLE_ARRAY or isinstance(value, (tuple,)):
+            value = list(value)
+        elif hasattr(value, 'tolist'):
+            value = value.tolist()
+        reason = spec.check(value)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
+    return SetParametersResult(successful=True)
+
+
+def plain_value(value: Any) -> Any:
+    """Parameter value as plain Python (arrays become lists)."""
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def stamp_to_seconds(stamp: Time) -> float:
+    """builtin_interfaces/Time as seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def seconds_to_stamp(seconds: float) -> Time:
+    """Seconds (>= 0) as builtin_interfaces/Time, rounded to the nanosecond."""
+    nanoseconds = round(seconds * 1e9)
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def all_finite(values: Iterable[float]) -> bool:
+    """True if every value is a finite float."""
+    return all(math.isfinite(v) for v in values)
+
+
+class CountedParametersNode(Node):
+    """A Node whose refused parameter changes are counted on /diagnostics.
+
+    rclpy refuses some values itself (type, descriptor range, read_only) before the node's
+    on-set callback runs; counting here, where `ros2 param set` (the parameter service) and
+    in-process callers both arrive, sees every refusal once. Subclasses set `diagnostics`.
+    """
+
+    diagnostics: Diagnostics
+
+    def set_parameters(self, parameter_list: list[Parameter]) -> list[SetParametersResult]:
+        """Set each parameter; count and log the refused ones."""
+        try:
+            results = super().set_parameters(parameter_list)
+        except Exception as error:
+            self.diagnostics.reject('parameters', str(error))
+            raise
+        for parameter, result in zip(parameter_list, results):
+            if not result.successful:
+                self.diagnostics.reject('parameters', f'{parameter.name}: {result.reason}')
+        return results
+
+    def set_parameters_atomically(
+        self, parameter_list: list[Parameter],
+    ) -> SetParametersResult:
+        """Set all or none; count and log a refusal."""
+        try:
+            result = super().set_parameters_atomically(parameter_list)
+        except Exception as error:
+            self.diagnostics.reject('parameters', str(error))
+            raise
+        if not result.successful:
+            names = ', '.join(p.name for p in parameter_list)
+            self.diagnostics.reject('parameters', f'{names}: {result.reason}')
+        return result
+
+
+class Diagnostics:
+    """Counts rejections and faults of a node and publishes them on /diagnostics.
+
+    Counters are observable from outside (a DiagnosticArray with one status per node whose
+    values are the counters), not only logged.
+    """
+
+    OK_LEVEL = DiagnosticStatus.OK
+    WARN_LEVEL = DiagnosticStatus.WARN
+    ERROR_LEVEL = DiagnosticStatus.ERROR
+
+    def __init__(self, node: Node, name: str, period: float = 1.0) -> None:
+        self.node = node
+        self.name = name
+        self.counts: Counter[str] = Counter()
+        self.state: dict[str, str] = {}
+        self.level = DiagnosticStatus.OK
+        self.message = 'ok'
+        self._publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._timer = node.create_timer(period, self.publish)
+
+    def reject(self, counter: str, reason: str) -> None:
+        """Count a rejected input and log its reason, throttled per counter."""
+        self.counts[counter] += 1
+        self.node.get_logger().warning(
+            f'rejected ({counter}, {self.counts[counter]} so far): {reason}',
+            throttle_duration_sec=1.0)
+
+    def set_status(self, level: bytes, message: str) -> None:
+        """Set the overall level (DiagnosticStatus.OK/WARN/ERROR) and message."""
+        self.level = level
+        self.message = message
+
+    def publish(self) -> None:
+        """Publish the counters now."""
+        values = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())]
+        values += [KeyValue(key=k, value=v) for k, v in sorted(self.state.items())]
+        status = DiagnosticStatus(level=self.level, name=self.name, message=self.message,
+                                  hardware_id='dsmc_ros', values=values)
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.node.get_clock().now().to_msg()
+        self._publisher.publish(array)

@@ -1,0 +1,36 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>dsmc_ros</name>
+  <version>0.1.0</version>
+  <description>
+    Discrete sliding mode control (DSMC) of a two-link planar arm as ROS 2 nodes: a simulated
+    plant, a model-free DSMC / DSMC / computed-torque controller, a bag recorder, and offline
+    simulation and analysis tools.
+  </description>
+  <maintainer email="maintainers@users.noreply.dsmcros.example">dsmc_ros maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- rosbags is not packaged for Debian/Ubuntu; rosdep installs it from PyPI through the
+       pip key python3-rosbags-pip (added to rosdistro's rosdep/python.yaml in ros/rosdistro
+       pull request 37795). Without rosdep: `pip install rosbags`. -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

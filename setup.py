@@ -1,0 +1,43 @@
+"""Setuptools script of the dsmc_ros ament_python package.
+
+`colcon build` runs this with the system setuptools; setup.cfg then puts the console scripts in
+lib/dsmc_ros, where `ros2 run dsmc_ros <executable>` looks for them. ROS 2 packages (rclpy and
+the message packages) are deliberately not in install_requires: on a ROS 2 machine they come
+from the ROS distribution, on a pip-only machine from the pinned wheels in requirements.txt.
+"""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = 'dsmc_ros'
+
+setup(
+    name=PACKAGE_NAME,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
+        ('share/' + PACKAGE_NAME, ['package.xml']),
+        ('share/' + PACKAGE_NAME + '/config', sorted(glob('config/*.yaml'))),
+    ],
+    python_requires='>=3.10',
+    install_requires=['numpy', 'matplotlib', 'pyyaml', 'rosbags'],
+    zip_safe=True,
+    maintainer='dsmc_ros maintainers',
+    maintainer_email='maintainers@users.noreply.dsmcros.example',
+    description='Discrete sliding mode control of a two-link arm as ROS 2 nodes',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    extras_require={'test': ['pytest', 'hypothesis']},
+    entry_points={
+        'console_scripts': [
+            'plant_node = dsmc_ros.plant_node:main',
+            'controller_node = dsmc_ros.controller_node:main',
+            'recorder_node = dsmc_ros.recorder_node:main',
+            'dsmc_sim = dsmc_ros.sim:main',
+            'dsmc_bringup = dsmc_ros.bringup:main',
+            'dsmc_param = dsmc_ros.param_cli:main',
+            'dsmc_analyze = dsmc_ros.analyze:main',
+        ],
+    },
+)

@@ -1,0 +1,78 @@
+"""In-process ROS test harness: a private rclpy context, an executor, and helpers to spin."""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+import contextlib
+from dataclasses import dataclass, field
+from pathlib import Path
+import time
+from typing import Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / 'config' / 'paper.yaml'
+
+
+@dataclass
+class Harness:
+    """A context with an executor; nodes added here are destroyed at the end."""
+
+    context: Context
+    executor: SingleThreadedExecutor
+    nodes: list[Node] = field(default_factory=list)
+
+    def add(self, node: Node) -> Node:
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def node(self, name: str) -> Node:
+        return self.add(rclpy.create_node(name, context=self.context))
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
+        """Spin until condition() is true or timeout [s] passes; return condition()."""
+        deadline = time.monotonic() + timeout
+        while not condition() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+        return condition()
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def call(self, future: Any, timeout: float = 10.0) -> Any:
+        assert self.spin_until(future.done, timeout), 'service call timed out'
+        return future.result()
+
+
+@contextlib.contextmanager
+def ros_harness() -> Iterator[Harness]:
+    """A fresh rclpy context and executor, always shut down."""
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    harness = Harness(context=context, executor=executor)
+    try:
+        yield harness
+    finally:
+        for node in harness.nodes:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+
+
+def overrides(**values: Any) -> list[Parameter]:
+    """Parameter overrides for a node constructor."""
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+def params_file_args(path: Path = PAPER) -> list[str]:
+    """cli_args that load a params file, as `ros2 run ... --ros-args --params-file` does."""
+    return ['--ros-args', '--params-file', str(path)]
