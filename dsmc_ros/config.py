@@ -203,6 +203,10 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('state_timeout', 1.0, 'Wall time without a valid joint_states message '
                   'after which the controller stops commanding [s]',
                   minimum=0.001, maximum=3600.0),
+    ParameterSpec('start_subscribers', 1, 'Matched subscribers of the command topic to wait '
+                  'for before answering the first state (the plant; 2 with a recorder, which '
+                  'must then also match reference and sliding_surface)', minimum=1,
+                  maximum=100, read_only=True),
 )
 
 SPECS: dict[str, dict[str, ParameterSpec]] = {
@@ -328,6 +332,7 @@ class ControllerConfig:
     reference: SinusoidReference
     nominal: ArmParameters
     state_timeout: float
+    start_subscribers: int = 1
 
 
 def plant_config(values: Mapping[str, Any]) -> PlantConfig:
@@ -386,6 +391,7 @@ def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
         reference=reference_from(merged),
         nominal=nominal_from(merged),
         state_timeout=merged['state_timeout'],
+        start_subscribers=merged['start_subscribers'],
     )
 
 

@@ -30,8 +30,8 @@ from .config import (
     reference_from, SPECS)
 from .laws import DiscreteSlidingModeController
 from .ros_common import (
-    check_parameters, CountedParametersNode, declare_parameters, Diagnostics, plain_value,
-    STATE_QOS, stamp_to_seconds)
+    check_parameters, CountedParametersNode, declare_parameters, Diagnostics, HotSubscription,
+    ManualCallbackGroup, plain_value, spin_hot, STATE_QOS, stamp_to_seconds)
 from .simulation import make_controller
 
 _GAIN_NAMES = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
@@ -65,8 +65,11 @@ class DsmcController(CountedParametersNode):
         self._reference_publisher = self.create_publisher(JointState, '~/reference', STATE_QOS)
         self._sigma_publisher = self.create_publisher(JointState, '~/sliding_surface',
                                                       STATE_QOS)
+        # joint_states is the hot path: served by spin_hot's private wait set, not the executor
         self._subscription = self.create_subscription(
-            JointState, 'joint_states', self._on_joint_state, STATE_QOS)
+            JointState, 'joint_states', self._on_joint_state, STATE_QOS,
+            callback_group=ManualCallbackGroup())
+        self.hot = HotSubscription(self._subscription, self.context)
         self._command = Float64MultiArray()
         self._reference_message = JointState(name=list(self.joints))
         self._sigma_message = JointState(name=list(self.joints))
@@ -74,6 +77,8 @@ class DsmcController(CountedParametersNode):
         self._last_valid_wall = time.monotonic()
         self._stale = True  # nothing received yet: the first state starts the controller
         self.answered = 0
+        self._start_subscribers = config.start_subscribers
+        self._outputs_matched = False
         self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
         self.diagnostics.set_status(self.diagnostics.level, 'waiting for joint_states')
         self.get_logger().info(
@@ -139,7 +144,22 @@ class DsmcController(CountedParametersNode):
             return 'joint_states_non_finite', f'non-finite position or velocity: {q}, {dq}'
         return q, dq
 
+    def _outputs_ready(self) -> bool:
+        """True once the plant (and a recorder, if awaited) have matched our outputs."""
+        wanted = self._start_subscribers
+        self._outputs_matched = (
+            self._command_publisher.get_subscription_count() >= wanted
+            and self._reference_publisher.get_subscription_count() >= wanted - 1
+            and self._sigma_publisher.get_subscription_count() >= wanted - 1)
+        if not self._outputs_matched:
+            self.get_logger().info(
+                f'waiting for {wanted} subscriber(s) of the command topic before answering',
+                throttle_duration_sec=2.0)
+        return self._outputs_matched
+
     def _on_joint_state(self, message: JointState) -> None:
+        if not self._outputs_matched and not self._outputs_ready():
+            return  # unanswered: the lockstep plant re-publishes this state after its timeout
         state = self._read_state(message)
         if isinstance(state[0], str):
             self.diagnostics.reject(*state)
@@ -214,7 +234,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = DsmcController()
-        rclpy.spin(node)
+        spin_hot(node, node.hot, done=lambda: False)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

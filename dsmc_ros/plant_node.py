@@ -41,7 +41,7 @@ from std_srvs.srv import Trigger
 from .config import PLANT_NODE, PLANT_PARAMETERS, plant_config, SPECS
 from .ros_common import (
     check_parameters, CountedParametersNode, declare_parameters, Diagnostics, EVENT_QOS,
-    plain_value, seconds_to_stamp, STATE_QOS)
+    HotSubscription, ManualCallbackGroup, plain_value, seconds_to_stamp, spin_hot, STATE_QOS)
 from .simulation import ArmPlant
 
 DIVERGENCE_VELOCITY = 1e4
@@ -71,8 +71,14 @@ class DsmcPlant(CountedParametersNode):
         self._state_publisher = self.create_publisher(JointState, 'joint_states', STATE_QOS)
         self._mass_publisher = self.create_publisher(DiagnosticArray, '~/mass_change',
                                                      EVENT_QOS)
+        # In lockstep the command is the hot path, served by spin_hot's private wait set; in
+        # realtime mode the executor serves it between timer ticks.
+        lockstep = self.config.mode == 'lockstep'
         self._command_subscription = self.create_subscription(
-            Float64MultiArray, 'effort_controller/commands', self._on_command, STATE_QOS)
+            Float64MultiArray, 'effort_controller/commands', self._on_command, STATE_QOS,
+            callback_group=ManualCallbackGroup() if lockstep else None)
+        self.hot = HotSubscription(self._command_subscription, self.context) if lockstep \
+            else None
         self._service = self.create_service(Trigger, '~/apply_mass_change',
                                             self._on_apply_mass_change)
 
@@ -324,7 +330,10 @@ def main(args: list[str] | None = None) -> None:
     code = EXIT_OK
     try:
         node = DsmcPlant()
-        rclpy.spin_until_future_complete(node, node.finished)
+        if node.hot is not None:
+            spin_hot(node, node.hot, done=node.finished.done)
+        else:
+            rclpy.spin_until_future_complete(node, node.finished)
         if node.finished.done():
             code = node.finished.result()
     except (KeyboardInterrupt, ExternalShutdownException):

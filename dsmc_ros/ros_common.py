@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 import math
 from typing import Any
 
@@ -10,7 +10,12 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
+from rclpy.callback_groups import CallbackGroup
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -185,3 +190,82 @@ class Diagnostics:
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self._publisher.publish(array)
+
+
+class ManualCallbackGroup(CallbackGroup):
+    """Entities in this group are never waited on or executed by an executor.
+
+    The hot subscription of a lockstep loop lives here and is served by `HotSubscription`
+    directly: a private wait set of one entity instead of the executor's per-call rebuild of a
+    wait set of every entity, which is what limits a SingleThreadedExecutor's round-trip rate.
+    """
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+class HotSubscription:
+    """Wait on one subscription with a private rcl wait set and hand messages to its callback.
+
+    Args:
+        subscription: A subscription created with a ManualCallbackGroup.
+        context: The context of its node.
+
+    """
+
+    def __init__(self, subscription: Subscription, context: Context) -> None:
+        self._subscription = subscription
+        self._handle = subscription.handle
+        self._message_type = subscription.msg_type
+        self._callback = subscription.callback
+        # WaitSet(subscriptions, guard_conditions, timers, clients, services, events, context)
+        self._wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+
+    def serve(self, timeout_ns: int) -> bool:
+        """Take one message (waiting up to timeout_ns) and run the callback; True if one ran."""
+        taken = self._handle.take_message(self._message_type, False)
+        if taken is None and timeout_ns > 0:
+            self._wait_set.clear_entities()
+            self._wait_set.add_subscription(self._handle)
+            self._wait_set.wait(timeout_ns)
+            taken = self._handle.take_message(self._message_type, False)
+        if taken is None:
+            return False
+        self._callback(taken[0])
+        return True
+
+
+def spin_hot(
+    node: Node, hot: HotSubscription, done: Callable[[], bool], serve_every: int = 16,
+    idle_ns: int = 5_000_000,
+) -> None:
+    """Run a node whose hot subscription is served by hand until done() or shutdown.
+
+    The executor still serves everything else (parameter services, `ros2 service call`,
+    timers) once every `serve_every` hot messages and whenever the hot topic is idle for
+    `idle_ns`, so retuning and watchdogs keep working at full loop speed.
+    """
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    served = 0
+    try:
+        while not done() and node.context.ok():
+            if hot.serve(idle_ns):
+                served += 1
+                if served % serve_every:
+                    continue
+            executor.spin_once(timeout_sec=0)
+    except (ExternalShutdownException, _rclpy.RCLError):
+        # SIGINT/SIGTERM shut the context down between our check and the next wait: that is
+        # a normal stop, anything else is not.
+        if node.context.ok():
+            raise
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)

@@ -14,6 +14,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from dsmc_ros.ros_common import HotSubscription, ManualCallbackGroup
+
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper.yaml'
 
@@ -25,26 +27,47 @@ class Harness:
     context: Context
     executor: SingleThreadedExecutor
     nodes: list[Node] = field(default_factory=list)
+    hots: list[HotSubscription] = field(default_factory=list)
 
     def add(self, node: Node) -> Node:
         self.nodes.append(node)
         self.executor.add_node(node)
+        if getattr(node, 'hot', None) is not None:
+            self.hots.append(node.hot)
         return node
+
+    def subscribe(self, node: Node, message_type: Any, topic: str,
+                  callback: Callable[[Any], None], qos: Any = 1000) -> None:
+        """A test subscription served like the nodes' hot ones, so it never falls behind."""
+        subscription = node.create_subscription(message_type, topic, callback, qos,
+                                                callback_group=ManualCallbackGroup())
+        self.hots.append(HotSubscription(subscription, self.context))
 
     def node(self, name: str) -> Node:
         return self.add(rclpy.create_node(name, context=self.context))
+
+    def spin_some(self) -> None:
+        """Serve each hot subscription (up to 16 messages, as spin_hot does), then the executor.
+
+        The loop advances at most one sample per message, so test taps served alike keep up.
+        """
+        for hot in self.hots:
+            for _ in range(16):
+                if not hot.serve(0):
+                    break
+        self.executor.spin_once(timeout_sec=0.0005)
 
     def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
         """Spin until condition() is true or timeout [s] passes; return condition()."""
         deadline = time.monotonic() + timeout
         while not condition() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
+            self.spin_some()
         return condition()
 
     def spin_for(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.01)
+            self.spin_some()
 
     def call(self, future: Any, timeout: float = 10.0) -> Any:
         assert self.spin_until(future.done, timeout), 'service call timed out'

@@ -26,6 +26,17 @@ EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def unique_states(states):
+    """States in order, each sample once (the watchdog may re-publish a state it holds)."""
+    seen, result = set(), []
+    for state in states:
+        stamp = (state.header.stamp.sec, state.header.stamp.nanosec)
+        if stamp not in seen:
+            seen.add(stamp)
+            result.append(state)
+    return result
+
+
 class Tap:
     """Records joint_states and commands as the loop runs."""
 
@@ -34,13 +45,13 @@ class Tap:
         self.states: list[JointState] = []
         self.commands: list[list[float]] = []
         self.mass_events: list[DiagnosticArray] = []
-        self.node.create_subscription(JointState, 'joint_states', self.states.append, 1000)
-        self.node.create_subscription(Float64MultiArray, 'effort_controller/commands',
-                                      lambda m: self.commands.append(list(m.data)), 1000)
-        self.node.create_subscription(DiagnosticArray, 'dsmc_plant/mass_change',
-                                      self.mass_events.append, EVENT_QOS)
+        harness.subscribe(self.node, JointState, 'joint_states', self.states.append)
+        harness.subscribe(self.node, Float64MultiArray, 'effort_controller/commands',
+                          lambda m: self.commands.append(list(m.data)))
+        harness.subscribe(self.node, DiagnosticArray, 'dsmc_plant/mass_change',
+                          self.mass_events.append, EVENT_QOS)
         self.clock_count = 0
-        self.node.create_subscription(Clock, '/clock', self._on_clock, 1000)
+        harness.subscribe(self.node, Clock, '/clock', self._on_clock)
 
     def _on_clock(self, message: Clock) -> None:
         self.clock_count += 1
@@ -68,6 +79,7 @@ def test_lockstep_loop_reproduces_dsmc_sim(tmp_path):
     plant_config, controller_config = load_scenario(PAPER)
     trajectory = simulate(plant_config, controller_config, duration=duration).trajectory
     samples = len(trajectory.t)
+    tap.states = unique_states(tap.states)
     assert len(tap.states) == samples + 1  # states 0..N
     positions = np.array([list(s.position) for s in tap.states[:samples]])
     velocities = np.array([list(s.velocity) for s in tap.states[:samples]])
@@ -115,7 +127,7 @@ def test_live_retune_changes_torque_from_the_next_sample_and_rejects_bad_values(
         assert controller.controller.gains.lambdas == (0.5, 0.5)
         assert harness.spin_until(plant.finished.done, timeout=60.0)
         harness.spin_for(0.2)
-    states = tap.states[:len(tap.commands)]
+    states = unique_states(tap.states)[:len(tap.commands)]
     commands = np.array(tap.commands)
     _, config = load_scenario(PAPER)
     old = config.gains
@@ -144,7 +156,7 @@ def test_mass_change_service_and_schedule_share_one_path():
         response = harness.call(client.call_async(Trigger.Request()))
         assert response.success, response.message
         assert plant.plant.arm.m1 == 2.0 and plant.plant.arm.m2 == 1.25
-        service_sample = plant.plant.sample
+        service_sample = int(response.message.split('from sample ')[1].split()[0])
         harness.call(setter.set_parameters([Parameter('mass_change_m1', value=1.5)]))
         assert harness.spin_until(plant.finished.done, timeout=60.0)
         harness.spin_for(0.3)
