@@ -741,8 +741,12 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     return specs, needs_python_path
 
 
-def run_analysis(bag: Path, output: Path) -> tuple[int, str]:
-    """Call dsmc_ros.analyze.main([bag, '--output', output]); return (exit code, note)."""
+def run_analysis(bag: Path, output: Path, params: Path | None = None) -> tuple[int, str]:
+    """Call dsmc_ros.analyze.main([bag, '--output', output, '--params', params]).
+
+    Returns (exit code, note). The params file fills in what the bag may lack (the nodes'
+    parameter declarations happen before the recorder has discovered them).
+    """
     module = f'{PACKAGE_NAME}.analyze'
     try:
         analyze = importlib.import_module(module)
@@ -751,7 +755,8 @@ def run_analysis(bag: Path, output: Path) -> tuple[int, str]:
             raise
         return 1, f'{module} is not available; later: dsmc_analyze {bag} --output {output}'
     try:
-        code = analyze.main([str(bag), '--output', str(output)])
+        code = analyze.main([str(bag), '--output', str(output)]
+                            + (['--params', str(params)] if params is not None else []))
     except SystemExit as exit_request:
         code = exit_request.code
     if code is None:
@@ -829,7 +834,8 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
     if plan.analyze and plan.bag is not None:
         if code == 0:
             sink.info(f'analyzing {plan.bag}')
-            analysis_code, analysis_note = run_analysis(plan.bag, plan.run_directory / 'analysis')
+            analysis_code, analysis_note = run_analysis(plan.bag, plan.run_directory / 'analysis',
+                                                         plan.params_file)
             if analysis_code == 0:
                 analysis = plan.run_directory / 'analysis'
             else:

@@ -31,7 +31,7 @@ from .config import (
 from .laws import DiscreteSlidingModeController
 from .ros_common import (
     check_parameters, CountedParametersNode, declare_parameters, Diagnostics, HotSubscription,
-    ManualCallbackGroup, plain_value, spin_hot, STATE_QOS, stamp_to_seconds)
+    ManualCallbackGroup, plain_value, spin_hot, STATE_QOS, stamp_to_seconds, STREAM_QOS)
 from .simulation import make_controller
 
 _GAIN_NAMES = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
@@ -61,10 +61,10 @@ class DsmcController(CountedParametersNode):
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._command_publisher = self.create_publisher(
-            Float64MultiArray, 'effort_controller/commands', STATE_QOS)
-        self._reference_publisher = self.create_publisher(JointState, '~/reference', STATE_QOS)
+            Float64MultiArray, 'effort_controller/commands', STREAM_QOS)
+        self._reference_publisher = self.create_publisher(JointState, '~/reference', STREAM_QOS)
         self._sigma_publisher = self.create_publisher(JointState, '~/sliding_surface',
-                                                      STATE_QOS)
+                                                      STREAM_QOS)
         # joint_states is the hot path: served by spin_hot's private wait set, not the executor
         self._subscription = self.create_subscription(
             JointState, 'joint_states', self._on_joint_state, STATE_QOS,

@@ -26,7 +26,7 @@ Decisions (README, "Reading the paper"):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 import enum
 import math
 
@@ -140,7 +140,7 @@ def _check_finite(name: str, value: float) -> float:
     return value
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ControllerGains:
     """Gains of the discrete sliding mode controller.
 
@@ -148,6 +148,7 @@ class ControllerGains:
         law: Which law computes tau(k).
         eta_eq: eta_eq of eq. (27) [N m], >= 0; (28) uses eta_eq + eta_sm.
         eta_sm: eta_sm of eq. (17) [N m], >= 0.
+        switching_gain: eta_eq + eta_sm, the gain of eq. (28) (derived).
         epsilon: Boundary-layer width of eqs. (17), (27), (28) [rad], > 0.
         lambdas: Diagonal of Lambda of eq. (8), one per joint, each |lambda| < 1.
         torque_limit: Per-joint torque limit [N m], > 0, or math.inf for none.
@@ -160,6 +161,7 @@ class ControllerGains:
     epsilon: float = 0.03
     lambdas: tuple[float, float] = (0.5, 0.5)
     torque_limit: float = math.inf
+    switching_gain: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.law, Law):
@@ -175,6 +177,8 @@ class ControllerGains:
         object.__setattr__(self, 'lambdas', lambdas)
         if math.isnan(self.torque_limit) or not self.torque_limit > 0.0:
             raise ValueError(f'torque_limit must be > 0, got {self.torque_limit!r}')
+        # eq. (28) = (27) + (17): one switching law with gain eta_eq + eta_sm
+        object.__setattr__(self, 'switching_gain', float(self.eta_eq) + float(self.eta_sm))
 
     def updated(self, **changes: object) -> ControllerGains:
         """Return validated gains with some fields changed (raises ValueError if invalid)."""
@@ -261,8 +265,7 @@ class DiscreteSlidingModeController:
         sigma1, sigma2 = sliding_surface(error, previous_error, gains.lambdas)
         law = gains.law
         if law is Law.MODEL_FREE_DSMC:
-            tau1, tau2 = switching_torque(sigma1, sigma2, gains.eta_eq + gains.eta_sm,
-                                          gains.epsilon)
+            tau1, tau2 = switching_torque(sigma1, sigma2, gains.switching_gain, gains.epsilon)
         else:
             tau1, tau2 = equivalent_control(
                 (q1, q2), previous_q, error, previous_error, (next_qd1, next_qd2),
@@ -272,7 +275,11 @@ class DiscreteSlidingModeController:
                                                       gains.epsilon)
                 tau1 += sliding1
                 tau2 += sliding2
-        limit = gains.torque_limit
         self.previous_q = (q1, q2)
         self.previous_error = error
-        return min(limit, max(-limit, tau1)), min(limit, max(-limit, tau2)), sigma1, sigma2
+        limit = gains.torque_limit
+        if not -limit <= tau1 <= limit:
+            tau1 = limit if tau1 > limit else -limit
+        if not -limit <= tau2 <= limit:
+            tau2 = limit if tau2 > limit else -limit
+        return tau1, tau2, sigma1, sigma2

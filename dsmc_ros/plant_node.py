@@ -41,7 +41,8 @@ from std_srvs.srv import Trigger
 from .config import PLANT_NODE, PLANT_PARAMETERS, plant_config, SPECS
 from .ros_common import (
     check_parameters, CountedParametersNode, declare_parameters, Diagnostics, EVENT_QOS,
-    HotSubscription, ManualCallbackGroup, plain_value, seconds_to_stamp, spin_hot, STATE_QOS)
+    HotSubscription, ManualCallbackGroup, plain_value, seconds_to_stamp, spin_hot, STATE_QOS,
+    STREAM_QOS)
 from .simulation import ArmPlant
 
 DIVERGENCE_VELOCITY = 1e4
@@ -67,8 +68,8 @@ class DsmcPlant(CountedParametersNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
-        self._clock_publisher = self.create_publisher(Clock, '/clock', STATE_QOS)
-        self._state_publisher = self.create_publisher(JointState, 'joint_states', STATE_QOS)
+        self._clock_publisher = self.create_publisher(Clock, '/clock', STREAM_QOS)
+        self._state_publisher = self.create_publisher(JointState, 'joint_states', STREAM_QOS)
         self._mass_publisher = self.create_publisher(DiagnosticArray, '~/mass_change',
                                                      EVENT_QOS)
         # In lockstep the command is the hot path, served by spin_hot's private wait set; in

@@ -25,7 +25,14 @@ from .config import ParameterSpec
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
-"""joint_states, commands, reference, sliding surface, /clock: reliable, the last 10."""
+"""Subscriptions of joint_states and commands: reliable, the last 10."""
+
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+"""Publishers of the per-sample topics: reliable, and a history deep enough (0.3 s of samples
+at 3,000 samples/s) that a subscriber pausing briefly (a recorder writing a chunk) still gets
+every sample: a reliable writer re-sends only what its history still holds."""
 
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE,

@@ -1,0 +1,306 @@
+"""`dsmc_analyze BAG --output DIR`: rebuild a run from a rosbag2 bag and write its results.
+
+Reads a bag of either storage (mcap, sqlite3) with rosbags, rebuilds per sample k the state,
+reference, torque and sliding surface, and the payload and parameter changes, and writes the
+same trajectory.csv, metrics.json and figure2.png as `dsmc_sim` (the same functions write them),
+the figure with a fourth panel: ||sigma|| with the +/- epsilon band and markers at every
+parameter or mass change.
+
+How the bag maps onto samples (simulation time comes from the messages, never from the bag's
+receive-time stamps):
+
+- `joint_states` gives q(k), dq(k) at k = round(stamp / Ts); a state re-published by the
+  plant's watchdog (same stamp) counts once. tau(k) is the effort of state k+1 (the plant
+  publishes the torque it held over [t_k, t_k+1)); where states carry no effort, the commands
+  are paired with the states in order (the lockstep protocol).
+- `dsmc_controller/reference` and `dsmc_controller/sliding_surface` give qd(k), sigma(k) by
+  stamp. A bag without them (e.g. one with joint_states only) gets qd from the params file's
+  reference and sigma(k) = e(k) + Lambda e(k-1) from its Lambda, with e(-1) = e(0).
+- Ts, Lambda, epsilon and the nominal parameters come from the nodes' declarations on
+  `/parameter_events` when the recorder saw them, else from `--params`, else from the paper's
+  defaults; Ts can also be given with `--sample-time`.
+- `dsmc_plant/mass_change` gives the payload changes at their simulation time; a parameter
+  change on `/parameter_events` is placed at the last state received before it.
+"""
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+import sys
+from typing import Any
+
+import numpy as np
+
+from .bag import BagError, read_bag
+from .config import (
+    CONTROLLER_NODE, ConfigError, defaults, load_params_file, PLANT_NODE, reference_from,
+    validate)
+from .results import Event, Trajectory
+from .sim import summary_lines, write_outputs
+
+TOPICS = {
+    'joint_states': '/joint_states',
+    'commands': '/effort_controller/commands',
+    'reference': '/dsmc_controller/reference',
+    'sliding_surface': '/dsmc_controller/sliding_surface',
+    'mass_change': '/dsmc_plant/mass_change',
+    'parameter_events': '/parameter_events',
+}
+
+
+class AnalysisError(ValueError):
+    """The bag does not hold a run that can be analysed."""
+
+
+def _stamp_ns(message: Any) -> int:
+    stamp = message.header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _parameter_value(value: Any) -> Any:
+    """A rcl_interfaces/ParameterValue as plain Python (None for unset)."""
+    kind = int(value.type)
+    fields = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
+              5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
+              8: 'double_array_value', 9: 'string_array_value'}
+    name = fields.get(kind)
+    if name is None:
+        return None
+    result = getattr(value, name)
+    if kind in (2,):
+        return int(result)
+    if kind == 3:
+        return float(result)
+    if kind >= 5:
+        return [v.item() if hasattr(v, 'item') else v for v in list(result)]
+    return result
+
+
+@dataclass
+class BagRun:
+    """Everything decoded from a bag, before it is put on the sample grid."""
+
+    states: list[tuple[int, int, Any]]  # (stamp ns, bag ns, JointState), unique stamps
+    commands: list[tuple[int, Any]]
+    references: dict[int, Any]
+    sigmas: dict[int, Any]
+    mass_events: list[Any]
+    parameter_events: list[tuple[int, Any]]
+
+
+def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
+    """Decode the topics analysis needs from a bag."""
+    try:
+        data = read_bag(bag, topics=list(topics.values()))
+    except BagError as error:
+        raise AnalysisError(f'cannot read bag {bag}: {error}') from error
+    except (OSError, ValueError) as error:
+        raise AnalysisError(f'cannot read bag {bag}: {error}') from error
+    raw_states = data.get(topics['joint_states'], [])
+    if not raw_states:
+        raise AnalysisError(f'{bag} has no {topics["joint_states"]} messages')
+    states, seen = [], set()
+    for bag_ns, message in raw_states:
+        stamp = _stamp_ns(message)
+        if stamp not in seen:  # the lockstep watchdog re-publishes a held state unchanged
+            seen.add(stamp)
+            states.append((stamp, bag_ns, message))
+    states.sort(key=lambda item: item[0])
+    return BagRun(
+        states=states,
+        commands=data.get(topics['commands'], []),
+        references={_stamp_ns(m): m for _, m in data.get(topics['reference'], [])},
+        sigmas={_stamp_ns(m): m for _, m in data.get(topics['sliding_surface'], [])},
+        mass_events=[m for _, m in data.get(topics['mass_change'], [])],
+        parameter_events=data.get(topics['parameter_events'], []))
+
+
+def declared_parameters(run: BagRun) -> dict[str, dict[str, Any]]:
+    """Initial parameter values of our nodes, from their declarations on /parameter_events."""
+    declared: dict[str, dict[str, Any]] = {PLANT_NODE: {}, CONTROLLER_NODE: {}}
+    for _, event in run.parameter_events:
+        node = str(event.node).rsplit('/', 1)[-1]
+        if node in declared:
+            for parameter in event.new_parameters:
+                declared[node].setdefault(parameter.name, _parameter_value(parameter.value))
+    return declared
+
+
+def _node_values(node: str, *sources: Mapping[str, Any]) -> dict[str, Any]:
+    """Defaults, overridden by each source in turn (unknown names and bad values skipped)."""
+    values = defaults(node)
+    for source in sources:
+        for name, value in source.items():
+            try:
+                values.update(validate(node, {name: value}))
+            except ConfigError:
+                continue
+    return values
+
+
+def _joint_indices(names: Sequence[str], joints: Sequence[str]) -> list[int] | None:
+    try:
+        return [list(names).index(joint) for joint in joints]
+    except ValueError:
+        return None
+
+
+def build_trajectory(
+    run: BagRun, params_file: Path | None = None, sample_time: float | None = None,
+) -> Trajectory:
+    """Put a decoded run on the sample grid: one row per k with a state k and a state k+1."""
+    file_values = load_params_file(params_file) if params_file else {}
+    declared = declared_parameters(run)
+    plant = _node_values(PLANT_NODE, file_values.get(PLANT_NODE, {}), declared[PLANT_NODE])
+    controller = _node_values(CONTROLLER_NODE, file_values.get(CONTROLLER_NODE, {}),
+                              declared[CONTROLLER_NODE])
+    joints = tuple(controller['joints'])
+    first_names = list(run.states[0][2].name)
+    if _joint_indices(first_names, joints) is None:
+        joints = tuple(first_names[:2])
+    if sample_time is None:
+        if declared[PLANT_NODE].get('sample_time') or params_file:
+            sample_time = float(plant['sample_time'])
+        else:
+            stamps = np.array([stamp for stamp, _, _ in run.states], dtype=np.int64)
+            if len(stamps) < 2:
+                raise AnalysisError('one state: give --sample-time')
+            sample_time = float(np.median(np.diff(stamps))) * 1e-9
+    step_ns = sample_time * 1e9
+
+    by_sample: dict[int, tuple[int, Any]] = {}
+    for stamp, bag_ns, message in run.states:
+        indices = _joint_indices(message.name, joints)
+        if indices is None:
+            continue
+        by_sample.setdefault(round(stamp / step_ns), (bag_ns, message, indices))
+    samples = sorted(by_sample)
+    rows = [k for k in samples if k + 1 in by_sample]
+    if not rows:
+        raise AnalysisError('the bag needs states of at least two consecutive samples')
+    count = len(rows)
+    t = np.array(rows, dtype=np.float64) * sample_time
+    q = np.empty((count, 2))
+    dq = np.empty((count, 2))
+    tau = np.full((count, 2), np.nan)
+    for row, k in enumerate(rows):
+        _, message, indices = by_sample[k]
+        position, velocity = np.asarray(message.position), np.asarray(message.velocity)
+        q[row] = position[indices]
+        dq[row] = velocity[indices] if len(velocity) == len(position) else np.nan
+        _, following, next_indices = by_sample[k + 1]
+        effort = np.asarray(following.effort)
+        if len(effort) == len(following.name):
+            tau[row] = effort[next_indices]
+    if np.isnan(tau).all() and run.commands:
+        # No efforts in the states: the n-th command answers the n-th state (lockstep).
+        for row in range(min(count, len(run.commands))):
+            tau[row] = np.asarray(run.commands[row][1].data)[:2]
+
+    reference = reference_from(controller)
+    lambdas = np.asarray(controller['lambda'], dtype=np.float64)
+    qd = np.empty((count, 2))
+    sigma = np.empty((count, 2))
+    computed_qd, _, _ = reference.evaluate(t)
+    for row, k in enumerate(rows):
+        stamp = by_sample[k][1].header.stamp
+        key = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+        message = run.references.get(key)
+        qd[row] = np.asarray(message.position)[:2] if message is not None else computed_qd[row]
+        message = run.sigmas.get(key)
+        sigma[row] = np.asarray(message.position)[:2] if message is not None else np.nan
+    missing = np.isnan(sigma[:, 0])
+    if missing.any():
+        error = q - qd
+        previous = np.vstack((error[:1], error[:-1]))
+        sigma[missing] = (error + lambdas * previous)[missing]
+
+    events, mass_change_time = _events(run, by_sample, sample_time, t[0])
+    return Trajectory(
+        t=t, q=q, dq=dq, qd=qd, tau=tau, sigma=sigma, joints=joints, sample_time=sample_time,
+        epsilon=_final_value(run, CONTROLLER_NODE, 'epsilon', float(controller['epsilon'])),
+        mass_change_time=mass_change_time, events=tuple(events))
+
+
+def _final_value(run: BagRun, node: str, name: str, initial: float) -> float:
+    value = initial
+    for _, event in run.parameter_events:
+        if str(event.node).rsplit('/', 1)[-1] == node:
+            for parameter in event.changed_parameters:
+                if parameter.name == name:
+                    value = _parameter_value(parameter.value)
+    return value
+
+
+def _events(run: BagRun, by_sample: Mapping[int, tuple[int, Any, Any]], sample_time: float,
+            start: float) -> tuple[list[Event], float | None]:
+    events: list[Event] = []
+    mass_change_time = None
+    for message in run.mass_events:
+        values = {kv.key: kv.value for status in message.status for kv in status.values}
+        time = _stamp_ns(message) * 1e-9
+        source = values.get('source', '')
+        details = {'m1': float(values.get('m1', 'nan')), 'm2': float(values.get('m2', 'nan')),
+                   'source': source}
+        events.append(Event(time, 'mass', f'm1 = {details["m1"]:g} kg, '
+                            f'm2 = {details["m2"]:g} kg ({source})', details))
+        if source != 'initial' and mass_change_time is None:
+            mass_change_time = time
+    receive_times = sorted((bag_ns, k) for k, (bag_ns, _, _) in by_sample.items())
+    bag_times = np.array([bag_ns for bag_ns, _ in receive_times], dtype=np.int64)
+    for bag_ns, event in run.parameter_events:
+        node = str(event.node).rsplit('/', 1)[-1]
+        changed = [p for p in event.changed_parameters
+                   if not (node == PLANT_NODE and p.name in ('m1', 'm2'))]
+        if node not in (PLANT_NODE, CONTROLLER_NODE) or not changed:
+            continue
+        index = int(np.searchsorted(bag_times, bag_ns, side='right')) - 1
+        time = receive_times[max(index, 0)][1] * sample_time if len(bag_times) else start
+        text = ', '.join(f'{p.name} = {_parameter_value(p.value)}' for p in changed)
+        events.append(Event(time, 'parameter', f'{node}: {text}',
+                            {'node': node, **{p.name: _parameter_value(p.value)
+                                              for p in changed}}))
+    events.sort(key=lambda event: event.time)
+    return events, mass_change_time
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Command-line interface of dsmc_analyze."""
+    parser = argparse.ArgumentParser(
+        prog='dsmc_analyze', description='Analyse a recorded dsmc_ros run (rosbag2, mcap or '
+        'sqlite3): writes trajectory.csv, metrics.json and figure2.png like dsmc_sim.')
+    parser.add_argument('bag', type=Path, help='bag directory (or its .mcap / .db3 file)')
+    parser.add_argument('--output', required=True, type=Path, help='output directory')
+    parser.add_argument('--params', type=Path, default=None,
+                        help='params file for what the bag lacks (reference, Lambda, Ts)')
+    parser.add_argument('--sample-time', type=float, default=None,
+                        help='Ts [s] (default: from the bag, the params file, or the stamps)')
+    for name, topic in TOPICS.items():
+        parser.add_argument(f'--{name.replace("_", "-")}-topic', default=topic,
+                            help=f'topic name in the bag (default {topic})')
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of dsmc_analyze."""
+    args = build_parser().parse_args(argv)
+    topics = {name: getattr(args, f'{name}_topic') for name in TOPICS}
+    try:
+        print(f'dsmc_analyze: reading {args.bag}', file=sys.stderr, flush=True)
+        run = read_run(args.bag, topics)
+        trajectory = build_trajectory(run, args.params, args.sample_time)
+    except (AnalysisError, ConfigError) as error:
+        print(f'dsmc_analyze: error: {error}', file=sys.stderr)
+        return 2
+    metrics = write_outputs(trajectory, args.output, sigma_panel=True,
+                            title=f'{args.bag.name}: recorded run')
+    print(f'dsmc_analyze: {len(trajectory.t)} samples from {args.bag}; wrote '
+          f'{args.output}/trajectory.csv, metrics.json, figure2.png')
+    print('\n'.join(summary_lines(metrics)))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
