@@ -77,3 +77,9 @@ def test_every_parameter_has_description_and_a_valid_default():
     assert SPECS[PLANT_NODE]['substeps'].check(1.5) is not None
     assert SPECS[PLANT_NODE]['joints'].check(['a', 'a']) is not None
     assert validate(CONTROLLER_NODE, {'eta_sm': 3})['eta_sm'] == 3.0
+
+
+def test_readme_parameter_tables_are_generated_from_the_code():
+    from dsmc_ros.docs import parameter_tables
+    readme = (CONFIG.parent / 'README.md').read_text(encoding='utf-8')
+    assert parameter_tables() in readme, 'run python -m dsmc_ros.docs and update README.md'
