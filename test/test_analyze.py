@@ -1,0 +1,112 @@
+"""dsmc_analyze: a recorded lockstep run gives the simulator's metrics; foreign bags work too."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+from dsmc_ros.analyze import main as analyze_main
+from dsmc_ros.config import load_scenario
+from dsmc_ros.results import compute_metrics, read_trajectory_csv
+from dsmc_ros.simulation import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / 'config' / 'paper.yaml'
+DURATION = 0.3
+
+
+def _numbers(tree, prefix=''):
+    """Flatten the numeric leaves of a metrics dict (events compared separately)."""
+    if isinstance(tree, dict):
+        for key, value in tree.items():
+            if key != 'events':
+                yield from _numbers(value, f'{prefix}{key}.')
+    elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
+        yield prefix.rstrip('.'), float(tree)
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_recorded_lockstep_run_gives_the_simulators_metrics(tmp_path, ros_env, fresh_domain_id,
+                                                            storage):
+    run = tmp_path / 'run'
+    completed = subprocess.run(
+        [sys.executable, '-m', 'dsmc_ros.bringup', '--params', str(PAPER), '--duration',
+         str(DURATION), '--domain-id', str(fresh_domain_id), '--output', str(run),
+         '--storage', storage],
+        env=ros_env, cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    assert completed.returncode == 0, completed.stdout[-3000:] + completed.stderr[-3000:]
+    storage_files = list((run / 'bag').glob('*.mcap' if storage == 'mcap' else '*.db3'))
+    assert len(storage_files) == 1
+    recorded = json.loads((run / 'analysis' / 'metrics.json').read_text())
+
+    plant, controller = load_scenario(PAPER)
+    trajectory = simulate(plant, controller, duration=DURATION).trajectory
+    expected = json.loads(json.dumps(compute_metrics(trajectory)))
+    got, want = dict(_numbers(recorded)), dict(_numbers(expected))
+    assert got.keys() == want.keys()
+    for key, value in want.items():
+        assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    table = read_trajectory_csv(run / 'analysis' / 'trajectory.csv')
+    assert table.shape == (len(trajectory.t), 11)
+    assert np.abs(table - trajectory.as_columns()).max() <= 1e-9
+    assert (run / 'analysis' / 'figure2.png').stat().st_size > 20_000
+
+
+def write_foreign_bag(path: Path, storage: StoragePlugin, samples: int = 400) -> np.ndarray:
+    """A bag of joint_states only, written with rosbags directly (not by our recorder)."""
+    plant, controller = load_scenario(PAPER)
+    trajectory = simulate(plant, controller, duration=samples * 1e-4).trajectory
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    JointState = typestore.types['sensor_msgs/msg/JointState']
+    Header = typestore.types['std_msgs/msg/Header']
+    Time = typestore.types['builtin_interfaces/msg/Time']
+    with Writer(path, version=9, storage_plugin=storage) as writer:
+        connection = writer.add_connection('/joint_states', JointState.__msgtype__,
+                                           typestore=typestore)
+        for k in range(samples + 1):
+            row = min(k, samples - 1)  # state N only carries tau(N-1) in its effort
+            effort = trajectory.tau[k - 1] if k > 0 else np.zeros(2)
+            nanoseconds = k * 100_000
+            message = JointState(
+                header=Header(stamp=Time(sec=nanoseconds // 10**9, nanosec=nanoseconds % 10**9),
+                              frame_id=''),
+                name=['joint2', 'joint1'],  # another order than ours: matched by name
+                position=trajectory.q[row][::-1].copy(),
+                velocity=trajectory.dq[row][::-1].copy(),
+                effort=np.asarray(effort)[::-1].copy())
+            writer.write(connection, 1_700_000_000_000_000_000 + nanoseconds,
+                         typestore.serialize_cdr(message, JointState.__msgtype__))
+    return trajectory.as_columns()
+
+
+@pytest.mark.parametrize('storage', [StoragePlugin.MCAP, StoragePlugin.SQLITE3])
+def test_a_bag_written_by_other_means_can_be_analysed(tmp_path, storage, capsys):
+    bag = tmp_path / 'foreign'
+    expected = write_foreign_bag(bag, storage)
+    output = tmp_path / 'analysis'
+    assert analyze_main([str(bag), '--output', str(output), '--params', str(PAPER)]) == 0
+    table = read_trajectory_csv(output / 'trajectory.csv')
+    # rows k = 0..399: each state k with a successor k+1, whose effort is tau(k)
+    assert table.shape == (400, 11)
+    columns = slice(0, 9)  # t, q, dq, qd, tau: exact; sigma is recomputed (e(-1) = e(0))
+    assert np.abs(table[:, columns] - expected[:, columns]).max() <= 1e-12
+    assert np.abs(table[1:, 9:] - expected[1:, 9:]).max() <= 1e-12
+    metrics = json.loads((output / 'metrics.json').read_text())
+    assert metrics['samples'] == 400 and metrics['sample_time'] == 1e-4
+    assert '400 samples' in capsys.readouterr().out
+
+
+def test_analysis_of_a_bag_without_joint_states_is_a_clear_error(tmp_path, capsys):
+    bag = tmp_path / 'empty'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        writer.add_connection('/chatter', 'std_msgs/msg/String',
+                              typestore=get_typestore(Stores.ROS2_JAZZY))
+    assert analyze_main([str(bag), '--output', str(tmp_path / 'out')]) == 2
+    assert 'joint_states' in capsys.readouterr().err
+    assert analyze_main([str(tmp_path / 'missing'), '--output', str(tmp_path / 'o')]) == 2
