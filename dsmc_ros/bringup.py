@@ -747,13 +747,7 @@ def run_analysis(bag: Path, output: Path, params: Path | None = None) -> tuple[i
     Returns (exit code, note). The params file fills in what the bag may lack (the nodes'
     parameter declarations happen before the recorder has discovered them).
     """
-    module = f'{PACKAGE_NAME}.analyze'
-    try:
-        analyze = importlib.import_module(module)
-    except ModuleNotFoundError as error:
-        if error.name != module:  # a module analyze imports is missing: a real error
-            raise
-        return 1, f'{module} is not available; later: dsmc_analyze {bag} --output {output}'
+    analyze = importlib.import_module(f'{PACKAGE_NAME}.analyze')  # lazily: matplotlib
     try:
         code = analyze.main([str(bag), '--output', str(output)]
                             + (['--params', str(params)] if params is not None else []))

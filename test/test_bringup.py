@@ -253,8 +253,8 @@ def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> N
     assert recorder[-7:] == params + [
         '-p', f"bag_path:='{tmp_path / 'bag'}'", '-p', 'storage:=sqlite3']
     assert specs[0].ready_line == bringup.RECORDER_READY_LINE
-    assert controller[-3:] == params
-    # Overrides after the params file, where rcl lets them win.
+    # Overrides after the params file, where rcl lets them win; both wait for the recorder.
+    assert controller[-5:] == params + ['-p', 'start_subscribers:=2']
     assert plant[-7:] == params + ['-p', 'start_subscribers:=2', '-p', 'duration:=2.0']
 
     plan = bringup.plan_from_arguments(parse(['--output', str(tmp_path), '--no-record']), {})
@@ -429,7 +429,8 @@ def test_main_runs_the_nodes_then_the_analysis(
     out, err = capsys.readouterr()
     assert code == 0, out + err
     assert analysis.calls == [[str(run_directory / 'bag'), '--output',
-                               str(run_directory / 'analysis')]]
+                               str(run_directory / 'analysis'), '--params',
+                               str(REPO_ROOT / 'config' / 'paper.yaml')]]
     for name in ('recorder', 'controller', 'plant'):
         assert f'[{name}] env ROS_DOMAIN_ID=53 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in out
     assert '[bringup] summary:' in out
@@ -443,7 +444,6 @@ def test_main_runs_the_nodes_then_the_analysis(
 
 @pytest.mark.parametrize('analysis, note', [
     (FakeAnalysis(2), 'dsmc_analyze exited 2'),
-    (None, 'dsmc_ros.analyze is not available'),
 ])
 def test_main_fails_when_the_analysis_fails(
         tmp_path: Path, dummy_nodes: None, monkeypatch: pytest.MonkeyPatch,

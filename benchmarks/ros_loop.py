@@ -1,0 +1,141 @@
+#!/usr/bin/env python3
+"""Lockstep loop through ROS: samples/s of plant_node + controller_node, beside a bare ping-pong.
+
+    python benchmarks/ros_loop.py [--samples 20000] [--record] [--full]
+
+1. The bare two-process rclpy ping-pong of benchmarks/pingpong.py (JointState out,
+   Float64MultiArray back, the same message types as our loop) for --samples round trips, in
+   its fastest configuration (wait set on both sides, synchronous publication).
+2. Our loop: `plant_node` and `controller_node` as separate processes with config/paper.yaml for
+   --samples samples (--record adds `recorder_node`, through dsmc_bringup). samples/s is the
+   plant's own figure: samples / wall time from the first to the last sample.
+3. --full: the whole paper scenario (120,000 samples) through dsmc_bringup with recording, then
+   the bag's analysis is compared with dsmc_sim sample by sample (q and tau within 1e-9).
+
+Each part runs on its own ROS_DOMAIN_ID with localhost discovery; every process is stopped.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / 'config' / 'paper.yaml'
+DONE = re.compile(r'dsmc_plant: done exit=(\d+) samples=(\d+) wall_s=([0-9.]+)')
+RATE = re.compile(r'([0-9][0-9,.]*)\s*(?:round trips/s|round-trips/s|rt/s)')
+
+
+def environment(domain: int) -> dict[str, str]:
+    """Child environment: its own DDS domain on localhost, the package importable."""
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
+    return env
+
+
+def run_pingpong(samples: int, domain: int) -> str:
+    """Run the bare ping-pong; return its report lines."""
+    command = [sys.executable, str(ROOT / 'benchmarks' / 'pingpong.py'), '--samples',
+               str(samples), '--mode', 'waitset', '--sync']
+    completed = subprocess.run(command, env=environment(domain), capture_output=True,
+                               text=True, timeout=600)
+    return completed.stdout.strip() or completed.stderr.strip()[-2000:]
+
+
+def run_loop(samples: int, domain: int) -> tuple[int, float]:
+    """plant_node + controller_node for `samples` samples; return (samples, wall s)."""
+    env = environment(domain)
+    params = ['--ros-args', '--params-file', str(PAPER)]
+    controller = subprocess.Popen([sys.executable, '-m', 'dsmc_ros.controller_node'] + params,
+                                  env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        completed = subprocess.run(
+            [sys.executable, '-m', 'dsmc_ros.plant_node'] + params
+            + ['-p', f'duration:={samples * 1e-4!r}'],
+            env=env, capture_output=True, text=True, timeout=1200)
+    finally:
+        controller.send_signal(2)
+        try:
+            controller.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            controller.kill()
+            controller.wait()
+    match = DONE.search(completed.stdout)
+    if completed.returncode != 0 or match is None:
+        raise RuntimeError(f'plant failed ({completed.returncode}): {completed.stderr[-2000:]}')
+    return int(match.group(2)), float(match.group(3))
+
+
+def run_bringup(duration: float, domain: int, output: Path) -> tuple[int, float, float]:
+    """dsmc_bringup with recording and analysis; return (samples, plant wall s, total s)."""
+    started = time.perf_counter()
+    completed = subprocess.run(
+        [sys.executable, '-m', 'dsmc_ros.bringup', '--params', str(PAPER), '--duration',
+         repr(duration), '--domain-id', str(domain), '--output', str(output)],
+        env=environment(domain), capture_output=True, text=True, timeout=3600)
+    total = time.perf_counter() - started
+    match = DONE.search(completed.stdout)
+    if completed.returncode != 0 or match is None:
+        raise RuntimeError(f'bringup failed ({completed.returncode}): '
+                           f'{completed.stdout[-3000:]}')
+    return int(match.group(2)), float(match.group(3)), total
+
+
+def compare_with_simulator(analysis: Path, duration: float) -> float:
+    """Largest |difference| of q and tau between the bag's analysis and dsmc_sim."""
+    import numpy as np
+
+    from dsmc_ros.config import load_scenario
+    from dsmc_ros.results import read_trajectory_csv
+    from dsmc_ros.simulation import simulate
+    plant, controller = load_scenario(PAPER)
+    expected = simulate(plant, controller, duration=duration).trajectory.as_columns()
+    recorded = read_trajectory_csv(analysis / 'trajectory.csv')
+    if recorded.shape != expected.shape:
+        raise RuntimeError(f'analysis has {recorded.shape[0]} rows, dsmc_sim {len(expected)}')
+    columns = [1, 2, 7, 8]  # q1, q2, tau1, tau2
+    return float(np.abs(recorded[:, columns] - expected[:, columns]).max())
+
+
+def main() -> int:
+    """Run the benchmark and print its figures."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--samples', type=int, default=20_000)
+    parser.add_argument('--record', action='store_true', help='also run with the recorder')
+    parser.add_argument('--full', action='store_true',
+                        help='also the full paper scenario, compared with dsmc_sim')
+    parser.add_argument('--domain', type=int, default=70 + os.getpid() % 20)
+    args = parser.parse_args()
+
+    print(f'bare ping-pong, {args.samples} round trips:')
+    print('  ' + run_pingpong(args.samples, args.domain).replace('\n', '\n  '))
+    samples, wall = run_loop(args.samples, args.domain + 1)
+    print(f'lockstep loop plant_node + controller_node: {samples} samples in {wall:.2f} s = '
+          f'{samples / wall:.0f} samples/s ({1e6 * wall / samples:.0f} us/sample)')
+    if args.record:
+        with tempfile.TemporaryDirectory() as scratch:
+            samples, wall, total = run_bringup(args.samples * 1e-4, args.domain + 2,
+                                               Path(scratch) / 'run')
+        print(f'with recorder (dsmc_bringup): {samples} samples in {wall:.2f} s = '
+              f'{samples / wall:.0f} samples/s; bringup total {total:.1f} s')
+    if args.full:
+        with tempfile.TemporaryDirectory() as scratch:
+            run = Path(scratch) / 'run'
+            samples, wall, total = run_bringup(12.0, args.domain + 3, run)
+            deviation = compare_with_simulator(run / 'analysis', 12.0)
+        print(f'full paper scenario through ROS with recording: {samples} samples in '
+              f'{wall:.1f} s = {samples / wall:.0f} samples/s; bringup incl. analysis '
+              f'{total:.1f} s; max |q, tau difference| to dsmc_sim {deviation:.1e}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
