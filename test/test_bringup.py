@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Iterator, Sequence
-import importlib.util
 import io
 import json
 import os
@@ -649,26 +648,13 @@ def test_children_die_with_a_killed_bringup(
 
 # --- the real nodes ----------------------------------------------------------------------
 
-NODE_MODULES = ('plant_node', 'controller_node', 'recorder_node')
-
-
-@pytest.mark.skipif(
-    not all((REPO_ROOT / 'dsmc_ros' / f'{module}.py').exists() for module in NODE_MODULES),
-    reason='the node modules are not all written yet')
 def test_bringup_paper_short(tmp_path: Path, ros_env: dict[str, str],
                              fresh_domain_id: int) -> None:
-    """The paper scenario for 0.2 s with the real nodes: exit 0, a bag, the analysis.
-
-    While dsmc_ros.analyze does not exist yet, the run is made with --no-analyze and the
-    analysis is not checked (bringup would exit 1 for the missing analysis).
-    """
-    analyze_available = importlib.util.find_spec('dsmc_ros.analyze') is not None
+    """The paper scenario for 0.2 s with the real nodes: exit 0, a bag, the analysis."""
     env = dict(ros_env, PYTHONPATH=os.pathsep.join(
         [str(REPO_ROOT)] + ([ros_env['PYTHONPATH']] if ros_env.get('PYTHONPATH') else [])))
     command = [sys.executable, '-m', 'dsmc_ros.bringup', '--duration', '0.2',
                '--domain-id', str(fresh_domain_id), '--output', 'tmp']
-    if not analyze_available:
-        command.append('--no-analyze')
     process = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
     try:
@@ -687,5 +673,4 @@ def test_bringup_paper_short(tmp_path: Path, ros_env: dict[str, str],
     assert (bag / 'metadata.yaml').is_file(), output
     assert '[bringup] summary:' in output
     assert 'plant       exited 0' in output
-    if analyze_available:
-        assert (tmp_path / 'tmp' / 'analysis').is_dir(), output
+    assert (tmp_path / 'tmp' / 'analysis' / 'metrics.json').is_file(), output
