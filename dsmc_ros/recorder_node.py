@@ -1,0 +1,479 @@
+"""Node `dsmc_recorder`: record the dsmc topics into a rosbag2 bag (MCAP or SQLite 3).
+
+Every message is written as it arrives, as the CDR bytes received (subscriptions with
+``raw=True``; nothing is decoded or re-encoded), stamped with its receive time: wall clock,
+ns since the Unix epoch, like ``ros2 bag record``. Simulation time is in the messages'
+``header.stamp`` (see `dsmc_ros.bag`).
+
+Receiving. A SingleThreadedExecutor costs 230-320 us of CPU per message on the 2-core test
+machine (it rebuilds a wait set and runs a coroutine per message): too much for ~18,000
+messages/s (3,000 lockstep samples/s x 6 messages). So the subscriptions sit in a callback
+group no executor runs (`dsmc_ros.ros_common.ManualCallbackGroup`), and
+`spin_until_stop_requested` takes every queued message in a loop (`Recorder.take_pending`: one
+raw take, one clock read, one bag write per message, ~10 us); it blocks on an rcl wait set only
+when nothing is queued. The executor is still spun without blocking every `SERVICE_PERIOD`
+for the parameter services; flushing and topic discovery run in the same loop.
+
+Stopping. SIGINT and SIGTERM (and SIGHUP) stop the recorder cleanly: it takes what is still
+queued, closes the bag (metadata.yaml, MCAP summary and footer), logs the message counts and
+exits 0. rclpy 7.1.6 with its default `SignalHandlerOptions.ALL` handles SIGINT and SIGTERM by
+shutting the context down (spin raises ExternalShutdownException, queued messages can no longer
+be taken) and, for SIGINT, also raises KeyboardInterrupt at any bytecode, possibly inside a bag
+write. So rclpy is initialized with `SignalHandlerOptions.NO` and `StopRequest` installs
+handlers that only set a flag, checked at least every `WAIT_TIMEOUT`. A second signal skips the
+draining. After SIGKILL, `dsmc_ros.bag.repair` makes the bag readable; what was written in the
+last `flush_period` before the kill is lost.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+import importlib
+import os
+import signal
+import sys
+import time
+from types import FrameType
+from typing import Any, Final
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy, HistoryPolicy, qos_check_compatible, qos_profile_parameter_events,
+    QoSCompatibility, QoSProfile, ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
+from rosbags.interfaces import (
+    Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
+
+from .bag import BagError, BagWriter, STORAGE_PLUGINS
+from .ros_common import ManualCallbackGroup
+
+NODE_NAME: Final = 'dsmc_recorder'
+#: Printed on stdout (followed by ' pid=<pid>') once the bag is open and the subscriptions
+#: exist; dsmc_bringup waits for it.
+READY_LINE: Final = f'{NODE_NAME}: ready'
+
+#: Message type of every topic the dsmc nodes use (docs/CONTRACTS.md). Relative names are
+#: resolved in the recorder's namespace (and remapped) like the publishers' names.
+KNOWN_TOPIC_TYPES: Final = {
+    'joint_states': 'sensor_msgs/msg/JointState',
+    'effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
+    'dsmc_controller/reference': 'sensor_msgs/msg/JointState',
+    'dsmc_controller/sliding_surface': 'sensor_msgs/msg/JointState',
+    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+    'dsmc_plant/mass_change': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+}
+DEFAULT_TOPICS: Final = tuple(KNOWN_TOPIC_TYPES)
+#: Topics whose publishers are transient_local (a late recorder still gets their history).
+TRANSIENT_LOCAL_TOPICS: Final = frozenset({'dsmc_plant/mass_change'})
+DEFAULT_STORAGE: Final = 'mcap'
+DEFAULT_QUEUE_DEPTH: Final = 10000
+DEFAULT_FLUSH_PERIOD: Final = 0.2
+#: Longest wait for messages [s]: bounds the reaction time to a stop signal.
+WAIT_TIMEOUT: Final = 0.02
+#: Pause after a pass that found messages [s]: the next pass takes a batch instead of waking
+#: up per message (a wait-set wake-up costs ~65 us, a raw take ~4 us, an empty take ~2 us).
+POLL_PERIOD: Final = 0.001
+#: Period of serving the parameter services through the executor [s].
+SERVICE_PERIOD: Final = 0.05
+#: Period of looking for undiscovered topics and incompatible publishers [s].
+GRAPH_PERIOD: Final = 1.0
+#: After a stop signal: stop taking once nothing arrived for this long [s] ...
+DRAIN_QUIET_PERIOD: Final = 0.1
+#: ... or after this long in any case [s].
+DRAIN_TIMEOUT: Final = 2.0
+
+_NS_PER_S: Final = 1_000_000_000
+_RMW_DURATION_INFINITE: Final = QosTime(9223372036, 854775807)
+
+
+def default_bag_path() -> str:
+    """Return ``bags/dsmc_<YYYYmmdd_HHMMSS>`` for the current local time."""
+    return time.strftime('bags/dsmc_%Y%m%d_%H%M%S')
+
+
+def import_message_class(msgtype: str) -> type:
+    """Return the Python class of 'pkg/msg/Name'.
+
+    Raises:
+        ValueError: The name is not of that form or the package is not installed.
+    """
+    package, _, name = msgtype.partition('/msg/')
+    if not package or not name or '/' in name:
+        raise ValueError(f'{msgtype!r} is not a message type of the form pkg/msg/Name.')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f'Cannot import message type {msgtype!r}: {error}') from error
+
+
+def _qos_time(nanoseconds: int) -> QosTime:
+    if nanoseconds <= 0:  # rclpy: 0 = unspecified = infinite
+        return _RMW_DURATION_INFINITE
+    return QosTime(nanoseconds // _NS_PER_S, nanoseconds % _NS_PER_S)
+
+
+def bag_qos(profile: QoSProfile) -> Qos:
+    """Convert an rclpy QoS profile to the rosbags form stored in the bag for playback."""
+    return Qos(
+        history=QosHistory(int(profile.history)),
+        depth=profile.depth,
+        reliability=QosReliability(int(profile.reliability)),
+        durability=QosDurability(int(profile.durability)),
+        deadline=_qos_time(profile.deadline.nanoseconds),
+        lifespan=_qos_time(profile.lifespan.nanoseconds),
+        liveliness=QosLiveliness(int(profile.liveliness)),
+        liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
+    )
+
+
+class StopRequest:
+    """Set by SIGINT, SIGTERM or SIGHUP; the handler only counts (no I/O, no exception)."""
+
+    SIGNALS: Final = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self) -> None:
+        """Create an unset request; `install` connects it to the signals."""
+        self.signal_count = 0
+        self.signal_number: int | None = None
+
+    @property
+    def requested(self) -> bool:
+        """Return True once a stop signal arrived."""
+        return self.signal_count > 0
+
+    @property
+    def hurried(self) -> bool:
+        """Return True after a second stop signal (skip draining)."""
+        return self.signal_count > 1
+
+    def install(self) -> None:
+        """Install the handlers (main thread only)."""
+        for signal_number in self.SIGNALS:
+            signal.signal(signal_number, self._handle)
+
+    def _handle(self, signal_number: int, frame: FrameType | None) -> None:
+        self.signal_count += 1
+        self.signal_number = signal_number
+
+
+class Recorder(Node):
+    """Subscribe to the configured topics and write every message to a bag as it arrives.
+
+    The subscriptions are not run by an executor: call `take_pending` (as
+    `spin_until_stop_requested` does) to write the queued messages and `housekeeping` to
+    flush the bag and find topics that were not in the graph yet.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Declare the parameters, open the bag and subscribe.
+
+        Args:
+            kwargs: Passed to rclpy's Node (e.g. parameter_overrides).
+
+        Raises:
+            BagError: The bag cannot be created (e.g. the path exists).
+            ValueError: A parameter value is invalid.
+        """
+        super().__init__(NODE_NAME, **kwargs)
+        self._topics = list(self._declare(
+            'topics', list(DEFAULT_TOPICS),
+            'Topics to record (relative names resolve in this node\'s namespace). The types '
+            'of the dsmc topics are built in; other topics are subscribed once they appear in '
+            'the graph, with the type and a QoS compatible with their publishers.'))
+        bag_path = self._declare(
+            'bag_path', default_bag_path(),
+            'Bag directory to create (must not exist), relative to the working directory; '
+            'default bags/dsmc_<YYYYmmdd_HHMMSS> (local time at start).')
+        storage = self._declare(
+            'storage', DEFAULT_STORAGE, 'Storage plugin: mcap (default) or sqlite3.')
+        self._queue_depth = self._declare(
+            'queue_depth', DEFAULT_QUEUE_DEPTH,
+            'History depth of every subscription [messages]: a burst up to this size is '
+            'never dropped.',
+            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)])
+        self._flush_period = self._declare(
+            'flush_period', DEFAULT_FLUSH_PERIOD,
+            'Period of writing pending data to disk (MCAP chunk, SQLite commit) [s]: at most '
+            'this much recording is lost when the recorder is killed (SIGKILL).',
+            float_range=[FloatingPointRange(from_value=0.01, to_value=10.0, step=0.0)])
+        if storage not in STORAGE_PLUGINS:
+            raise ValueError(
+                f'storage must be one of {sorted(STORAGE_PLUGINS)}, got {storage!r}.')
+        if self.get_parameter('use_sim_time').value:
+            self.get_logger().warning(
+                'use_sim_time is true; bag timestamps stay wall-clock receive time.')
+
+        self._bag = BagWriter(bag_path, storage, custom_data={'dsmc_ros.recorder': NODE_NAME})
+        self._bag.open()
+        self._manual_group = ManualCallbackGroup()
+        self._subscriptions_by_topic: dict[str, Subscription] = {}
+        self._qos_by_topic: dict[str, QoSProfile] = {}
+        self._hot: list[tuple[Any, type, Connection]] = []
+        self._warned_publishers: set[tuple[str, str]] = set()
+        self._undiscovered: list[str] = []
+        for topic in self._topics:
+            self._subscribe_known_or_defer(topic)
+        now = time.monotonic()
+        self._next_flush = now + self._flush_period
+        self._next_graph_check = now
+        self.get_logger().info(
+            f'Recording {len(self._hot)} topics to {bag_path} ({storage})'
+            + (f'; waiting for {self._undiscovered} to appear' if self._undiscovered else ''))
+
+    @property
+    def bag(self) -> BagWriter:
+        """Return the bag being written."""
+        return self._bag
+
+    @property
+    def subscription_handles(self) -> list[Any]:
+        """Return the rcl handles of the subscriptions (for a wait set); changes on discovery."""
+        return [handle for handle, _, _ in self._hot]
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        """Return the messages written per topic so far."""
+        return self._bag.message_counts
+
+    def take_pending(self) -> int:
+        """Write every message queued on the subscriptions; return how many.
+
+        The hot path: per message one raw take, one wall-clock read and one bag write. The
+        receive time is `time.time_ns()`: CLOCK_REALTIME, the clock an rclpy SYSTEM_TIME (or
+        ROS_TIME without sim time) clock reads, at 0.1 us instead of 6 us per `Clock.now()`.
+        """
+        write = self._bag.write
+        now_ns = time.time_ns
+        taken_count = 0
+        for handle, message_class, connection in self._hot:
+            take = handle.take_message
+            while (taken := take(message_class, True)) is not None:
+                write(connection, now_ns(), taken[0])
+                taken_count += 1
+        return taken_count
+
+    def housekeeping(self) -> None:
+        """Flush the bag when due and look for new topics and incompatible publishers."""
+        now = time.monotonic()
+        if now >= self._next_flush:
+            self._bag.flush()
+            self._next_flush = now + self._flush_period
+        if now >= self._next_graph_check:
+            self._next_graph_check = now + GRAPH_PERIOD
+            if self._undiscovered:
+                self._discover()
+            self._check_publisher_qos()
+
+    def close(self) -> None:
+        """Destroy the subscriptions, close the bag and log the message counts."""
+        self._hot.clear()
+        for subscription in self._subscriptions_by_topic.values():
+            self.destroy_subscription(subscription)
+        self._subscriptions_by_topic.clear()
+        if not self._bag.is_open:
+            return
+        self._bag.close()
+        counts = self._bag.message_counts
+        lines = '\n'.join(f'  {topic}: {count}' for topic, count in counts.items())
+        self.get_logger().info(
+            f'Closed {self._bag.path} with {sum(counts.values())} messages:\n{lines}')
+
+    def _declare(self, name: str, default: Any, description: str, **ranges: Any) -> Any:
+        """Declare a read-only parameter (fixed for the life of the bag) and return its value."""
+        descriptor = ParameterDescriptor(
+            description=f'{description} (read-only: fixed at start-up)', read_only=True,
+            **ranges)
+        return self.declare_parameter(name, default, descriptor).value
+
+    def _known_type(self, topic: str) -> tuple[str, str] | None:
+        """Return (built-in table key, type) for a topic name, matching resolved names."""
+        if topic in KNOWN_TOPIC_TYPES:
+            return topic, KNOWN_TOPIC_TYPES[topic]
+        resolved = self.resolve_topic_name(topic)
+        for key, msgtype in KNOWN_TOPIC_TYPES.items():
+            if self.resolve_topic_name(key) == resolved:
+                return key, msgtype
+        return None
+
+    def _known_qos(self, key: str) -> QoSProfile:
+        """Return the QoS matching the dsmc publishers of a built-in topic."""
+        if key == '/parameter_events':
+            return qos_profile_parameter_events
+        durability = (DurabilityPolicy.TRANSIENT_LOCAL if key in TRANSIENT_LOCAL_TOPICS
+                      else DurabilityPolicy.VOLATILE)
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._queue_depth,
+                          reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+
+    def _subscribe_known_or_defer(self, topic: str) -> None:
+        known = self._known_type(topic)
+        if known is None:
+            self._undiscovered.append(topic)
+            return
+        key, msgtype = known
+        self._subscribe(topic, msgtype, self._known_qos(key))
+
+    def _discover(self) -> None:
+        """Subscribe to the topics not in the built-in table that now appear in the graph."""
+        graph = dict(self.get_topic_names_and_types())
+        for topic in list(self._undiscovered):
+            resolved = self.resolve_topic_name(topic)
+            msgtypes = graph.get(resolved)
+            if not msgtypes:
+                continue
+            if len(msgtypes) > 1:
+                self.get_logger().warning(
+                    f'{resolved} has several types {msgtypes}; recording {msgtypes[0]}.')
+            self._undiscovered.remove(topic)
+            self._subscribe(topic, msgtypes[0], self._adapted_qos(resolved))
+
+    def _adapted_qos(self, resolved: str) -> QoSProfile:
+        """Return a QoS compatible with every current publisher (as ros2 bag record does)."""
+        publishers = self.get_publishers_info_by_topic(resolved)
+        reliable = bool(publishers) and all(
+            p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+        transient_local = bool(publishers) and all(
+            p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self._queue_depth,
+            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient_local
+                        else DurabilityPolicy.VOLATILE))
+
+    def _check_publisher_qos(self) -> None:
+        """Warn once per publisher whose QoS cannot reach our subscription.
+
+        (rclpy's own incompatible-QoS warning is an event of the subscription's callback
+        group, which no executor runs here.)
+        """
+        for resolved, qos in self._qos_by_topic.items():
+            for publisher in self.get_publishers_info_by_topic(resolved):
+                key = (resolved, f'{publisher.node_namespace}/{publisher.node_name}')
+                if key in self._warned_publishers:
+                    continue
+                compatibility, reason = qos_check_compatible(publisher.qos_profile, qos)
+                if compatibility == QoSCompatibility.ERROR:
+                    self._warned_publishers.add(key)
+                    self.get_logger().warning(
+                        f'Publisher {key[1]} of {resolved} offers an incompatible QoS; its '
+                        f'messages are not recorded: {reason}')
+
+    def _subscribe(self, topic: str, msgtype: str, qos: QoSProfile) -> None:
+        resolved = self.resolve_topic_name(topic)
+        if resolved in self._subscriptions_by_topic:
+            return
+        try:
+            message_class = import_message_class(msgtype)
+            connection = self._bag.add_topic(resolved, msgtype, [bag_qos(qos)])
+        except (ValueError, BagError) as error:
+            self.get_logger().error(f'Not recording {resolved}: {error}')
+            return
+        write = self._bag.write
+
+        def write_received(data: bytes) -> None:
+            """Write one message (only used if an executor ever ran this subscription)."""
+            write(connection, time.time_ns(), data)
+
+        subscription = self.create_subscription(
+            message_class, topic, write_received, qos, raw=True,
+            callback_group=self._manual_group)
+        self._subscriptions_by_topic[resolved] = subscription
+        self._qos_by_topic[resolved] = qos
+        self._hot.append((subscription.handle, message_class, connection))
+
+
+class _SubscriptionWaiter:
+    """One rcl wait set over the recorder's subscriptions, rebuilt when they change."""
+
+    def __init__(self, recorder: Recorder) -> None:
+        self._recorder = recorder
+        self._handles: list[Any] = []
+        self._wait_set: Any = None
+
+    def wait(self, timeout_s: float) -> None:
+        """Block until a subscription has data or ``timeout_s`` passed."""
+        handles = self._recorder.subscription_handles
+        if handles != self._handles or self._wait_set is None:
+            self._handles = handles
+            self._wait_set = _rclpy.WaitSet(
+                len(handles), 0, 0, 0, 0, 0, self._recorder.context.handle)
+        if not handles:
+            time.sleep(timeout_s)
+            return
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for handle in handles:
+            wait_set.add_subscription(handle)
+        wait_set.wait(int(timeout_s * _NS_PER_S))
+
+
+def spin_until_stop_requested(recorder: Recorder, stop: StopRequest) -> None:
+    """Record until ``stop`` is requested, then take what is still queued.
+
+    The loop writes everything queued; after a pass that found messages it sleeps
+    `POLL_PERIOD` (so under load each pass takes a batch), after an empty pass it blocks on a
+    wait set for at most `WAIT_TIMEOUT`. It flushes and checks the graph when due and spins
+    the executor without blocking every `SERVICE_PERIOD` (parameter services). After the
+    stop signal it goes on taking until nothing arrived for `DRAIN_QUIET_PERIOD` (at most
+    `DRAIN_TIMEOUT`; a second signal ends it at once), so the messages that had reached the
+    subscriptions when the signal came are in the bag.
+    """
+    executor = SingleThreadedExecutor(context=recorder.context)
+    executor.add_node(recorder)
+    waiter = _SubscriptionWaiter(recorder)
+    next_service = time.monotonic()
+    try:
+        while not stop.requested:
+            if recorder.take_pending():
+                time.sleep(POLL_PERIOD)
+            else:
+                waiter.wait(WAIT_TIMEOUT)
+            now = time.monotonic()
+            if now >= next_service:
+                next_service = now + SERVICE_PERIOD
+                executor.spin_once(timeout_sec=0.0)
+                recorder.housekeeping()
+        deadline = time.monotonic() + DRAIN_TIMEOUT
+        quiet_since = time.monotonic()
+        while not stop.hurried and time.monotonic() < deadline:
+            if recorder.take_pending():
+                quiet_since = time.monotonic()
+            elif time.monotonic() - quiet_since >= DRAIN_QUIET_PERIOD:
+                break
+            waiter.wait(DRAIN_QUIET_PERIOD / 5)
+    finally:
+        executor.remove_node(recorder)
+        executor.shutdown(timeout_sec=0.0)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Run the recorder until SIGINT or SIGTERM; return the process exit code."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = StopRequest()
+    stop.install()
+    recorder: Recorder | None = None
+    try:
+        recorder = Recorder()
+        print(f'{READY_LINE} pid={os.getpid()}', flush=True)
+        spin_until_stop_requested(recorder, stop)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (BagError, ValueError) as error:
+        print(f'{NODE_NAME}: {error}', file=sys.stderr, flush=True)
+        return 1
+    finally:
+        if recorder is not None:
+            recorder.close()
+            recorder.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
