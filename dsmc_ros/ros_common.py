@@ -4,6 +4,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 import math
+import time
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -27,12 +28,13 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        durability=DurabilityPolicy.VOLATILE)
 """Subscriptions of joint_states and commands: reliable, the last 10."""
 
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-"""Publishers of the per-sample topics: reliable, and a history deep enough (0.3 s of samples
-at 3,000 samples/s) that a subscriber pausing briefly (a recorder writing a chunk) still gets
-every sample: a reliable writer re-sends only what its history still holds."""
+"""Publishers of the per-sample topics: reliable, with a history deep enough (about 3 s at
+3,000 samples/s) that a subscriber stalled for a while (a recorder on a loaded machine; a 1.2 s
+stall was seen) still gets every sample: a reliable writer re-sends only what its history
+still holds."""
 
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -166,6 +168,9 @@ class Diagnostics:
     WARN_LEVEL = DiagnosticStatus.WARN
     ERROR_LEVEL = DiagnosticStatus.ERROR
 
+    LOG_PERIOD = 1.0
+    """Shortest wall time between two logged reasons of one counter [s]."""
+
     def __init__(self, node: Node, name: str, period: float = 1.0) -> None:
         self.node = node
         self.name = name
@@ -175,13 +180,19 @@ class Diagnostics:
         self.message = 'ok'
         self._publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._timer = node.create_timer(period, self.publish)
+        self._logged: dict[str, float] = {}
 
     def reject(self, counter: str, reason: str) -> None:
         """Count a rejected input and log its reason, throttled per counter."""
         self.counts[counter] += 1
+        # Not rclpy's throttle_duration_sec: it throttles per call site, i.e. across every
+        # counter, so one kind of rejection would hide the reasons of all others.
+        now = time.monotonic()
+        if now - self._logged.get(counter, -math.inf) < self.LOG_PERIOD:
+            return
+        self._logged[counter] = now
         self.node.get_logger().warning(
-            f'rejected ({counter}, {self.counts[counter]} so far): {reason}',
-            throttle_duration_sec=1.0)
+            f'rejected ({counter}, {self.counts[counter]} so far): {reason}')
 
     def set_status(self, level: bytes, message: str) -> None:
         """Set the overall level (DiagnosticStatus.OK/WARN/ERROR) and message."""
@@ -248,6 +259,10 @@ class HotSubscription:
         return True
 
 
+_INTERRUPTED_CONVERSION = 'Unable to convert call argument'
+"""pybind11's message when a Python exception (a signal's) interrupts an argument conversion."""
+
+
 def spin_hot(
     node: Node, hot: HotSubscription, done: Callable[[], bool], serve_every: int = 16,
     idle_ns: int = 5_000_000,
@@ -268,10 +283,11 @@ def spin_hot(
                 if served % serve_every:
                     continue
             executor.spin_once(timeout_sec=0)
-    except (ExternalShutdownException, _rclpy.RCLError):
-        # SIGINT/SIGTERM shut the context down between our check and the next wait: that is
-        # a normal stop, anything else is not.
-        if node.context.ok():
+    except (ExternalShutdownException, RuntimeError) as error:  # RCLError is a RuntimeError
+        # SIGINT/SIGTERM shut the context down between our check and the next wait, or
+        # SIGINT's KeyboardInterrupt came while a take converted a message to Python, which
+        # pybind11 reports as a RuntimeError: both are a normal stop, anything else is not.
+        if node.context.ok() and _INTERRUPTED_CONVERSION not in str(error):
             raise
     finally:
         executor.remove_node(node)
