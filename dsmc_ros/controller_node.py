@@ -10,7 +10,8 @@ dsmc_ros.laws.DiscreteSlidingModeController, and publishes per answered state:
 
 both stamped with the stamp of the state they answer. Gains are ROS parameters, validated on
 set and applied from the next sample on. Bad states are rejected (counted on /diagnostics)
-and never reach the law; a non-finite torque is never published.
+and never reach the law; a non-finite torque is never published (counted as
+`non_finite_output`; the law's state stays that of the last answered sample).
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ from .ros_common import (
     check_parameters, CountedParametersNode, declare_parameters, Diagnostics, HotSubscription,
     ManualCallbackGroup, plain_value, spin_hot, STATE_QOS, stamp_to_seconds, STREAM_QOS)
 from .simulation import make_controller
+from .trajectory import ReferenceTable
 
 _GAIN_NAMES = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
 _REFERENCE_NAMES = {'reference_offset', 'reference_amplitude', 'reference_frequency',
@@ -56,6 +58,7 @@ class DsmcController(CountedParametersNode):
         self.sample_time = config.sample_time
         self.state_timeout = config.state_timeout
         self.reference = config.reference
+        self.reference_table = ReferenceTable(config.reference, config.sample_time)
         self.controller: DiscreteSlidingModeController = make_controller(config)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
@@ -69,11 +72,13 @@ class DsmcController(CountedParametersNode):
         self._subscription = self.create_subscription(
             JointState, 'joint_states', self._on_joint_state, STATE_QOS,
             callback_group=ManualCallbackGroup())
-        self.hot = HotSubscription(self._subscription, self.context)
+        self.hot = HotSubscription(self._subscription, self)
         self._command = Float64MultiArray()
         self._reference_message = JointState(name=list(self.joints))
         self._sigma_message = JointState(name=list(self.joints))
         self._last_sample: int | None = None
+        self._known_names: list[str] = []
+        self._known_indices: list[int] = []
         self._last_valid_wall = time.monotonic()
         self._stale = True  # nothing received yet: the first state starts the controller
         self.answered = 0
@@ -108,6 +113,7 @@ class DsmcController(CountedParametersNode):
             self.controller.gains = controller_gains(self._values)
         if names & _REFERENCE_NAMES:
             self.reference = reference_from(self._values)
+            self.reference_table = ReferenceTable(self.reference, self.sample_time)
         if names & _NOMINAL_NAMES:
             self.controller.set_nominal(nominal_from(self._values))
         if 'state_timeout' in names:
@@ -119,7 +125,7 @@ class DsmcController(CountedParametersNode):
 
     def _read_state(self, message: JointState) -> tuple[str, str] | tuple[list[float], ...]:
         """Return (q, dq) in `joints` order, or (counter, reason) of a rejection."""
-        names = list(message.name)
+        names = message.name
         count = len(names)
         if count == 0:
             return 'joint_states_empty', 'joint_states has no joint names'
@@ -130,17 +136,22 @@ class DsmcController(CountedParametersNode):
         if len(message.effort) not in (0, count):
             return ('joint_states_length',
                     f'joint_states has {len(message.effort)} efforts for {count} names')
-        try:
-            indices = [names.index(joint) for joint in self.joints]
-        except ValueError:
-            missing = [joint for joint in self.joints if joint not in names]
-            return ('joint_states_names',
-                    f'joint_states lacks joint(s) {", ".join(missing)} (got {names})')
-        if len(set(names)) != count:
-            return 'joint_states_names', f'joint_states repeats a joint name: {names}'
-        q = [message.position[i] for i in indices]
-        dq = [message.velocity[i] for i in indices]
-        if not all(math.isfinite(v) for v in q + dq):
+        if names != self._known_names:  # the plant sends the same names every sample
+            try:
+                indices = [names.index(joint) for joint in self.joints]
+            except ValueError:
+                missing = [joint for joint in self.joints if joint not in names]
+                return ('joint_states_names',
+                        f'joint_states lacks joint(s) {", ".join(missing)} (got {names})')
+            if len(set(names)) != count:
+                return 'joint_states_names', f'joint_states repeats a joint name: {names}'
+            self._known_names, self._known_indices = list(names), indices
+        first, second = self._known_indices
+        position, velocity = message.position, message.velocity
+        q = [position[first], position[second]]
+        dq = [velocity[first], velocity[second]]
+        if not (math.isfinite(q[0]) and math.isfinite(q[1]) and math.isfinite(dq[0])
+                and math.isfinite(dq[1])):
             return 'joint_states_non_finite', f'non-finite position or velocity: {q}, {dq}'
         return q, dq
 
@@ -177,39 +188,46 @@ class DsmcController(CountedParametersNode):
                 'joint_states_stamp', f'stamp of sample {sample} is not newer than the last '
                 f'answered sample {self._last_sample} (repeated or backwards)')
             return
-        sample_time = self.sample_time
-        if self._stale or not self.controller.started:
-            previous, _, _ = self.reference.evaluate((sample - 1) * sample_time)
-            self.controller.start(q, dq, previous.tolist())
+        controller = self.controller
+        kept = (controller.previous_q, controller.previous_error)
+        starting = self._stale or not controller.started
+        table = self.reference_table
+        if starting:
+            controller.start(q, dq, table.at(sample - 1)[:2])
+        qd1, qd2, dqd1, dqd2, ddqd1, ddqd2 = table.at(sample)
+        next_qd1, next_qd2 = table.at(sample + 1)[:2]
+        tau1, tau2, sigma1, sigma2 = controller.update(q[0], q[1], qd1, qd2,
+                                                       next_qd1, next_qd2)
+        if not all(math.isfinite(v) for v in (tau1, tau2, sigma1, sigma2)):
+            # as for every rejection, the state is unchanged: q(k-1), e(k-1) of the last
+            # answered sample (or none yet), as if this message had never come
+            controller.previous_q, controller.previous_error = kept
+            self.diagnostics.reject('non_finite_output', f'law gave tau = ({tau1}, {tau2}): '
+                                    'not published; state kept')
+            return
+        if starting:
             if self.answered:
                 self.get_logger().info(f'joint_states back: restarting at sample {sample}')
             self._stale = False
             self.diagnostics.set_status(self.diagnostics.OK_LEVEL, 'running')
-        position, velocity, acceleration = self.reference.evaluate(
-            (sample * sample_time, (sample + 1) * sample_time))
-        qd1, qd2 = position[0].tolist()
-        next_qd1, next_qd2 = position[1].tolist()
-        tau1, tau2, sigma1, sigma2 = self.controller.update(q[0], q[1], qd1, qd2,
-                                                            next_qd1, next_qd2)
-        if not all(math.isfinite(v) for v in (tau1, tau2, sigma1, sigma2)):
-            self.diagnostics.reject('non_finite_output', f'law gave tau = ({tau1}, {tau2}): '
-                                    'not published; restarting the controller state')
-            self.controller.previous_error = None
-            return
         self._last_sample = sample
         self._last_valid_wall = time.monotonic()
         self._command.data = [tau1, tau2]
         self._command_publisher.publish(self._command)
-        reference = self._reference_message
-        reference.header.stamp = message.header.stamp
-        reference.position = [qd1, qd2]
-        reference.velocity = velocity[0].tolist()
-        reference.effort = acceleration[0].tolist()
-        self._reference_publisher.publish(reference)
-        sigma = self._sigma_message
-        sigma.header.stamp = message.header.stamp
-        sigma.position = [sigma1, sigma2]
-        self._sigma_publisher.publish(sigma)
+        # Nobody listening (no recorder, no plot): skip the serialisation of the two topics
+        # analysis uses; a volatile late subscriber would not get old samples anyway.
+        if self._reference_publisher.get_subscription_count():
+            reference = self._reference_message
+            reference.header.stamp = message.header.stamp
+            reference.position = [qd1, qd2]
+            reference.velocity = [dqd1, dqd2]
+            reference.effort = [ddqd1, ddqd2]
+            self._reference_publisher.publish(reference)
+        if self._sigma_publisher.get_subscription_count():
+            sigma = self._sigma_message
+            sigma.header.stamp = message.header.stamp
+            sigma.position = [sigma1, sigma2]
+            self._sigma_publisher.publish(sigma)
         self.answered += 1
 
     def _watch(self) -> None:

@@ -78,12 +78,13 @@ class DsmcPlant(CountedParametersNode):
         self._command_subscription = self.create_subscription(
             Float64MultiArray, 'effort_controller/commands', self._on_command, STATE_QOS,
             callback_group=ManualCallbackGroup() if lockstep else None)
-        self.hot = HotSubscription(self._command_subscription, self.context) if lockstep \
+        self.hot = HotSubscription(self._command_subscription, self) if lockstep \
             else None
         self._service = self.create_service(Trigger, '~/apply_mass_change',
                                             self._on_apply_mass_change)
 
-        self._state_message = JointState(name=list(self.config.joints))
+        self._state_message = JointState(name=list(self.config.joints), position=[0.0, 0.0],
+                                         velocity=[0.0, 0.0], effort=[0.0, 0.0])
         self._clock_message = Clock()
         self._applied_torque = (0.0, 0.0)
         self._latest_command: tuple[float, float] | None = None
@@ -99,7 +100,10 @@ class DsmcPlant(CountedParametersNode):
         self._publish_mass_event('initial')
 
         self._start_timer = self.create_timer(0.02, self._try_start)
-        self._watchdog_timer = None
+        # Every timer exists before the loop starts: the hot wait set includes them all.
+        self._watchdog_timer = self.create_timer(
+            min(0.05, self.config.command_timeout / 2.0), self._watch_lockstep) \
+            if lockstep else None
         self._tick_timer = None
         self.get_logger().info(
             f'{self.config.mode} mode, Ts = {self.config.sample_time:g} s, duration '
@@ -121,8 +125,6 @@ class DsmcPlant(CountedParametersNode):
         self._start_wall = self._progress_wall = time.monotonic()
         self.get_logger().info('controller found: starting')
         if self.config.mode == 'lockstep':
-            self._watchdog_timer = self.create_timer(
-                min(0.05, self.config.command_timeout / 2.0), self._watch_lockstep)
             self._publish_state()
         else:
             self._next_tick = time.monotonic()
@@ -165,13 +167,16 @@ class DsmcPlant(CountedParametersNode):
         """Publish /clock and joint_states for the current sample k."""
         q1, q2, dq1, dq2 = self.plant.state
         stamp = seconds_to_stamp(self.plant.time)
-        self._clock_message.clock = stamp
-        self._clock_publisher.publish(self._clock_message)
+        if self._clock_publisher.get_subscription_count():  # else nobody needs the time
+            self._clock_message.clock = stamp
+            self._clock_publisher.publish(self._clock_message)
         message = self._state_message
         message.header.stamp = stamp
-        message.position = [q1, q2]
-        message.velocity = [dq1, dq2]
-        message.effort = list(self._applied_torque)
+        # in place: the arrays exist (set in __init__), writing items skips a conversion
+        position, velocity, effort = message.position, message.velocity, message.effort
+        position[0], position[1] = q1, q2
+        velocity[0], velocity[1] = dq1, dq2
+        effort[0], effort[1] = self._applied_torque
         self._published_wall = time.monotonic()
         self._waiting = True
         self._state_publisher.publish(message)

@@ -229,65 +229,89 @@ class ManualCallbackGroup(CallbackGroup):
 
 
 class HotSubscription:
-    """Wait on one subscription with a private rcl wait set and hand messages to its callback.
+    """Wait on one subscription, plus its node's services and timers, with one rcl wait set.
+
+    The message callback runs here, without an executor; when a service request (a parameter
+    change, `ros2 service call`) or a timer is ready, `serve` says so and the caller lets the
+    executor run it. Nothing is polled, so the loop costs what the messages cost.
 
     Args:
         subscription: A subscription created with a ManualCallbackGroup.
-        context: The context of its node.
+        node: Its node; its services and timers must all exist before the first `serve`.
 
     """
 
-    def __init__(self, subscription: Subscription, context: Context) -> None:
-        self._subscription = subscription
+    def __init__(self, subscription: Subscription, node: Node) -> None:
         self._handle = subscription.handle
         self._message_type = subscription.msg_type
         self._callback = subscription.callback
-        # WaitSet(subscriptions, guard_conditions, timers, clients, services, events, context)
-        self._wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
+        self._node = node
+        self._wait_set: Any = None
+        self._timers: list[Any] = []
+        self._services: list[Any] = []
 
-    def serve(self, timeout_ns: int) -> bool:
-        """Take one message (waiting up to timeout_ns) and run the callback; True if one ran."""
+    def _build(self) -> None:
+        self._timers = [timer.handle for timer in self._node.timers]
+        self._services = [service.handle for service in self._node.services]
+        # WaitSet(subscriptions, guard_conditions, timers, clients, services, events, context)
+        self._wait_set = _rclpy.WaitSet(1, 0, len(self._timers), 0, len(self._services), 0,
+                                        self._node.context.handle)
+
+    def serve(self, timeout_ns: int) -> tuple[bool, bool]:
+        """Take one message (waiting up to timeout_ns) and run the callback.
+
+        Returns:
+            (a message was handled, a service or timer of the node is ready for the executor)
+
+        """
         taken = self._handle.take_message(self._message_type, False)
+        busy = False
         if taken is None and timeout_ns > 0:
-            self._wait_set.clear_entities()
-            self._wait_set.add_subscription(self._handle)
-            self._wait_set.wait(timeout_ns)
+            if self._wait_set is None:
+                self._build()
+            wait_set = self._wait_set
+            wait_set.clear_entities()
+            wait_set.add_subscription(self._handle)
+            for timer in self._timers:
+                wait_set.add_timer(timer)
+            for service in self._services:
+                wait_set.add_service(service)
+            wait_set.wait(timeout_ns)
+            busy = bool(wait_set.get_ready_entities('timer')
+                        or wait_set.get_ready_entities('service'))
             taken = self._handle.take_message(self._message_type, False)
         if taken is None:
-            return False
+            return False, busy
         self._callback(taken[0])
-        return True
-
-
-_INTERRUPTED_CONVERSION = 'Unable to convert call argument'
-"""pybind11's message when a Python exception (a signal's) interrupts an argument conversion."""
+        return True, busy
 
 
 def spin_hot(
-    node: Node, hot: HotSubscription, done: Callable[[], bool], serve_every: int = 16,
-    idle_ns: int = 5_000_000,
+    node: Node, hot: HotSubscription, done: Callable[[], bool], idle_ns: int = 20_000_000,
+    serve_every: int = 1000,
 ) -> None:
     """Run a node whose hot subscription is served by hand until done() or shutdown.
 
-    The executor still serves everything else (parameter services, `ros2 service call`,
-    timers) once every `serve_every` hot messages and whenever the hot topic is idle for
-    `idle_ns`, so retuning and watchdogs keep working at full loop speed.
+    The executor runs the node's services (parameter changes, `ros2 service call`) and timers
+    (watchdogs, diagnostics) as soon as one is ready, and otherwise every `serve_every` hot
+    messages and whenever the hot topic is idle for `idle_ns` (for everything else, e.g. QoS
+    events), so the loop runs at full speed and retuning still takes effect within a sample.
     """
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     served = 0
     try:
         while not done() and node.context.ok():
-            if hot.serve(idle_ns):
+            handled, busy = hot.serve(idle_ns)
+            if handled:
                 served += 1
-                if served % serve_every:
+                if not busy and served % serve_every:
                     continue
             executor.spin_once(timeout_sec=0)
-    except (ExternalShutdownException, RuntimeError) as error:  # RCLError is a RuntimeError
-        # SIGINT/SIGTERM shut the context down between our check and the next wait, or
-        # SIGINT's KeyboardInterrupt came while a take converted a message to Python, which
-        # pybind11 reports as a RuntimeError: both are a normal stop, anything else is not.
-        if node.context.ok() and _INTERRUPTED_CONVERSION not in str(error):
+    except (ExternalShutdownException, _rclpy.RCLError):
+        # SIGINT/SIGTERM shut the context down between our check and the next wait: that is
+        # a normal stop, anything else is not.
+        if node.context.ok():
             raise
     finally:
         executor.remove_node(node)

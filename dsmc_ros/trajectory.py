@@ -81,3 +81,39 @@ class SinusoidReference:
         velocity = amplitude * omega * np.cos(angle)
         acceleration = -amplitude * omega * omega * sine
         return position, velocity, acceleration
+
+
+class ReferenceTable:
+    """The reference on the sample grid t_k = k Ts, evaluated a block of samples at a time.
+
+    The controller node needs qd(k), dqd(k), ddqd(k) and qd(k+1) once per sample; evaluating
+    NumPy on one time costs about 25 us, on a block of 1,024 about as much in all. Blocks use
+    the same `SinusoidReference.evaluate` call on an array of times that the simulator makes
+    for a whole run, so both see bit-identical values.
+
+    Args:
+        reference: The trajectory.
+        sample_time: Ts [s].
+        block: Samples per evaluation.
+
+    """
+
+    def __init__(self, reference: SinusoidReference, sample_time: float,
+                 block: int = 1024) -> None:
+        self.reference = reference
+        self.sample_time = sample_time
+        self.block = block
+        self._first = 0
+        self._rows: list[tuple[float, ...]] = []
+
+    def at(self, sample: int) -> tuple[float, ...]:
+        """(qd_1, .., qd_n, dqd_1, .., dqd_n, ddqd_1, .., ddqd_n) at t = sample Ts."""
+        index = sample - self._first
+        if not 0 <= index < len(self._rows):
+            self._first = sample - 1  # the controller also asks for k-1 when it (re)starts
+            times = np.arange(self._first, self._first + self.block) * self.sample_time
+            position, velocity, acceleration = self.reference.evaluate(times)
+            self._rows = [tuple(row) for row in
+                          np.hstack((position, velocity, acceleration)).tolist()]
+            index = sample - self._first
+        return self._rows[index]

@@ -41,7 +41,7 @@ class Harness:
         """A test subscription served like the nodes' hot ones, so it never falls behind."""
         subscription = node.create_subscription(message_type, topic, callback, qos,
                                                 callback_group=ManualCallbackGroup())
-        self.hots.append(HotSubscription(subscription, self.context))
+        self.hots.append(HotSubscription(subscription, node))
 
     def node(self, name: str) -> Node:
         return self.add(rclpy.create_node(name, context=self.context))
@@ -53,7 +53,7 @@ class Harness:
         """
         for hot in self.hots:
             for _ in range(16):
-                if not hot.serve(0):
+                if not hot.serve(0)[0]:
                     break
         self.executor.spin_once(timeout_sec=0.0005)
 
