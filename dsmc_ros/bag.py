@@ -26,7 +26,7 @@ footer), which rosbags refuses to read; ``repair`` restores both from the storag
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import suppress
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from importlib.metadata import version
 import os
@@ -509,6 +509,20 @@ def _selected(reader: AnyReader, topics: Iterable[str] | None) -> list[Connectio
     return [c for c in reader.connections if wanted is None or c.topic in wanted]
 
 
+@contextmanager
+def _messages(
+    path: str | os.PathLike[str], topics: Iterable[str] | None,
+) -> Iterator[tuple[AnyReader, list[Connection], Iterator[tuple[Connection, int, bytes]]]]:
+    """Open a bag; give (reader, selected connections, their messages in timestamp order)."""
+    reader = _open_reader(Path(path))
+    try:
+        connections = _selected(reader, topics)
+        yield reader, connections, (reader.messages(connections=connections) if connections
+                                    else iter(()))
+    finally:
+        reader.close()
+
+
 def iter_raw(
     path: str | os.PathLike[str],
     topics: Iterable[str] | None = None,
@@ -522,14 +536,9 @@ def iter_raw(
     Raises:
         IncompleteBagError: The bag was not closed; `repair` it first.
     """
-    reader = _open_reader(Path(path))
-    try:
-        connections = _selected(reader, topics)
-        if connections:
-            for connection, timestamp_ns, data in reader.messages(connections=connections):
-                yield RawRecord(connection.topic, connection.msgtype, timestamp_ns, bytes(data))
-    finally:
-        reader.close()
+    with _messages(path, topics) as (_, _, messages):
+        for connection, timestamp_ns, data in messages:
+            yield RawRecord(connection.topic, connection.msgtype, timestamp_ns, bytes(data))
 
 
 def iter_bag(
@@ -548,15 +557,10 @@ def iter_bag(
     Raises:
         IncompleteBagError: The bag was not closed; `repair` it first.
     """
-    reader = _open_reader(Path(path))
-    try:
-        connections = _selected(reader, topics)
-        if connections:
-            for connection, timestamp_ns, data in reader.messages(connections=connections):
-                yield BagRecord(connection.topic, connection.msgtype, timestamp_ns,
-                                reader.deserialize(data, connection.msgtype))
-    finally:
-        reader.close()
+    with _messages(path, topics) as (reader, _, messages):
+        for connection, timestamp_ns, data in messages:
+            yield BagRecord(connection.topic, connection.msgtype, timestamp_ns,
+                            reader.deserialize(data, connection.msgtype))
 
 
 def read_bag(
@@ -570,18 +574,12 @@ def read_bag(
     Raises:
         IncompleteBagError: The bag was not closed; `repair` it first.
     """
-    reader = _open_reader(Path(path))
-    try:
-        connections = _selected(reader, topics)
+    with _messages(path, topics) as (reader, connections, messages):
         result: dict[str, list[tuple[int, object]]] = {c.topic: [] for c in connections}
-        if connections:
-            deserialize = reader.deserialize
-            for connection, timestamp_ns, data in reader.messages(connections=connections):
-                result[connection.topic].append(
-                    (timestamp_ns, deserialize(data, connection.msgtype)))
+        deserialize = reader.deserialize
+        for connection, timestamp_ns, data in messages:
+            result[connection.topic].append((timestamp_ns, deserialize(data, connection.msgtype)))
         return result
-    finally:
-        reader.close()
 
 
 def read_raw(
@@ -589,16 +587,11 @@ def read_raw(
     topics: Iterable[str] | None = None,
 ) -> dict[str, list[tuple[int, bytes]]]:
     """Return {topic: [(bag timestamp ns, CDR bytes), ...]} in timestamp order."""
-    reader = _open_reader(Path(path))
-    try:
-        connections = _selected(reader, topics)
+    with _messages(path, topics) as (_, connections, messages):
         result: dict[str, list[tuple[int, bytes]]] = {c.topic: [] for c in connections}
-        if connections:
-            for connection, timestamp_ns, data in reader.messages(connections=connections):
-                result[connection.topic].append((timestamp_ns, bytes(data)))
+        for connection, timestamp_ns, data in messages:
+            result[connection.topic].append((timestamp_ns, bytes(data)))
         return result
-    finally:
-        reader.close()
 
 
 def topic_types(path: str | os.PathLike[str]) -> dict[str, str]:
