@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
@@ -197,3 +198,48 @@ def test_paper_config_matches_node_defaults_where_it_should():
         assert controller.controller.gains == controller_config.gains
         assert controller.reference == controller_config.reference
         assert replace(plant_config, duration=1.0).sample_count == 10_000
+
+
+def test_dsmc_param_retunes_a_running_loop_from_the_next_sample(capsys):
+    """`dsmc_param set` (the ros2 param set path) while the lockstep loop runs."""
+    import threading
+
+    from dsmc_ros.param_cli import main as dsmc_param
+    with ros_harness() as harness:
+        plant, controller, tap = start_loop(harness, 1.0)
+        stop = threading.Event()
+
+        def spin() -> None:
+            while not stop.is_set() and not plant.finished.done():
+                harness.spin_some()
+
+        spinner = threading.Thread(target=spin, daemon=True)
+        spinner.start()
+        try:
+            deadline = time.monotonic() + 30.0
+            while len(tap.commands) < 200 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert dsmc_param(['set', '/dsmc_controller', 'epsilon', '0.05']) == 0
+            assert 'Set parameter successful' in capsys.readouterr().out
+            assert dsmc_param(['set', '/dsmc_controller', 'epsilon', '0.0']) == 1
+            refused = capsys.readouterr()
+            assert 'epsilon must be 0 < x <= 100, got 0.0' in refused.out + refused.err
+            assert dsmc_param(['set', 'dsmc_controller', 'lambda', '[1.0, 0.5]']) == 1
+            assert 'lambda' in ''.join(capsys.readouterr())
+            assert dsmc_param(['get', '/dsmc_controller', 'epsilon']) == 0
+            assert '0.05' in capsys.readouterr().out
+            spinner.join(timeout=60.0)
+        finally:
+            stop.set()
+            spinner.join(timeout=10.0)
+        assert plant.finished.done()
+        harness.spin_for(0.2)
+    states = unique_states(tap.states)[:len(tap.commands)]
+    commands = np.array(tap.commands)
+    _, config = load_scenario(PAPER)
+    old, new = config.gains, config.gains.updated(epsilon=0.05)
+    unchanged = replay(states, commands, old, old, switch=-1)
+    first_different = int(np.argmax(np.any(unchanged != commands, axis=1)))
+    assert 200 < first_different < len(commands) - 100
+    assert np.array_equal(replay(states, commands, old, new, first_different), commands)
+    assert controller.controller.gains.lambdas == (0.5, 0.5)
