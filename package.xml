@@ -8,10 +8,11 @@
     plant, a model-free DSMC / DSMC / computed-torque controller, a bag recorder, and offline
     simulation and analysis tools.
   </description>
-  <maintainer email="maintainers@users.noreply.dsmcros.example">dsmc_ros maintainers</maintainer>
+  <maintainer email="dsmc_ros@example.org">dsmc_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

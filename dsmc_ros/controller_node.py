@@ -20,6 +20,7 @@ import time
 from typing import Any
 
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
@@ -63,8 +64,11 @@ class DsmcController(CountedParametersNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
+        self._command_matches = 0  # command subscriptions matched so far (DDS total count)
+        self._matches_answered = 0  # ... when the last state was answered
         self._command_publisher = self.create_publisher(
-            Float64MultiArray, 'effort_controller/commands', STREAM_QOS)
+            Float64MultiArray, 'effort_controller/commands', STREAM_QOS,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_command_matched))
         self._reference_publisher = self.create_publisher(JointState, '~/reference', STREAM_QOS)
         self._sigma_publisher = self.create_publisher(JointState, '~/sliding_surface',
                                                       STREAM_QOS)
@@ -191,6 +195,16 @@ class DsmcController(CountedParametersNode):
         controller = self.controller
         kept = (controller.previous_q, controller.previous_error)
         starting = self._stale or not controller.started
+        if (starting and self._last_sample is not None and sample <= self._last_sample
+                and self._command_matches == self._matches_answered):
+            # A stream from an earlier sample after state_timeout: a restarted plant. Until
+            # its command subscription has matched, an answer could be lost or come late,
+            # after the plant re-published the state and got a second answer: the plant
+            # would apply that one to its next sample. Unanswered, it re-publishes the state.
+            self.get_logger().info(
+                f'joint_states restart at sample {sample}: waiting for the new plant\'s '
+                'command subscription before answering', throttle_duration_sec=2.0)
+            return
         table = self.reference_table
         if starting:
             controller.start(q, dq, table.at(sample - 1)[:2])
@@ -212,6 +226,7 @@ class DsmcController(CountedParametersNode):
             self.diagnostics.set_status(self.diagnostics.OK_LEVEL, 'running')
         self._last_sample = sample
         self._last_valid_wall = time.monotonic()
+        self._matches_answered = self._command_matches
         self._command.data = [tau1, tau2]
         self._command_publisher.publish(self._command)
         # Nobody listening (no recorder, no plot): skip the serialisation of the two topics
@@ -229,6 +244,9 @@ class DsmcController(CountedParametersNode):
             sigma.position = [sigma1, sigma2]
             self._sigma_publisher.publish(sigma)
         self.answered += 1
+
+    def _on_command_matched(self, info: QoSPublisherMatchedInfo) -> None:
+        self._command_matches = info.total_count
 
     def _watch(self) -> None:
         """Stop commanding (and forget e(k-1)) when joint_states have gone stale."""

@@ -286,6 +286,10 @@ class HotSubscription:
         return True, busy
 
 
+_INTERRUPTED_CONVERSION = 'Unable to convert call argument'
+"""pybind11's message when a Python exception (a signal's) interrupts an argument conversion."""
+
+
 def spin_hot(
     node: Node, hot: HotSubscription, done: Callable[[], bool], idle_ns: int = 20_000_000,
     serve_every: int = 1000,
@@ -308,10 +312,11 @@ def spin_hot(
                 if not busy and served % serve_every:
                     continue
             executor.spin_once(timeout_sec=0)
-    except (ExternalShutdownException, _rclpy.RCLError):
-        # SIGINT/SIGTERM shut the context down between our check and the next wait: that is
-        # a normal stop, anything else is not.
-        if node.context.ok():
+    except (ExternalShutdownException, RuntimeError) as error:  # RCLError is a RuntimeError
+        # SIGINT/SIGTERM shut the context down between our check and the next wait, or
+        # SIGINT's KeyboardInterrupt came while a take converted a message to Python, which
+        # pybind11 reports as a RuntimeError: both are a normal stop, anything else is not.
+        if node.context.ok() and _INTERRUPTED_CONVERSION not in str(error):
             raise
     finally:
         executor.remove_node(node)
