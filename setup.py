@@ -24,7 +24,7 @@ setup(
     install_requires=['numpy', 'matplotlib', 'pyyaml', 'rosbags'],
     zip_safe=True,
     maintainer='dsmc_ros maintainers',
-    maintainer_email='maintainers@users.noreply.dsmcros.example',
+    maintainer_email='dsmc_ros@example.org',
     description='Discrete sliding mode control of a two-link arm as ROS 2 nodes',
     license='Apache-2.0',
     tests_require=['pytest'],
