@@ -828,8 +828,8 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
     if plan.analyze and plan.bag is not None:
         if code == 0:
             sink.info(f'analyzing {plan.bag}')
-            analysis_code, analysis_note = run_analysis(plan.bag, plan.run_directory / 'analysis',
-                                                         plan.params_file)
+            analysis_code, analysis_note = run_analysis(
+                plan.bag, plan.run_directory / 'analysis', plan.params_file)
             if analysis_code == 0:
                 analysis = plan.run_directory / 'analysis'
             else:

@@ -160,5 +160,3 @@ def simulate(
         events=tuple(events))
     return SimulationResult(trajectory=trajectory, final_state=plant.state,
                             final_arm=plant.arm)
-
-

@@ -61,8 +61,9 @@ class SinusoidReference:
         """Number of joints."""
         return len(self.offset)
 
-    def evaluate(self, t: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                               NDArray[np.float64]]:
+    def evaluate(
+        self, t: ArrayLike,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Return qd [rad], dqd [rad/s], ddqd [rad/s^2] at time(s) t [s].
 
         Args:
