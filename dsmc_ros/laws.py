@@ -277,9 +277,14 @@ class DiscreteSlidingModeController:
                 tau2 += sliding2
         self.previous_q = (q1, q2)
         self.previous_error = error
+        # Saturate; a NaN compares false both ways and stays NaN, for the caller to reject.
         limit = gains.torque_limit
-        if not -limit <= tau1 <= limit:
-            tau1 = limit if tau1 > limit else -limit
-        if not -limit <= tau2 <= limit:
-            tau2 = limit if tau2 > limit else -limit
+        if tau1 > limit:
+            tau1 = limit
+        elif tau1 < -limit:
+            tau1 = -limit
+        if tau2 > limit:
+            tau2 = limit
+        elif tau2 < -limit:
+            tau2 = -limit
         return tau1, tau2, sigma1, sigma2

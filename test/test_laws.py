@@ -147,3 +147,9 @@ def test_controller_history_and_torque_limit():
 def test_invalid_gains_raise(bad):
     with pytest.raises(ValueError):
         ControllerGains(**bad)
+
+
+def test_torque_limit_never_turns_a_nan_into_a_torque():
+    controller = make_controller(torque_limit=5.0)
+    tau1, tau2, _, _ = controller.update(math.nan, 0.8, 1.0, 0.8, 1.0, 0.8)
+    assert math.isnan(tau1) and math.isnan(tau2)
