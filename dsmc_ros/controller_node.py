@@ -12,6 +12,13 @@ both stamped with the stamp of the state they answer. Gains are ROS parameters, 
 set and applied from the next sample on. Bad states are rejected (counted on /diagnostics)
 and never reach the law; a non-finite torque is never published (counted as
 `non_finite_output`; the law's state stays that of the last answered sample).
+
+Stale input: with no valid joint_states for `state_timeout` (wall time) the controller stops
+commanding (WARN on /diagnostics, `state_timeouts` counted) and forgets e(k-1); the next valid
+state starts it afresh. A stream that comes back at an earlier sample than the last answered
+one is a restarted plant: it is answered once a new subscription of the command topic has
+matched (until then its states go unanswered and the lockstep plant re-publishes them), so no
+answer gets lost, or arrives late and is applied by the plant to a later sample.
 """
 from __future__ import annotations
 

@@ -1,0 +1,769 @@
+"""Bad inputs against running nodes, in-process: each is rejected and changes nothing.
+
+For every bad input of the fault-tolerance issue, a test node sends it to a running
+`dsmc_controller` or `dsmc_plant` and checks that
+
+- nothing answered it: no command, reference or sliding surface from the controller (its
+  reference stamps name each state it answered), no new sample from the plant;
+- the node's state is unchanged: the next good message gets exactly the answer it would have
+  got had the bad one never come (compared with an offline twin of the law, or of the RK4 step,
+  fed only the good messages);
+- the rejection was counted under its own counter, and the counters appear on /diagnostics
+  (diagnostic_msgs/DiagnosticArray, status name = node name);
+- a reason was logged (seen on /rosout), throttled per counter.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Sequence
+import math
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import pytest
+import rclpy
+from rcl_interfaces.msg import Log
+from rclpy.exceptions import ParameterNotDeclaredException
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from dsmc_ros.config import load_scenario, SPECS
+from dsmc_ros.controller_node import DsmcController
+from dsmc_ros.integrator import make_plant_step
+from dsmc_ros.plant_node import DIVERGENCE_VELOCITY, DsmcPlant, EXIT_DIVERGED
+from dsmc_ros.ros_common import (
+    HotSubscription, ManualCallbackGroup, seconds_to_stamp, STATE_QOS, stamp_to_seconds)
+from dsmc_ros.simulation import make_controller
+from ros_harness import Harness, overrides, PAPER, params_file_args, ros_harness
+
+NAN = float('nan')
+INF = float('inf')
+TS = 1e-4
+"""Sample time of config/paper.yaml [s]."""
+TIMEOUT = 60.0
+"""Longest wait for any one condition [s]: generous, the machine is shared and slow."""
+
+EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# --- observing a node from outside --------------------------------------------------------
+
+def subscribe(harness: Harness, node: Any, message_type: Any, topic: str,
+              callback: Callable[[Any], None], qos: Any = 1000) -> Any:
+    """Return a subscription served like the nodes' hot ones (as Harness.subscribe does)."""
+    subscription = node.create_subscription(message_type, topic, callback, qos,
+                                            callback_group=ManualCallbackGroup())
+    harness.hots.append(HotSubscription(subscription, node))
+    return subscription
+
+
+class Observer:
+    """/diagnostics and /rosout as an outside tool sees them."""
+
+    def __init__(self, harness: Harness, node: Any) -> None:
+        self.harness = harness
+        self.statuses: dict[str, list[DiagnosticStatus]] = {}
+        self.logs: list[Log] = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 100)
+        node.create_subscription(Log, '/rosout', self.logs.append, 1000)
+
+    def _on_diagnostics(self, message: DiagnosticArray) -> None:
+        for status in message.status:
+            self.statuses.setdefault(status.name, []).append(status)
+
+    def latest(self, name: str) -> DiagnosticStatus | None:
+        statuses = self.statuses.get(name)
+        return statuses[-1] if statuses else None
+
+    def wait_for_counts(self, name: str, expected: dict[str, int]) -> dict[str, str]:
+        """Wait until /diagnostics of `name` shows exactly `expected` for each counter."""
+        wanted = {key: str(value) for key, value in expected.items()}
+
+        def shown() -> bool:
+            status = self.latest(name)
+            if status is None:
+                return False
+            values = {kv.key: kv.value for kv in status.values}
+            return all(values.get(key) == value for key, value in wanted.items())
+
+        # counters change only on rejections, so after the next publication it must hold
+        assert self.harness.spin_until(shown, timeout=TIMEOUT), (
+            f'/diagnostics of {name}: wanted {wanted}, last '
+            f'{self.latest(name) and {kv.key: kv.value for kv in self.latest(name).values}}')
+        return {kv.key: kv.value for kv in self.latest(name).values}
+
+    def rejection_logs(self, node_name: str, counter: str) -> list[str]:
+        """Return the node's /rosout warnings that report a rejection under `counter`."""
+        return [log.msg for log in self.logs if log.name == node_name
+                and log.level == Log.WARN and log.msg.startswith(f'rejected ({counter}, ')]
+
+
+def counter_changes(before: Counter, after: Counter) -> dict[str, int]:
+    """Return the counters that changed, with their increase."""
+    return {key: after[key] - before[key] for key in set(before) | set(after)
+            if after[key] != before[key]}
+
+
+def check_counted(observer: Observer, node: Any, expected: dict[str, int]) -> dict[str, str]:
+    """Check the node counted exactly `expected`, shows it on /diagnostics, logged each."""
+    assert dict(node.diagnostics.counts) == expected
+    name = node.get_name()
+    for counter in expected:
+        if counter in ('state_timeouts', 'command_timeouts', 'diverged'):
+            continue  # faults, not rejections: logged in their own words
+        assert observer.harness.spin_until(
+            lambda: observer.rejection_logs(name, counter), timeout=TIMEOUT), (
+            f'no logged reason for {counter}')
+    return observer.wait_for_counts(name, expected)
+
+
+# --- the controller -----------------------------------------------------------------------
+
+def state_message(sample: float, names: Sequence[str], position: Sequence[float],
+                  velocity: Sequence[float], effort: Sequence[float] = ()) -> JointState:
+    message = JointState(name=list(names), position=[float(v) for v in position],
+                         velocity=[float(v) for v in velocity],
+                         effort=[float(v) for v in effort])
+    message.header.stamp = seconds_to_stamp(sample * TS)
+    return message
+
+
+class LawTwin:
+    """The law offline, fed as DsmcController._on_joint_state feeds it.
+
+    Started at the first state (e(k-1) from q(k) - Ts dq(k) and qd(k-1)), then one update per
+    sample k with qd(k), qd(k+1) of the reference of config/paper.yaml.
+    """
+
+    def __init__(self) -> None:
+        _, config = load_scenario(PAPER)
+        self.controller = make_controller(config)
+        self.reference = config.reference
+
+    @property
+    def gains(self) -> Any:
+        return self.controller.gains
+
+    @gains.setter
+    def gains(self, gains: Any) -> None:
+        self.controller.gains = gains
+
+    def answer(self, sample: int, q: Sequence[float], dq: Sequence[float]) -> list[float]:
+        """Return tau(k) for the state q, dq of sample k (starting the law at its first state)."""
+        if not self.controller.started:
+            previous, _, _ = self.reference.evaluate((sample - 1) * TS)
+            self.controller.start(q, dq, previous.tolist())
+        position, _, _ = self.reference.evaluate((sample * TS, (sample + 1) * TS))
+        qd1, qd2 = position[0].tolist()
+        next_qd1, next_qd2 = position[1].tolist()
+        tau1, tau2, _, _ = self.controller.update(q[0], q[1], qd1, qd2, next_qd1, next_qd2)
+        return [tau1, tau2]
+
+
+class ControllerRig:
+    """A running dsmc_controller, a feeder of joint_states and an offline twin of the law.
+
+    The twin gets only the good states, so equal answers after a bad message show that the
+    bad message changed nothing in the node (e(k-1), q(k-1), the last sample, the gains).
+    """
+
+    JOINTS = ('joint1', 'joint2')
+
+    def __init__(self, harness: Harness, namespace: str = '', **parameters: Any) -> None:
+        self.harness = harness
+        parameters.setdefault('state_timeout', 600.0)  # a slow machine must not make it stale
+        self.node = harness.add(DsmcController(
+            context=harness.context, namespace=namespace, cli_args=params_file_args(),
+            parameter_overrides=overrides(**parameters)))
+        self.twin = LawTwin()
+        self.feeder = harness.add(rclpy.create_node('feeder', namespace=namespace,
+                                                    context=harness.context))
+        self.publisher = self.feeder.create_publisher(JointState, 'joint_states', STATE_QOS)
+        self.commands: list[list[float]] = []
+        self.answered: list[int] = []
+        subscribe(harness, self.feeder, Float64MultiArray, 'effort_controller/commands',
+                  lambda m: self.commands.append(list(m.data)))
+        subscribe(harness, self.feeder, JointState, 'dsmc_controller/reference',
+                  lambda m: self.answered.append(round(stamp_to_seconds(m.header.stamp) / TS)))
+        self.observer = Observer(harness, self.feeder)
+        node = self.node
+        assert harness.spin_until(
+            lambda: node._subscription.get_publisher_count() >= 1
+            and self.publisher.get_subscription_count() >= 1
+            and node._command_publisher.get_subscription_count() >= 1
+            and node._reference_publisher.get_subscription_count() >= 1, timeout=TIMEOUT)
+        self.next_sample = 0
+        self.good_count = 0
+
+    @property
+    def counts(self) -> Counter:
+        return Counter(self.node.diagnostics.counts)
+
+    def good_state(self, sample: int) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Return a plausible measured state for sample k (a few mrad off the reference)."""
+        return ((1.0 + 0.002 * (sample % 5), 0.8 - 0.001 * (sample % 3)),
+                (0.6 + 0.01 * (sample % 2), -0.05))
+
+    def send_good(self, q: Sequence[float] | None = None, dq: Sequence[float] | None = None,
+                  names: Sequence[str] = JOINTS, order: Sequence[int] | None = None,
+                  extra: int = 0) -> list[float]:
+        """Send the state of the next sample; return the torque, checked against the twin.
+
+        `order` permutes the joints in the message (the twin gets them in `joints` order);
+        `extra` adds joints that are not ours (ros2_control's joint_states carry every joint).
+        """
+        sample = self.next_sample
+        default_q, default_dq = self.good_state(sample)
+        q = list(default_q if q is None else q)
+        dq = list(default_dq if dq is None else dq)
+        order = list(order if order is not None else range(len(names)))
+        message_names = [names[i] for i in order] + [f'other{i}' for i in range(extra)]
+        message = state_message(sample, message_names, [q[i] for i in order] + [0.5] * extra,
+                                [dq[i] for i in order] + [0.0] * extra)
+        answered, commanded = len(self.answered), len(self.commands)
+        self.publisher.publish(message)
+        assert self.harness.spin_until(
+            lambda: len(self.answered) > answered and len(self.commands) > commanded,
+            timeout=TIMEOUT), f'state of sample {sample} was not answered'
+        # exactly one answer, to this state: a bad message before it got none
+        assert self.answered[answered:] == [sample]
+        assert len(self.commands) == commanded + 1
+        expected = self.twin.answer(sample, q, dq)
+        assert self.commands[-1] == expected, (sample, self.commands[-1], expected)
+        assert all(math.isfinite(v) for v in self.commands[-1])
+        self.next_sample += 1
+        self.good_count += 1
+        return self.commands[-1]
+
+    def send_bad(self, message: JointState, counter: str) -> None:
+        """Send a bad message: one rejection under `counter`, no answer, no change."""
+        controller = self.node.controller
+        before = self.counts
+        state = (controller.previous_q, controller.previous_error, self.node._last_sample,
+                 controller.gains)
+        answered, commanded = len(self.answered), len(self.commands)
+        self.publisher.publish(message)
+        assert self.harness.spin_until(lambda: self.counts[counter] > before[counter],
+                                       timeout=TIMEOUT), f'no {counter} rejection'
+        assert counter_changes(before, self.counts) == {counter: 1}
+        assert (controller.previous_q, controller.previous_error, self.node._last_sample,
+                controller.gains) == state
+        assert (len(self.answered), len(self.commands)) == (answered, commanded)
+        self.send_good()  # answered exactly as if the bad message had never come
+
+    def finish(self, expected: dict[str, int]) -> dict[str, str]:
+        """Check every good state was answered once, nothing else; counters shown, logged."""
+        assert len(self.commands) == len(self.answered) == self.good_count
+        return check_counted(self.observer, self.node, expected)
+
+
+def test_controller_rejects_non_finite_joint_states():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        rig.send_good()
+        names = rig.JOINTS
+        bad = [([NAN, 0.8], [0.6, 0.0]), ([1.0, INF], [0.6, 0.0]), ([1.0, 0.8], [-INF, 0.0]),
+               ([1.0, 0.8], [0.6, NAN]), ([NAN, NAN], [NAN, NAN]), ([-INF, INF], [0.6, 0.0])]
+        for position, velocity in bad:
+            rig.send_bad(state_message(rig.next_sample, names, position, velocity),
+                         'joint_states_non_finite')
+        values = rig.finish({'joint_states_non_finite': len(bad)})
+        assert rig.observer.latest('dsmc_controller').level == DiagnosticStatus.OK
+        assert values['joint_states_non_finite'] == str(len(bad))
+
+
+def test_controller_rejects_joint_states_of_wrong_or_differing_lengths_and_empty_ones():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        rig.send_good()
+        names = list(rig.JOINTS)
+        length = [
+            (names, [1.0], [0.6, 0.0], ()),                        # one position short
+            (names, [1.0, 0.8], [0.6, 0.0, 0.0], ()),              # one velocity too many
+            (names, [1.0, 0.8], [], ()),                           # no velocities
+            (names, [], [], ()),                                   # names only
+            (names, [1.0, 0.8], [0.6, 0.0], [0.0]),                # efforts differ in length
+            (names + ['joint3'], [1.0, 0.8], [0.6, 0.0], ()),      # a name without values
+        ]
+        for message_names, position, velocity, effort in length:
+            rig.send_bad(state_message(rig.next_sample, message_names, position, velocity,
+                                       effort), 'joint_states_length')
+        empty = [([], []), ([1.0, 0.8], [0.6, 0.0])]             # no names at all
+        for position, velocity in empty:
+            rig.send_bad(state_message(rig.next_sample, [], position, velocity),
+                         'joint_states_empty')
+        rig.finish({'joint_states_length': len(length), 'joint_states_empty': len(empty)})
+
+
+def test_controller_rejects_unknown_missing_or_repeated_joint_names():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        rig.send_good()
+        bad = [
+            (['a', 'b'], [1.0, 0.8], [0.6, 0.0]),                  # unknown
+            (['Joint1', 'Joint2'], [1.0, 0.8], [0.6, 0.0]),        # names are case-sensitive
+            (['joint1'], [1.0], [0.6]),                            # joint2 missing
+            (['joint2', 'other'], [0.8, 0.0], [0.0, 0.0]),         # joint1 missing
+            (['joint1', 'joint1'], [1.0, 0.8], [0.6, 0.0]),        # joint2 missing, repeated
+            (['joint1', 'joint2', 'joint1'], [1.0, 0.8, 9.0], [0.6, 0.0, 9.0]),  # repeated
+        ]
+        for names, position, velocity in bad:
+            rig.send_bad(state_message(rig.next_sample, names, position, velocity),
+                         'joint_states_names')
+        rig.finish({'joint_states_names': len(bad)})
+
+
+def test_controller_matches_joint_states_by_name_reordered_and_with_extra_joints():
+    with ros_harness() as harness:
+        # two controllers, fed the same states: one in `joints` order, one reordered
+        ordered = ControllerRig(harness)
+        reordered = ControllerRig(harness, namespace='reordered')
+        for sample in range(12):
+            torque = ordered.send_good()
+            # joint2 first, every other one with joints that are not ours (ros2_control)
+            assert reordered.send_good(order=[1, 0], extra=2 * (sample % 2)) == torque
+        assert ordered.commands == reordered.commands
+        for rig in (ordered, reordered):
+            assert len(rig.commands) == len(rig.answered) == 12
+            assert dict(rig.node.diagnostics.counts) == {}
+
+
+def test_controller_rejects_stamps_that_repeat_go_backwards_or_are_off_the_grid():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        for _ in range(20):
+            rig.send_good()
+        q, dq = (1.0, 0.8), (0.6, 0.0)
+        # relative to the next sample k: k - 1 is the sample just answered
+        offsets = [-1, -2, -11, -0.5, 0.3]
+        for offset in offsets:
+            rig.send_bad(state_message(rig.next_sample + offset, rig.JOINTS, q, dq),
+                         'joint_states_stamp')
+        rig.send_bad(state_message(0, rig.JOINTS, q, dq), 'joint_states_stamp')
+        # a repeat with the very content of the message just answered
+        sample = rig.next_sample
+        rig.send_good()
+        q, dq = rig.good_state(sample)
+        rig.send_bad(state_message(sample, rig.JOINTS, q, dq), 'joint_states_stamp')
+        rig.finish({'joint_states_stamp': len(offsets) + 2})
+
+
+def test_controller_stale_input_stops_it_then_a_new_stream_from_sample_zero_is_accepted():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness, state_timeout=2.0)
+        for _ in range(5):
+            rig.send_good()
+        # nothing for state_timeout: WARN on /diagnostics, a state_timeouts count
+        assert harness.spin_until(lambda: rig.counts['state_timeouts'] == 1, timeout=TIMEOUT)
+        assert rig.node.controller.previous_error is None  # e(k-1) forgotten
+        rig.observer.wait_for_counts('dsmc_controller', {'state_timeouts': 1})
+        assert rig.observer.latest('dsmc_controller').level == DiagnosticStatus.WARN
+        assert (len(rig.answered), len(rig.commands)) == (5, 5)
+        # states from an earlier sample are a restarted plant's: not answered before a new
+        # command subscription (the new plant's) has matched, nothing counted
+        q, dq = rig.good_state(0)
+        before = rig.counts
+        for _ in range(3):
+            rig.publisher.publish(state_message(0, rig.JOINTS, q, dq))
+            harness.spin_for(0.5)
+        assert (len(rig.answered), len(rig.commands)) == (5, 5)
+        assert rig.counts == before
+        matches = rig.node._command_matches
+        new_plant = harness.node('new_plant')
+        subscribe(harness, new_plant, Float64MultiArray, 'effort_controller/commands',
+                  lambda message: None)
+        assert harness.spin_until(lambda: rig.node._command_matches > matches,
+                                  timeout=TIMEOUT)
+        # then its (re-published) sample 0 is answered, as by a fresh controller
+        rig.twin = LawTwin()
+        rig.next_sample = 0
+        for _ in range(3):
+            rig.send_good()
+        assert harness.spin_until(
+            lambda: rig.observer.latest('dsmc_controller').level == DiagnosticStatus.OK,
+            timeout=TIMEOUT)
+        # live again: a backwards stamp is a rejection again
+        rig.send_bad(state_message(0, rig.JOINTS, (1.0, 0.8), (0.6, 0.0)), 'joint_states_stamp')
+        rig.finish({'state_timeouts': 1, 'joint_states_stamp': 1})
+
+
+def test_controller_torque_limit_saturates_a_huge_error_exactly():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        rig.send_good()
+        # q far above qd for joint 1 and below for joint 2: tau = -phi eta sigma/|sigma| huge
+        assert rig.send_good(q=(11.0, -9.2)) == [-150.0, 150.0]
+        assert rig.send_good(q=(-9.0, 10.8), dq=(0.0, 0.0)) == [150.0, -150.0]
+        # the limit is a live parameter
+        assert rig.node.set_parameters([Parameter('torque_limit', value=80.0)])[0].successful
+        rig.twin.gains = rig.twin.gains.updated(torque_limit=80.0)
+        assert rig.send_good(q=(11.0, -9.2)) == [-80.0, 80.0]
+        assert all(abs(v) <= 150.0 for command in rig.commands for v in command)
+        rig.finish({})
+
+
+def test_controller_never_publishes_a_non_finite_torque_and_keeps_its_state():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        # the law without a torque limit (ControllerGains' default, math.inf; the parameter
+        # cannot be set so): finite but absurd states make ||sigma||^2 overflow, tau = -inf
+        for law in (rig.node.controller, rig.twin):
+            law.gains = law.gains.updated(torque_limit=INF)
+        for _ in range(3):
+            rig.send_good()
+        for position in ([1e200, 0.8], [1.0, -1e300]):
+            rig.send_bad(state_message(rig.next_sample, rig.JOINTS, position, [0.0, 0.0]),
+                         'non_finite_output')
+        rig.finish({'non_finite_output': 2})
+        assert all(math.isfinite(v) for command in rig.commands for v in command)
+
+
+def test_controller_rejects_an_absurd_finite_state_under_its_torque_limit():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)  # torque_limit 150 N m (config/paper.yaml)
+        for _ in range(3):
+            rig.send_good()
+        # the law gives NaN; the saturation must not turn it into a full -150 N m command
+        for position in ([1e200, 0.8], [1.0, -1e300]):
+            rig.send_bad(state_message(rig.next_sample, rig.JOINTS, position, [0.0, 0.0]),
+                         'non_finite_output')
+        rig.finish({'non_finite_output': 2})
+        assert all(abs(v) < 150.0 for command in rig.commands for v in command)
+
+
+def test_rejections_are_logged_with_their_reason_throttled_per_counter():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        rig.send_good()
+        observer = rig.observer
+        burst = 20
+        started = time.monotonic()
+        for count in range(1, burst + 1):  # one at a time: the subscription keeps 10
+            rig.publisher.publish(state_message(rig.next_sample, rig.JOINTS, [NAN, 0.8],
+                                                [0.6, 0.0]))
+            assert harness.spin_until(
+                lambda: rig.counts['joint_states_non_finite'] == count, timeout=TIMEOUT)
+        span = time.monotonic() - started
+        # another kind of rejection right after: its own reason is logged, not swallowed
+        rig.publisher.publish(state_message(rig.next_sample, ['a', 'b'], [1.0, 0.8],
+                                            [0.6, 0.0]))
+        assert harness.spin_until(lambda: rig.counts['joint_states_names'] == 1,
+                                  timeout=TIMEOUT)
+        assert harness.spin_until(
+            lambda: observer.rejection_logs('dsmc_controller', 'joint_states_names')
+            and observer.rejection_logs('dsmc_controller', 'joint_states_non_finite'),
+            timeout=TIMEOUT)
+        rig.send_good()
+        harness.spin_for(0.5)  # /rosout lines that are late (a count too low passes anyway)
+        non_finite = observer.rejection_logs('dsmc_controller', 'joint_states_non_finite')
+        names = observer.rejection_logs('dsmc_controller', 'joint_states_names')
+        assert 'non-finite position or velocity' in non_finite[0]
+        assert 'lacks joint(s) joint1, joint2' in names[0]
+        # throttled: at most one line per second of the burst, not one per message
+        assert 1 <= len(non_finite) <= 1 + math.ceil(span) < burst, (len(non_finite), span)
+        assert len(names) == 1
+        rig.finish({'joint_states_non_finite': burst, 'joint_states_names': 1})
+
+
+# --- parameters ---------------------------------------------------------------------------
+
+CONTROLLER_BAD_PARAMETERS = [
+    ('epsilon', NAN), ('eta_eq', INF), ('eta_sm', -INF), ('torque_limit', INF),
+    ('eta_eq', -1.0), ('eta_sm', -0.5),                                  # negative gains
+    ('epsilon', 0.0), ('epsilon', -0.01),
+    ('lambda', [1.0, 0.5]), ('lambda', [0.5, -1.0]), ('lambda', [1.5, 0.5]),
+    ('lambda', [0.5, NAN]), ('lambda', [0.5]), ('lambda', [0.5, 0.5, 0.5]),
+    ('torque_limit', 0.0), ('torque_limit', -10.0), ('state_timeout', 0.0),
+    ('nominal_m1', 0.0), ('reference_frequency', [-1.0, 0.5]),
+    ('epsilon', 1), ('eta_eq', True), ('lambda', ['a', 'b']), ('law', 3),  # wrong types
+    ('epsilon', '0.05'), ('law', 'pid'),                                  # strings
+    ('sample_time', 0.001), ('joints', ['a', 'b']), ('start_subscribers', 2),  # read-only
+]
+
+
+def parameter_values(node: Any) -> dict[str, Any]:
+    """Return every spec'd parameter of a node, as get_parameter reads it."""
+    return {name: node.get_parameter(name).value for name in SPECS[node.get_name()]}
+
+
+def test_controller_refuses_bad_parameters_in_process_and_through_the_service():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        rig.send_good()
+        node = rig.node
+        client = AsyncParameterClient(harness.node('tuner'), 'dsmc_controller')
+        assert client.wait_for_services(timeout_sec=TIMEOUT)
+        values, gains, reference = parameter_values(node), node.controller.gains, node.reference
+        attempts = 0
+        for name, value in CONTROLLER_BAD_PARAMETERS:
+            # in-process, then through the parameter service (what `ros2 param set` uses)
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            response = harness.call(client.set_parameters([Parameter(name, value=value)]),
+                                    timeout=TIMEOUT)
+            attempts += 2
+            for refusal in (result, response.results[0]):
+                assert not refusal.successful and refusal.reason, (name, value)
+                if name in ('sample_time', 'joints', 'start_subscribers'):
+                    assert 'read-only' in refusal.reason
+            assert node.diagnostics.counts['parameters'] == attempts
+            assert parameter_values(node) == values, (name, value)
+            rig.send_good()  # still answering, with the old gains (the twin's)
+        # an undeclared name: an exception in-process, a refusal through the service
+        with pytest.raises(ParameterNotDeclaredException):
+            node.set_parameters([Parameter('no_such_gain', value=1.0)])
+        response = harness.call(client.set_parameters([Parameter('no_such_gain', value=1.0)]),
+                                timeout=TIMEOUT)
+        assert not response.results[0].successful
+        attempts += 2
+        assert not node.has_parameter('no_such_gain')
+        assert (parameter_values(node), node.controller.gains, node.reference) == (
+            values, gains, reference)
+        # a good retune still works, from the next sample on
+        response = harness.call(client.set_parameters([Parameter('epsilon', value=0.05)]),
+                                timeout=TIMEOUT)
+        assert response.results[0].successful
+        rig.twin.gains = rig.twin.gains.updated(epsilon=0.05)
+        rig.send_good()
+        rig.finish({'parameters': attempts})
+
+
+# --- the plant ----------------------------------------------------------------------------
+
+class PlantRig:
+    """A running lockstep dsmc_plant driven by a test node, and an offline twin of its step."""
+
+    def __init__(self, harness: Harness, **parameters: Any) -> None:
+        self.harness = harness
+        # no watchdog re-publishes and no scheduled payload change unless a test asks
+        parameters = dict(dict(duration=100.0, command_timeout=600.0, mass_change_time=-1.0),
+                          **parameters)
+        self.node = harness.add(DsmcPlant(
+            context=harness.context, cli_args=params_file_args(),
+            parameter_overrides=overrides(**parameters)))
+        self.driver = harness.node('driver')
+        self.publisher = self.driver.create_publisher(Float64MultiArray,
+                                                      'effort_controller/commands', STATE_QOS)
+        self.states: list[JointState] = []
+        self.mass_events: list[DiagnosticArray] = []
+        subscribe(harness, self.driver, JointState, 'joint_states', self.states.append)
+        subscribe(harness, self.driver, DiagnosticArray, 'dsmc_plant/mass_change',
+                  self.mass_events.append, EVENT_QOS)
+        self.observer = Observer(harness, self.driver)
+        assert harness.spin_until(lambda: len(self.states) >= 1, timeout=TIMEOUT)
+        assert self.sample_of(self.states[0]) == 0
+        self.applied = 0
+
+    @staticmethod
+    def sample_of(message: JointState) -> int:
+        return round(stamp_to_seconds(message.header.stamp) / TS)
+
+    @property
+    def counts(self) -> Counter:
+        return Counter(self.node.diagnostics.counts)
+
+    def last_sample(self) -> int:
+        return max(self.sample_of(state) for state in self.states)
+
+    def send_good(self, tau: Sequence[float] = (1.0, -2.0)) -> JointState:
+        """Command the held state; the next state must be exactly one RK4 step of it."""
+        plant = self.node.plant
+        held, sample = plant.state, plant.sample
+        assert self.last_sample() == sample
+        config = self.node.config
+        step = make_plant_step(plant.arm, config.sample_time, config.substeps)
+        self.publisher.publish(Float64MultiArray(data=[float(v) for v in tau]))
+        assert self.harness.spin_until(lambda: self.last_sample() == sample + 1,
+                                       timeout=TIMEOUT), 'the plant did not advance'
+        state = self.states[-1]
+        assert self.sample_of(state) == sample + 1 and plant.sample == sample + 1
+        assert (*state.position, *state.velocity) == step(*held, *tau)
+        assert list(state.effort) == list(tau)
+        self.applied += 1
+        return state
+
+    def send_bad(self, data: Sequence[float], counter: str) -> None:
+        """Send a bad command: one rejection under `counter`; the plant holds sample, state."""
+        plant = self.node.plant
+        before, held, sample = self.counts, plant.state, plant.sample
+        self.publisher.publish(Float64MultiArray(data=list(data)))
+        assert self.harness.spin_until(lambda: self.counts[counter] > before[counter],
+                                       timeout=TIMEOUT), f'no {counter} rejection'
+        assert counter_changes(before, self.counts) == {counter: 1}
+        assert (plant.state, plant.sample) == (held, sample)
+        assert self.last_sample() == sample  # no new joint_states sample
+        self.send_good()
+
+
+def test_plant_rejects_non_finite_wrong_length_empty_and_too_large_commands():
+    with ros_harness() as harness:
+        rig = PlantRig(harness)
+        rig.send_good()
+        non_finite = [[NAN, 0.0], [0.0, INF], [-INF, 0.0], [NAN, NAN], [INF, 1e9]]
+        length = [[1.0], [1.0, 2.0, 3.0], [], [0.0] * 10]
+        limit = [[200.5, 0.0], [0.0, -1e9], [-200.000001, 199.0], [1e300, 1e300]]
+        for data in non_finite:
+            rig.send_bad(data, 'command_non_finite')
+        for data in length:
+            rig.send_bad(data, 'command_length')
+        for data in limit:
+            rig.send_bad(data, 'command_limit')
+        # the limit itself is allowed
+        rig.send_good((200.0, -200.0))
+        # the limit is a live parameter; bad values of it are refused
+        node = rig.node
+        for value in (0.0, -1.0, NAN, INF, 'strong'):
+            assert not node.set_parameters([Parameter('torque_limit', value=value)])[0]\
+                .successful
+        assert node.set_parameters([Parameter('torque_limit', value=50.0)])[0].successful
+        rig.send_bad([60.0, 0.0], 'command_limit')
+        rig.send_good((50.0, -50.0))
+        expected = {'command_non_finite': len(non_finite), 'command_length': len(length),
+                    'command_limit': len(limit) + 1, 'parameters': 5}
+        check_counted(rig.observer, node, expected)
+        assert rig.observer.latest('dsmc_plant').level == DiagnosticStatus.OK
+        # every published state is finite and each sample appears once
+        samples = [rig.sample_of(state) for state in rig.states]
+        assert samples == list(range(rig.applied + 1))
+        assert all(math.isfinite(v) for s in rig.states for v in (*s.position, *s.velocity))
+
+
+PLANT_BAD_PARAMETERS = [
+    ('command_timeout', 0.0), ('command_timeout', NAN), ('command_timeout', 'soon'),
+    ('sample_time', 0.001), ('mode', 'realtime'), ('l1', 2.0), ('joints', ['a', 'b']),
+    ('duration', 1.0), ('substeps', 4),
+]
+
+BAD_MASSES = [0.0, -1.0, NAN, INF, -INF, 1e9, 1e300, 1e-9, 'heavy', 2]
+
+
+def test_plant_refuses_bad_masses_by_parameter_and_service_and_bad_parameters():
+    with ros_harness() as harness:
+        rig = PlantRig(harness)
+        rig.send_good()
+        node = rig.node
+        client = AsyncParameterClient(harness.node('tuner'), 'dsmc_plant')
+        assert client.wait_for_services(timeout_sec=TIMEOUT)
+        values = parameter_values(node)
+        attempts = 0
+        for name in ('m1', 'm2', 'mass_change_m1', 'mass_change_m2'):
+            for value in BAD_MASSES:
+                result = node.set_parameters([Parameter(name, value=value)])[0]
+                assert not result.successful and result.reason, (name, value)
+                response = harness.call(client.set_parameters([Parameter(name, value=value)]),
+                                        timeout=TIMEOUT)
+                assert not response.results[0].successful, (name, value)
+                attempts += 2
+                assert node.diagnostics.counts['parameters'] == attempts
+                assert parameter_values(node) == values
+                assert (node.plant.arm.m1, node.plant.arm.m2) == (1.0, 1.0)
+            rig.send_good()  # still running, with the old masses
+        # both at once, one bad: neither changes
+        result = node.set_parameters_atomically([Parameter('m1', value=2.0),
+                                                 Parameter('m2', value=NAN)])
+        assert not result.successful
+        attempts += 1
+        for name, value in PLANT_BAD_PARAMETERS:
+            assert not node.set_parameters([Parameter(name, value=value)])[0].successful
+            response = harness.call(client.set_parameters([Parameter(name, value=value)]),
+                                    timeout=TIMEOUT)
+            assert not response.results[0].successful, (name, value)
+            attempts += 2
+        assert parameter_values(node) == values
+        assert node.diagnostics.counts['parameters'] == attempts
+        # mass_change_m1 could never be set bad: the service applies the valid payload
+        trigger = rig.driver.create_client(Trigger, 'dsmc_plant/apply_mass_change')
+        assert trigger.wait_for_service(timeout_sec=TIMEOUT)
+        response = harness.call(trigger.call_async(Trigger.Request()), timeout=TIMEOUT)
+        assert response.success, response.message
+        assert (node.plant.arm.m1, node.plant.arm.m2) == (1.5, 1.25)
+        rig.send_good()  # integrates with the new payload (the twin uses plant.arm)
+        assert harness.spin_until(lambda: len(rig.mass_events) >= 2, timeout=TIMEOUT)
+        sources = [{kv.key: kv.value for kv in e.status[0].values}['source']
+                   for e in rig.mass_events]
+        assert sources == ['initial', 'service']  # no event for any refused value
+        check_counted(rig.observer, node, {'parameters': attempts})
+
+
+def test_plant_realtime_watchdog_applies_zero_torque_without_valid_commands_and_recovers():
+    with ros_harness() as harness:
+        # realtime mode at 100 Hz (a Python test cannot keep 10 kHz), watchdog 0.3 s
+        node = harness.add(DsmcPlant(
+            context=harness.context, cli_args=params_file_args(),
+            parameter_overrides=overrides(mode='realtime', sample_time=0.01, duration=1000.0,
+                                          command_timeout=0.3, mass_change_time=-1.0)))
+        driver = harness.node('driver')
+        publisher = driver.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                            STATE_QOS)
+        efforts: list[tuple[float, float]] = []
+        subscribe(harness, driver, JointState, 'joint_states',
+                  lambda m: efforts.append(tuple(m.effort)))
+        observer = Observer(harness, driver)
+
+        def drive(data: Sequence[float], condition: Callable[[], bool]) -> None:
+            """Publish `data` every 20 ms (a controller's rate) until condition()."""
+            deadline = time.monotonic() + TIMEOUT
+            while not condition() and time.monotonic() < deadline:
+                publisher.publish(Float64MultiArray(data=list(data)))
+                harness.spin_for(0.02)
+            assert condition()
+
+        drive((1.0, -2.0), lambda: efforts.count((1.0, -2.0)) >= 5)
+        # only bad commands (non-finite) from now on: none is valid, so after command_timeout
+        # the documented safe torque, zero, is applied, with a warning on /diagnostics
+        good = len(efforts)
+        drive((NAN, 0.0), lambda: efforts[good:].count((0.0, 0.0)) >= 5)
+        assert node.diagnostics.counts['command_non_finite'] >= 5
+        assert node.diagnostics.counts['command_timeouts'] >= 5
+        assert harness.spin_until(
+            lambda: observer.latest('dsmc_plant') is not None
+            and observer.latest('dsmc_plant').level == DiagnosticStatus.WARN, timeout=TIMEOUT), (
+            [(s.level, s.message) for s in observer.statuses.get('dsmc_plant', [])])
+        assert observer.latest('dsmc_plant').message == 'no command: zero torque'
+        assert not any(math.isnan(v) for effort in efforts for v in effort)
+        first_zero = good + efforts[good:].index((0.0, 0.0))
+        # the last good torque held at most command_timeout, then zero until commands return
+        assert set(efforts[good:first_zero]) <= {(1.0, -2.0)}
+        assert set(efforts[first_zero:]) == {(0.0, 0.0)}
+        # valid commands again: applied, status back to OK (while they keep coming)
+        resumed = len(efforts)
+        drive((3.0, 4.0), lambda: efforts[resumed:].count((3.0, 4.0)) >= 5
+              and observer.latest('dsmc_plant').level == DiagnosticStatus.OK)
+        assert efforts[-1] == (3.0, 4.0)
+        assert not node.finished.done()
+
+
+def test_plant_divergence_stops_it_with_exit_code_3_and_publishes_nothing_non_finite():
+    with ros_harness() as harness:
+        # a 1 g arm allowed 10^6 N m: one sample of full torque gives |dq| ~ 10^5 rad/s
+        rig = PlantRig(harness, m1=0.001, m2=0.001, torque_limit=1e6, command_timeout=0.05)
+        for _ in range(3):
+            rig.send_good((0.0, 0.0))
+        node = rig.node
+        rig.publisher.publish(Float64MultiArray(data=[1e6, -1e6]))
+        assert harness.spin_until(node.finished.done, timeout=TIMEOUT)
+        assert node.finished.result() == EXIT_DIVERGED == 3
+        assert node.diagnostics.counts['diverged'] == 1
+        # the diverged state was not published; nothing is published after the stop (the
+        # watchdog, 0.05 s, would have re-published the held state many times in 1 s)
+        published = len(rig.states)
+        rig.publisher.publish(Float64MultiArray(data=[0.0, 0.0]))
+        harness.spin_for(1.0)
+        assert len(rig.states) == published
+        assert rig.last_sample() == 3 == node.plant.sample - 1
+        for state in rig.states:
+            values = (*state.position, *state.velocity, *state.effort)
+            assert all(math.isfinite(v) for v in values)
+            assert all(abs(v) < DIVERGENCE_VELOCITY for v in state.velocity)
+        # the error is visible from outside
+        assert harness.spin_until(
+            lambda: rig.observer.latest('dsmc_plant') is not None
+            and rig.observer.latest('dsmc_plant').level == DiagnosticStatus.ERROR,
+            timeout=TIMEOUT)
+        values = {kv.key: kv.value for kv in rig.observer.latest('dsmc_plant').values}
+        assert values['diverged'] == '1'

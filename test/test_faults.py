@@ -1,0 +1,509 @@
+"""Faults injected into the real node processes: dead and restarted peers, a stopped bringup.
+
+The nodes run as processes (``python -m dsmc_ros.plant_node --ros-args --params-file
+config/paper.yaml -p ...``) on a domain of their own (the `ros_env` fixture); the test watches
+them from an rclpy node of its own on that domain, and kills them with signals. Every process a
+test starts is stopped and reaped by the test, also when it fails.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+import contextlib
+import math
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import time
+from typing import Any, IO
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from dsmc_ros.bag import message_counts, read_bag
+from dsmc_ros.config import load_scenario
+from dsmc_ros.integrator import make_plant_step
+from dsmc_ros.ros_common import (
+    HotSubscription, ManualCallbackGroup, stamp_to_seconds)
+from dsmc_ros.simulation import make_controller
+from ros_harness import Harness, PAPER, ROOT
+
+TS = 1e-4
+"""Sample time of config/paper.yaml [s]."""
+START_TIMEOUT = 90.0
+"""Longest wait for processes to start and discover each other [s] (slow, shared machine)."""
+RUN_TIMEOUT = 180.0
+"""Longest wait for the loop to get somewhere [s]."""
+STOP_TIMEOUT = 30.0
+"""Longest wait for a process to stop after a signal, before SIGKILL [s]."""
+
+
+# --- processes ----------------------------------------------------------------------------
+
+class NodeProcess:
+    """A node started as `python -m MODULE --ros-args --params-file config/paper.yaml ...`.
+
+    Output goes to a file (a pipe nobody reads could fill up and block the node).
+    """
+
+    def __init__(self, name: str, module: str, arguments: Sequence[str],
+                 env: dict[str, str], log_dir: Path) -> None:
+        self.name = name
+        self.log_path = log_dir / f'{name}.log'
+        self._log: IO[bytes] = open(self.log_path, 'wb')
+        command = [sys.executable, '-m', module, '--ros-args', '--params-file', str(PAPER),
+                   *arguments]
+        self.process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=self._log,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        start_new_session=True)
+
+    @property
+    def running(self) -> bool:
+        return self.process.poll() is None
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors='replace')
+
+    def kill9(self) -> None:
+        """Send SIGKILL and reap."""
+        self.process.kill()
+        self.process.wait(STOP_TIMEOUT)
+
+    def stop(self, signal_number: int = signal.SIGINT) -> int:
+        """Stop with `signal_number` (SIGKILL after STOP_TIMEOUT); reap; return the code."""
+        if self.process.poll() is None:
+            self.process.send_signal(signal_number)
+            try:
+                self.process.wait(STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+        code = self.process.wait()
+        self._log.close()
+        return code
+
+
+@pytest.fixture
+def processes() -> Iterator[list[Any]]:
+    """Yield a list for the processes a test starts; each is stopped and reaped at the end."""
+    started: list[Any] = []
+    try:
+        yield started
+    finally:
+        for process in reversed(started):
+            process.stop(signal.SIGKILL)
+
+
+def node_env(ros_env: dict[str, str]) -> dict[str, str]:
+    """Return ros_env with this source tree importable."""
+    env = dict(ros_env)
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(ROOT)] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
+    return env
+
+
+def process_running(pid: int) -> bool:
+    """Return True if `pid` exists and is not a zombie."""
+    try:
+        stat = Path(f'/proc/{pid}/stat').read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return stat.rsplit(')', 1)[1].split()[0] != 'Z'
+
+
+def descendants(pid: int) -> set[int]:
+    """Return the pids of every living descendant of `pid` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        children.setdefault(int(fields[1]), []).append(int(entry.name))
+    found: set[int] = set()
+    todo = [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+# --- the test's own node on the test's domain ---------------------------------------------
+
+@contextlib.contextmanager
+def domain_harness(domain_id: int) -> Iterator[Harness]:
+    """Yield a Harness as ros_harness.ros_harness does, on `domain_id` (the processes')."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    executor = SingleThreadedExecutor(context=context)
+    harness = Harness(context=context, executor=executor)
+    try:
+        yield harness
+    finally:
+        for node in harness.nodes:
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown(context=context)
+
+
+def subscribe(harness: Harness, node: Any, message_type: Any, topic: str,
+              callback: Callable[[Any], None], qos: Any = 1000) -> Any:
+    """Return a subscription served like the nodes' hot ones (as Harness.subscribe does)."""
+    subscription = node.create_subscription(message_type, topic, callback, qos,
+                                            callback_group=ManualCallbackGroup())
+    harness.hots.append(HotSubscription(subscription, node))
+    return subscription
+
+
+class DiagnosticsWatch:
+    """/diagnostics statuses of one node, with their receive time."""
+
+    def __init__(self, node: Any, name: str) -> None:
+        self.name = name
+        self.statuses: list[tuple[float, DiagnosticStatus]] = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_message, 100)
+
+    def _on_message(self, message: DiagnosticArray) -> None:
+        now = time.monotonic()
+        self.statuses += [(now, s) for s in message.status if s.name == self.name]
+
+    def since(self, wall: float) -> list[tuple[DiagnosticStatus, dict[str, str]]]:
+        return [(s, {kv.key: kv.value for kv in s.values})
+                for t, s in self.statuses if t >= wall]
+
+    def seen(self, wall: float, level: bytes, counter: str | None = None,
+             minimum: int = 1) -> bool:
+        """Return True if a status of `level` (counter >= minimum) arrived after `wall`."""
+        return any(status.level == level and (
+            counter is None or int(values.get(counter, '0')) >= minimum)
+            for status, values in self.since(wall))
+
+
+def sample_of(message: Any) -> int:
+    return round(stamp_to_seconds(message.header.stamp) / TS)
+
+
+class StateTap:
+    """Every joint_states message, as (receive time, sample, q, dq, effort).
+
+    It also subscribes /clock and dsmc_plant/mass_change (never read), so that a plant
+    started with start_subscribers:=2 waits for it as it waits for a recorder: the tap sees
+    every sample from 0 even when DDS discovery between it and the plant is slow.
+    """
+
+    def __init__(self, harness: Harness, node: Any) -> None:
+        self.records: list[tuple[float, int, tuple, tuple, tuple]] = []
+        self.samples: set[int] = set()
+        self.subscription = subscribe(harness, node, JointState, 'joint_states', self._on_state)
+        unread = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        for message_type, topic in ((Clock, '/clock'),
+                                    (DiagnosticArray, 'dsmc_plant/mass_change')):
+            node.create_subscription(message_type, topic, lambda message: None, unread,
+                                     callback_group=ManualCallbackGroup())
+
+    def _on_state(self, message: JointState) -> None:
+        sample = sample_of(message)
+        self.samples.add(sample)
+        self.records.append((time.monotonic(), sample, tuple(message.position),
+                             tuple(message.velocity), tuple(message.effort)))
+
+    def received(self, sample: int) -> int:
+        return sum(1 for record in self.records if record[1] == sample)
+
+    def between(self, start: float, end: float) -> list[int]:
+        return [sample for wall, sample, *_ in self.records if start <= wall < end]
+
+
+class LawTwin:
+    """The law offline, fed as DsmcController._on_joint_state feeds it.
+
+    Started at the first state (e(k-1) from q(k) - Ts dq(k) and qd(k-1)), then one update per
+    sample k with qd(k), qd(k+1) of the reference of config/paper.yaml.
+    """
+
+    def __init__(self) -> None:
+        _, config = load_scenario(PAPER)
+        self.controller = make_controller(config)
+        self.reference = config.reference
+
+    def answer(self, sample: int, q: Sequence[float], dq: Sequence[float]) -> list[float]:
+        if not self.controller.started:
+            previous, _, _ = self.reference.evaluate((sample - 1) * TS)
+            self.controller.start(q, dq, previous.tolist())
+        position, _, _ = self.reference.evaluate((sample * TS, (sample + 1) * TS))
+        qd1, qd2 = position[0].tolist()
+        next_qd1, next_qd2 = position[1].tolist()
+        tau1, tau2, _, _ = self.controller.update(q[0], q[1], qd1, qd2, next_qd1, next_qd2)
+        return [tau1, tau2]
+
+
+RESTART_LINE = re.compile(r'\[INFO\] \[(?P<time>[0-9.]+)\] \[dsmc_controller\]: '
+                          r'joint_states back: restarting at sample (?P<sample>\d+)')
+"""The controller's log line when it starts afresh (after state_timeout) at a sample."""
+
+
+def controller_restarts(output: str, start: float, end: float) -> set[int]:
+    """Return the samples at which the controller started afresh between wall times."""
+    return {int(m['sample']) for m in RESTART_LINE.finditer(output)
+            if start <= float(m['time']) < end}
+
+
+def unique_states(records: Sequence[tuple]) -> dict[int, tuple]:
+    """Return {sample: (q, dq, effort)} of tapped states, checking them.
+
+    Samples must be 0..N, in order; a re-published sample must be the very same state.
+    """
+    by_sample: dict[int, tuple] = {}
+    for _, sample, q, dq, effort in records:
+        assert by_sample.setdefault(sample, (q, dq, effort)) == (q, dq, effort), sample
+    assert sorted(by_sample) == list(range(len(by_sample))), 'a sample is missing'
+    order = [record[1] for record in records]
+    assert all(b in (a, a + 1) for a, b in zip(order, order[1:])), 'samples out of order'
+    assert all(math.isfinite(v) for q, dq, effort in by_sample.values()
+               for v in (*q, *dq, *effort))
+    return by_sample
+
+
+def check_chain(by_sample: dict[int, tuple], restarts: set[int]) -> None:
+    """Check that the plant and the controller stayed in step over all samples.
+
+    Each sample k+1 is one RK4 step of sample k under the torque it reports, and that torque
+    is the law's answer to sample k, the law starting afresh at 0 and at `restarts`. A command
+    skipped, applied twice or applied to the wrong sample breaks the chain.
+    """
+    plant_config, _ = load_scenario(PAPER)
+    step = make_plant_step(plant_config.arm, plant_config.sample_time, plant_config.substeps)
+    twin = LawTwin()
+    for k in range(max(by_sample)):
+        q, dq, _ = by_sample[k]
+        q_next, dq_next, effort = by_sample[k + 1]
+        assert (*q_next, *dq_next) == step(*q, *dq, *effort), k
+        if k in restarts:
+            twin = LawTwin()
+        assert list(effort) == twin.answer(k, q, dq), k
+
+
+# --- 1. kill -9 the controller mid-run ----------------------------------------------------
+
+def test_plant_holds_time_when_the_controller_is_killed_and_resumes_with_a_new_one(
+        fresh_domain_id: int, ros_env: dict[str, str], processes: list[Any],
+        tmp_path: Path) -> None:
+    env = node_env(ros_env)
+    with domain_harness(fresh_domain_id) as harness:
+        node = harness.node('fault_tap')
+        tap = StateTap(harness, node)
+        diagnostics = DiagnosticsWatch(node, 'dsmc_plant')
+        plant = NodeProcess('plant', 'dsmc_ros.plant_node', [
+            '-p', 'duration:=100.0', '-p', 'mass_change_time:=-1.0',
+            '-p', 'command_timeout:=0.5', '-p', 'start_subscribers:=2'], env, tmp_path)
+        processes.append(plant)
+        # the plant waits for the tap and the controller: the tap sees sample 0 on
+        assert harness.spin_until(lambda: tap.subscription.get_publisher_count() >= 1,
+                                  timeout=START_TIMEOUT), plant.output()
+        # state_timeout: a stall of the slow machine must not restart the law (see the twin)
+        controller_arguments = ['-p', 'state_timeout:=600.0']
+        first = NodeProcess('controller_a', 'dsmc_ros.controller_node', controller_arguments,
+                            env, tmp_path)
+        processes.append(first)
+        assert harness.spin_until(lambda: len(tap.samples) >= 1000, timeout=RUN_TIMEOUT), (
+            plant.output() + first.output())
+
+        first.kill9()
+        killed = time.monotonic()
+        timeouts_at_kill = max([int(values.get('command_timeouts', '0'))
+                                for _, values in diagnostics.since(0.0)] or [0])
+        # the watchdog: command_timeouts, WARN, time held (three re-publishes at least)
+        assert harness.spin_until(
+            lambda: diagnostics.seen(killed, DiagnosticStatus.WARN, 'command_timeouts',
+                                     timeouts_at_kill + 3), timeout=RUN_TIMEOUT)
+        assert plant.running, plant.output()
+        held = max(tap.samples)
+        assert tap.received(held) >= 3  # published once, re-published at least twice
+        warned = [s for s, _ in diagnostics.since(killed) if s.level == DiagnosticStatus.WARN]
+        assert warned[-1].message == 'no command: time held'
+
+        restarted = time.monotonic()
+        second = NodeProcess('controller_b', 'dsmc_ros.controller_node', controller_arguments,
+                             env, tmp_path)
+        processes.append(second)
+        assert harness.spin_until(
+            lambda: max(tap.samples) >= held + 1000
+            and diagnostics.seen(restarted, DiagnosticStatus.OK), timeout=RUN_TIMEOUT), (
+            plant.output() + second.output())
+        assert plant.running and second.running
+        assert plant.stop() == 0, plant.output()
+        assert second.stop() == 0, second.output()
+        harness.spin_for(0.2)
+
+    # while no controller ran, simulation time stood still at the held sample
+    assert set(tap.between(killed, restarted)) <= set(range(held + 1))
+    assert max(tap.between(killed, restarted)) == held
+    assert tap.between(restarted, math.inf)[-1] >= held + 1000
+    # every sample once, in order, each the law's answer to the one before: controller A's
+    # from sample 0 on, controller B's (started fresh at the held state) from the held one on
+    by_sample = unique_states(tap.records)
+    assert max(by_sample) >= held + 1000
+    check_chain(by_sample, {held})
+
+
+# --- 2. kill -9 the plant mid-run ---------------------------------------------------------
+
+def test_controller_survives_a_killed_plant_and_answers_a_new_one_from_sample_zero(
+        fresh_domain_id: int, ros_env: dict[str, str], processes: list[Any],
+        tmp_path: Path) -> None:
+    env = node_env(ros_env)
+    with domain_harness(fresh_domain_id) as harness:
+        node = harness.node('fault_tap')
+        answers: list[tuple[float, int]] = []
+        references = subscribe(harness, node, JointState, 'dsmc_controller/reference',
+                               lambda m: answers.append((time.monotonic(), sample_of(m))))
+        diagnostics = DiagnosticsWatch(node, 'dsmc_controller')
+        controller = NodeProcess('controller', 'dsmc_ros.controller_node',
+                                 ['-p', 'state_timeout:=1.0'], env, tmp_path)
+        processes.append(controller)
+        assert harness.spin_until(lambda: references.get_publisher_count() >= 1,
+                                  timeout=START_TIMEOUT), controller.output()
+        plant_arguments = ['-p', 'duration:=100.0', '-p', 'command_timeout:=0.5',
+                           '-p', 'mass_change_time:=-1.0']
+        first = NodeProcess('plant_a', 'dsmc_ros.plant_node', plant_arguments, env, tmp_path)
+        processes.append(first)
+        assert harness.spin_until(lambda: len(answers) >= 500, timeout=RUN_TIMEOUT), (
+            controller.output() + first.output())
+
+        first.kill9()
+        killed = time.monotonic()
+        # the controller notices (WARN, state_timeouts on /diagnostics) and keeps running
+        assert harness.spin_until(
+            lambda: diagnostics.seen(killed, DiagnosticStatus.WARN, 'state_timeouts'),
+            timeout=RUN_TIMEOUT), controller.output()
+        assert controller.running, controller.output()
+        stale = [s for s, _ in diagnostics.since(killed) if s.level == DiagnosticStatus.WARN]
+        assert stale[-1].message.startswith('no valid joint_states for ')
+
+        # the new plant waits for the tap too (start_subscribers 2): the tap sees all of it
+        tap = StateTap(harness, node)
+        restarted, restarted_clock = time.monotonic(), time.time()
+        second = NodeProcess('plant_b', 'dsmc_ros.plant_node',
+                             plant_arguments + ['-p', 'start_subscribers:=2'], env, tmp_path)
+        processes.append(second)
+        assert harness.spin_until(
+            lambda: len(tap.samples) >= 1000
+            and len({sample for wall, sample in answers if wall >= restarted}) >= 1000
+            and diagnostics.seen(restarted, DiagnosticStatus.OK),
+            timeout=RUN_TIMEOUT), controller.output() + second.output()
+        assert controller.running
+        assert second.stop() == 0, second.output()
+        assert controller.stop() == 0, controller.output()
+
+    # The answers, in the order the controller sent them (a reliable reader keeps a writer's
+    # order, even where a repair makes one late): the old plant's samples from 0, then the new
+    # plant's from 0 again, each answered once.
+    samples = [sample for _, sample in answers]
+    switch = next(i for i in range(1, len(samples)) if samples[i] == 0 and samples[i - 1])
+    old, new = samples[:switch], samples[switch:]
+    assert old == list(range(len(old))) and len(old) >= 500
+    assert new == list(range(len(new))) and len(new) >= 1000
+    # and on the new plant's side: every sample once, each one RK4 step of the one before
+    # under the law's answer to it (the law starting afresh at sample 0, and wherever else the
+    # controller logged a restart: a stall of the slow machine beyond state_timeout)
+    restarts = controller_restarts(controller.output(), restarted_clock, math.inf)
+    assert 0 in restarts
+    check_chain(unique_states(tap.records), restarts)
+
+
+# --- 3. SIGTERM to dsmc_bringup -----------------------------------------------------------
+
+PROGRESS_LINE = re.compile(r'^\[bringup\] t = ([0-9.]+) / ', re.MULTILINE)
+"""Bringup's progress line when its stdout is not a terminal."""
+
+
+class BringupProcess:
+    """`python -m dsmc_ros.bringup ...`, output to a file; stopped and reaped in `stop`."""
+
+    def __init__(self, arguments: Sequence[str], env: dict[str, str], log: Path) -> None:
+        self.log_path = log
+        self._log = open(log, 'wb')
+        self.process = subprocess.Popen(
+            [sys.executable, '-m', 'dsmc_ros.bringup', *arguments], cwd=ROOT, env=env,
+            stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            start_new_session=True)
+        self.children: set[int] = set()
+
+    def output(self) -> str:
+        return self.log_path.read_text(errors='replace')
+
+    def stop(self, signal_number: int = signal.SIGKILL) -> int:
+        if self.process.poll() is None:
+            self.process.send_signal(signal_number)
+            try:
+                self.process.wait(STOP_TIMEOUT * 3)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+        code = self.process.wait()
+        for pid in self.children:  # a failed test must not leave nodes behind
+            if process_running(pid):
+                os.kill(pid, signal.SIGKILL)
+        self._log.close()
+        return code
+
+
+def test_sigterm_to_bringup_stops_every_child_and_closes_the_bag(
+        fresh_domain_id: int, ros_env: dict[str, str], processes: list[Any],
+        tmp_path: Path) -> None:
+    output = tmp_path / 'run'
+    bringup = BringupProcess(
+        ['--params', str(PAPER), '--duration', '30', '--domain-id', str(fresh_domain_id),
+         '--output', str(output)], node_env(ros_env), tmp_path / 'bringup.log')
+    processes.append(bringup)
+
+    def progressing() -> bool:
+        """True once bringup has shown the plant's progress beyond t = 0 (mid-run)."""
+        bringup.children |= descendants(bringup.process.pid)
+        return any(float(m[1]) > 0.0 for m in PROGRESS_LINE.finditer(bringup.output()))
+
+    deadline = time.monotonic() + RUN_TIMEOUT
+    while not progressing() and bringup.process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert progressing(), bringup.output()
+    children = descendants(bringup.process.pid)
+    bringup.children |= children
+    # recorder, controller and plant (each exec'd in place by the PDEATHSIG trampoline)
+    assert len(children) >= 3, bringup.output()
+
+    bringup.process.send_signal(signal.SIGTERM)
+    code = bringup.process.wait(STOP_TIMEOUT * 3)
+    text = bringup.output()
+    assert code == 128 + signal.SIGTERM, text
+    assert 'stopped by  SIGTERM' in text and 'FAILED' not in text, text
+    deadline = time.monotonic() + STOP_TIMEOUT
+    while any(process_running(pid) for pid in children) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [pid for pid in children if process_running(pid)], text
+    # the bag was closed by the recorder: metadata written, readable, with the run in it
+    bag = output / 'bag'
+    assert (bag / 'metadata.yaml').is_file(), text
+    counts = message_counts(bag)
+    assert counts.get('/joint_states', 0) > 0, counts
+    states = read_bag(bag, ['/joint_states'])['/joint_states']
+    assert len(states) == counts['/joint_states']
+    samples = [sample_of(message) for _, message in states]
+    assert samples[0] == 0 and samples == sorted(samples)
+    assert sorted(set(samples)) == list(range(samples[-1] + 1))
+    # everything up to the stop (plant stopped first, recorder last): each /clock with its
+    # joint_states, each command with its reference (one may lack its pair: the stop came
+    # between the two publications)
+    assert abs(counts['/clock'] - counts['/joint_states']) <= 1, counts
+    assert abs(counts['/effort_controller/commands']
+               - counts['/dsmc_controller/reference']) <= 1, counts
