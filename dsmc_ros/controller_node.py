@@ -36,11 +36,11 @@ from std_msgs.msg import Float64MultiArray
 
 from .config import (
     CONTROLLER_NODE, CONTROLLER_PARAMETERS, controller_config, controller_gains, nominal_from,
-    reference_from, SPECS)
+    reference_from)
 from .laws import DiscreteSlidingModeController
 from .ros_common import (
-    check_parameters, CountedParametersNode, declare_parameters, Diagnostics, HotSubscription,
-    ManualCallbackGroup, plain_value, spin_hot, STATE_QOS, stamp_to_seconds, STREAM_QOS)
+    check_parameters, CountedParametersNode, HotSubscription, ManualCallbackGroup, plain_value,
+    spin_hot, STATE_QOS, stamp_to_seconds, STREAM_QOS)
 from .simulation import make_controller
 from .trajectory import ReferenceTable
 
@@ -56,11 +56,7 @@ class DsmcController(CountedParametersNode):
     """The controller node: one answer (command, reference, sigma) per accepted state."""
 
     def __init__(self, **node_options: Any) -> None:
-        super().__init__(CONTROLLER_NODE, **node_options)
-        self.diagnostics = Diagnostics(self, CONTROLLER_NODE)
-        self._specs = SPECS[CONTROLLER_NODE]
-        self._values = {k: plain_value(v) for k, v in
-                        declare_parameters(self, CONTROLLER_PARAMETERS).items()}
+        super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, **node_options)
         config = controller_config(self._values)
         self.joints = config.joints
         self.sample_time = config.sample_time

@@ -38,9 +38,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .config import PLANT_NODE, PLANT_PARAMETERS, plant_config, SPECS
+from .config import PLANT_NODE, PLANT_PARAMETERS, plant_config
 from .ros_common import (
-    check_parameters, CountedParametersNode, declare_parameters, Diagnostics, EVENT_QOS,
+    check_parameters, CountedParametersNode, Diagnostics, EVENT_QOS,
     HotSubscription, ManualCallbackGroup, plain_value, seconds_to_stamp, spin_hot, STATE_QOS,
     STREAM_QOS)
 from .simulation import ArmPlant
@@ -56,11 +56,7 @@ class DsmcPlant(CountedParametersNode):
     """The plant node. `finished` completes with the process exit code."""
 
     def __init__(self, **node_options: Any) -> None:
-        super().__init__(PLANT_NODE, **node_options)
-        self.diagnostics = Diagnostics(self, PLANT_NODE)
-        self._specs = SPECS[PLANT_NODE]
-        self._values = {k: plain_value(v) for k, v in
-                        declare_parameters(self, PLANT_PARAMETERS).items()}
+        super().__init__(PLANT_NODE, PLANT_PARAMETERS, **node_options)
         self.config = plant_config(self._values)
         self.plant = ArmPlant(self.config)
         self.finished: Future = Future()
@@ -134,8 +130,8 @@ class DsmcPlant(CountedParametersNode):
         now = time.monotonic()
         if not force and now - self._progress_wall < 1.0:
             return
-        rate = (self.plant.sample - self._progress_sample) / max(now - self._progress_wall,
-                                                                  1e-9)
+        elapsed = max(now - self._progress_wall, 1e-9)
+        rate = (self.plant.sample - self._progress_sample) / elapsed
         print(f'dsmc_plant: progress t={self.plant.time:.4f}/{self.config.duration:.4f} s '
               f'samples_per_s={rate:.1f}', flush=True)
         self._progress_wall = now

@@ -12,7 +12,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
 from rclpy.callback_groups import CallbackGroup
-from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -121,14 +120,28 @@ def all_finite(values: Iterable[float]) -> bool:
 
 
 class CountedParametersNode(Node):
-    """A Node whose refused parameter changes are counted on /diagnostics.
+    """A Node with the parameters of a spec table, whose refused changes are counted.
 
-    rclpy refuses some values itself (type, descriptor range, read_only) before the node's
-    on-set callback runs; counting here, where `ros2 param set` (the parameter service) and
-    in-process callers both arrive, sees every refusal once. Subclasses set `diagnostics`.
+    It declares every parameter of `specs` (params-file overrides apply) into `_values`, and
+    counts refusals on /diagnostics: rclpy refuses some values itself (type, descriptor range,
+    read_only) before the node's on-set callback runs; counting here, where `ros2 param set`
+    (the parameter service) and in-process callers both arrive, sees every refusal once.
+
+    Args:
+        node_name: The node's name.
+        specs: Its parameters.
+        node_options: Passed to rclpy's Node (context, cli_args, parameter_overrides, ...).
+
     """
 
-    diagnostics: Diagnostics
+    def __init__(self, node_name: str, specs: Iterable[ParameterSpec],
+                 **node_options: Any) -> None:
+        super().__init__(node_name, **node_options)
+        self.diagnostics = Diagnostics(self, node_name)
+        specs = tuple(specs)
+        self._specs = {spec.name: spec for spec in specs}
+        self._values = {name: plain_value(value)
+                        for name, value in declare_parameters(self, specs).items()}
 
     def set_parameters(self, parameter_list: list[Parameter]) -> list[SetParametersResult]:
         """Set each parameter; count and log the refused ones."""
