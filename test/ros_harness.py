@@ -37,11 +37,12 @@ class Harness:
         return node
 
     def subscribe(self, node: Node, message_type: Any, topic: str,
-                  callback: Callable[[Any], None], qos: Any = 1000) -> None:
+                  callback: Callable[[Any], None], qos: Any = 1000) -> Any:
         """A test subscription served like the nodes' hot ones, so it never falls behind."""
         subscription = node.create_subscription(message_type, topic, callback, qos,
                                                 callback_group=ManualCallbackGroup())
         self.hots.append(HotSubscription(subscription, node))
+        return subscription
 
     def node(self, name: str) -> Node:
         return self.add(rclpy.create_node(name, context=self.context))
@@ -75,10 +76,10 @@ class Harness:
 
 
 @contextlib.contextmanager
-def ros_harness() -> Iterator[Harness]:
-    """A fresh rclpy context and executor, always shut down."""
+def ros_harness(domain_id: int | None = None) -> Iterator[Harness]:
+    """A fresh rclpy context (on `domain_id`, default ROS_DOMAIN_ID) and executor, shut down."""
     context = Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, domain_id=domain_id)
     executor = SingleThreadedExecutor(context=context)
     harness = Harness(context=context, executor=executor)
     try:

@@ -36,8 +36,7 @@ from dsmc_ros.config import load_scenario, SPECS
 from dsmc_ros.controller_node import DsmcController
 from dsmc_ros.integrator import make_plant_step
 from dsmc_ros.plant_node import DIVERGENCE_VELOCITY, DsmcPlant, EXIT_DIVERGED
-from dsmc_ros.ros_common import (
-    HotSubscription, ManualCallbackGroup, seconds_to_stamp, STATE_QOS, stamp_to_seconds)
+from dsmc_ros.ros_common import seconds_to_stamp, STATE_QOS, stamp_to_seconds
 from dsmc_ros.simulation import make_controller
 from ros_harness import Harness, overrides, PAPER, params_file_args, ros_harness
 
@@ -53,14 +52,6 @@ EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
 
 
 # --- observing a node from outside --------------------------------------------------------
-
-def subscribe(harness: Harness, node: Any, message_type: Any, topic: str,
-              callback: Callable[[Any], None], qos: Any = 1000) -> Any:
-    """Return a subscription served like the nodes' hot ones (as Harness.subscribe does)."""
-    subscription = node.create_subscription(message_type, topic, callback, qos,
-                                            callback_group=ManualCallbackGroup())
-    harness.hots.append(HotSubscription(subscription, node))
-    return subscription
 
 
 class Observer:
@@ -187,10 +178,11 @@ class ControllerRig:
         self.publisher = self.feeder.create_publisher(JointState, 'joint_states', STATE_QOS)
         self.commands: list[list[float]] = []
         self.answered: list[int] = []
-        subscribe(harness, self.feeder, Float64MultiArray, 'effort_controller/commands',
-                  lambda m: self.commands.append(list(m.data)))
-        subscribe(harness, self.feeder, JointState, 'dsmc_controller/reference',
-                  lambda m: self.answered.append(round(stamp_to_seconds(m.header.stamp) / TS)))
+        harness.subscribe(self.feeder, Float64MultiArray, 'effort_controller/commands',
+                          lambda m: self.commands.append(list(m.data)))
+        harness.subscribe(
+            self.feeder, JointState, 'dsmc_controller/reference',
+            lambda m: self.answered.append(round(stamp_to_seconds(m.header.stamp) / TS)))
         self.observer = Observer(harness, self.feeder)
         node = self.node
         assert harness.spin_until(
@@ -376,8 +368,8 @@ def test_controller_stale_input_stops_it_then_a_new_stream_from_sample_zero_is_a
         assert rig.counts == before
         matches = rig.node._command_matches
         new_plant = harness.node('new_plant')
-        subscribe(harness, new_plant, Float64MultiArray, 'effort_controller/commands',
-                  lambda message: None)
+        harness.subscribe(new_plant, Float64MultiArray, 'effort_controller/commands',
+                          lambda message: None)
         assert harness.spin_until(lambda: rig.node._command_matches > matches,
                                   timeout=TIMEOUT)
         # then its (re-published) sample 0 is answered, as by a fresh controller
@@ -551,9 +543,9 @@ class PlantRig:
                                                       'effort_controller/commands', STATE_QOS)
         self.states: list[JointState] = []
         self.mass_events: list[DiagnosticArray] = []
-        subscribe(harness, self.driver, JointState, 'joint_states', self.states.append)
-        subscribe(harness, self.driver, DiagnosticArray, 'dsmc_plant/mass_change',
-                  self.mass_events.append, EVENT_QOS)
+        harness.subscribe(self.driver, JointState, 'joint_states', self.states.append)
+        harness.subscribe(self.driver, DiagnosticArray, 'dsmc_plant/mass_change',
+                          self.mass_events.append, EVENT_QOS)
         self.observer = Observer(harness, self.driver)
         assert harness.spin_until(lambda: len(self.states) >= 1, timeout=TIMEOUT)
         assert self.sample_of(self.states[0]) == 0
@@ -701,8 +693,8 @@ def test_plant_realtime_watchdog_applies_zero_torque_without_valid_commands_and_
         publisher = driver.create_publisher(Float64MultiArray, 'effort_controller/commands',
                                             STATE_QOS)
         efforts: list[tuple[float, float]] = []
-        subscribe(harness, driver, JointState, 'joint_states',
-                  lambda m: efforts.append(tuple(m.effort)))
+        harness.subscribe(driver, JointState, 'joint_states',
+                          lambda m: efforts.append(tuple(m.effort)))
         observer = Observer(harness, driver)
 
         def drive(data: Sequence[float], condition: Callable[[], bool]) -> None:

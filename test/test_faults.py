@@ -7,8 +7,7 @@ test starts is stopped and reaped by the test, also when it fails.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
-import contextlib
+from collections.abc import Iterator, Sequence
 import math
 import os
 from pathlib import Path
@@ -21,9 +20,6 @@ from typing import Any, IO
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import pytest
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -31,10 +27,9 @@ from sensor_msgs.msg import JointState
 from dsmc_ros.bag import message_counts, read_bag
 from dsmc_ros.config import load_scenario
 from dsmc_ros.integrator import make_plant_step
-from dsmc_ros.ros_common import (
-    HotSubscription, ManualCallbackGroup, stamp_to_seconds)
+from dsmc_ros.ros_common import ManualCallbackGroup, stamp_to_seconds
 from dsmc_ros.simulation import make_controller
-from ros_harness import Harness, PAPER, ROOT
+from ros_harness import Harness, PAPER, ROOT, ros_harness
 
 TS = 1e-4
 """Sample time of config/paper.yaml [s]."""
@@ -141,31 +136,6 @@ def descendants(pid: int) -> set[int]:
 
 # --- the test's own node on the test's domain ---------------------------------------------
 
-@contextlib.contextmanager
-def domain_harness(domain_id: int) -> Iterator[Harness]:
-    """Yield a Harness as ros_harness.ros_harness does, on `domain_id` (the processes')."""
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id)
-    executor = SingleThreadedExecutor(context=context)
-    harness = Harness(context=context, executor=executor)
-    try:
-        yield harness
-    finally:
-        for node in harness.nodes:
-            executor.remove_node(node)
-            node.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
-
-
-def subscribe(harness: Harness, node: Any, message_type: Any, topic: str,
-              callback: Callable[[Any], None], qos: Any = 1000) -> Any:
-    """Return a subscription served like the nodes' hot ones (as Harness.subscribe does)."""
-    subscription = node.create_subscription(message_type, topic, callback, qos,
-                                            callback_group=ManualCallbackGroup())
-    harness.hots.append(HotSubscription(subscription, node))
-    return subscription
-
 
 class DiagnosticsWatch:
     """/diagnostics statuses of one node, with their receive time."""
@@ -206,7 +176,7 @@ class StateTap:
     def __init__(self, harness: Harness, node: Any) -> None:
         self.records: list[tuple[float, int, tuple, tuple, tuple]] = []
         self.samples: set[int] = set()
-        self.subscription = subscribe(harness, node, JointState, 'joint_states', self._on_state)
+        self.subscription = harness.subscribe(node, JointState, 'joint_states', self._on_state)
         unread = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         for message_type, topic in ((Clock, '/clock'),
                                     (DiagnosticArray, 'dsmc_plant/mass_change')):
@@ -301,7 +271,7 @@ def test_plant_holds_time_when_the_controller_is_killed_and_resumes_with_a_new_o
         fresh_domain_id: int, ros_env: dict[str, str], processes: list[Any],
         tmp_path: Path) -> None:
     env = node_env(ros_env)
-    with domain_harness(fresh_domain_id) as harness:
+    with ros_harness(fresh_domain_id) as harness:
         node = harness.node('fault_tap')
         tap = StateTap(harness, node)
         diagnostics = DiagnosticsWatch(node, 'dsmc_plant')
@@ -364,11 +334,11 @@ def test_controller_survives_a_killed_plant_and_answers_a_new_one_from_sample_ze
         fresh_domain_id: int, ros_env: dict[str, str], processes: list[Any],
         tmp_path: Path) -> None:
     env = node_env(ros_env)
-    with domain_harness(fresh_domain_id) as harness:
+    with ros_harness(fresh_domain_id) as harness:
         node = harness.node('fault_tap')
         answers: list[tuple[float, int]] = []
-        references = subscribe(harness, node, JointState, 'dsmc_controller/reference',
-                               lambda m: answers.append((time.monotonic(), sample_of(m))))
+        references = harness.subscribe(node, JointState, 'dsmc_controller/reference',
+                                       lambda m: answers.append((time.monotonic(), sample_of(m))))
         diagnostics = DiagnosticsWatch(node, 'dsmc_controller')
         controller = NodeProcess('controller', 'dsmc_ros.controller_node',
                                  ['-p', 'state_timeout:=1.0'], env, tmp_path)
