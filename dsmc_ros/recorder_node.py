@@ -83,10 +83,11 @@ POLL_PERIOD: Final = 0.001
 SERVICE_PERIOD: Final = 0.05
 #: Period of looking for undiscovered topics and incompatible publishers [s].
 GRAPH_PERIOD: Final = 1.0
-#: After a stop signal: stop taking once nothing arrived for this long [s] ...
-DRAIN_QUIET_PERIOD: Final = 0.1
+#: After a stop signal: stop taking once nothing arrived for this long [s] (a loaded machine
+#: delays delivery by a few hundred ms: 0.1 s lost messages on its way in a test) ...
+DRAIN_QUIET_PERIOD: Final = 0.5
 #: ... or after this long in any case [s].
-DRAIN_TIMEOUT: Final = 2.0
+DRAIN_TIMEOUT: Final = 3.0
 
 _NS_PER_S: Final = 1_000_000_000
 _RMW_DURATION_INFINITE: Final = QosTime(9223372036, 854775807)
