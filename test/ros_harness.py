@@ -1,7 +1,7 @@
 """In-process ROS test harness: a private rclpy context, an executor, and helpers to spin."""
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,7 +14,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from dsmc_ros.config import load_scenario
 from dsmc_ros.ros_common import HotSubscription, ManualCallbackGroup
+from dsmc_ros.simulation import make_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper.yaml'
@@ -100,3 +102,37 @@ def overrides(**values: Any) -> list[Parameter]:
 def params_file_args(path: Path = PAPER) -> list[str]:
     """cli_args that load a params file, as `ros2 run ... --ros-args --params-file` does."""
     return ['--ros-args', '--params-file', str(path)]
+
+
+class LawTwin:
+    """The law offline, fed as DsmcController._on_joint_state feeds it.
+
+    Started at the first state (e(k-1) from q(k) - Ts dq(k) and qd(k-1)), then one update per
+    sample k with qd(k), qd(k+1) of the reference of config/paper.yaml.
+    """
+
+    def __init__(self) -> None:
+        _, config = load_scenario(PAPER)
+        self.controller = make_controller(config)
+        self.reference = config.reference
+        self.sample_time = config.sample_time
+
+    @property
+    def gains(self) -> Any:
+        return self.controller.gains
+
+    @gains.setter
+    def gains(self, gains: Any) -> None:
+        self.controller.gains = gains
+
+    def answer(self, sample: int, q: Sequence[float], dq: Sequence[float]) -> list[float]:
+        """Return tau(k) for the state q, dq of sample k (starting the law at its first state)."""
+        ts = self.sample_time
+        if not self.controller.started:
+            previous, _, _ = self.reference.evaluate((sample - 1) * ts)
+            self.controller.start(q, dq, previous.tolist())
+        position, _, _ = self.reference.evaluate((sample * ts, (sample + 1) * ts))
+        qd1, qd2 = position[0].tolist()
+        next_qd1, next_qd2 = position[1].tolist()
+        tau1, tau2, _, _ = self.controller.update(q[0], q[1], qd1, qd2, next_qd1, next_qd2)
+        return [tau1, tau2]

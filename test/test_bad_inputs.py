@@ -32,13 +32,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from dsmc_ros.config import load_scenario, SPECS
+from dsmc_ros.config import SPECS
 from dsmc_ros.controller_node import DsmcController
 from dsmc_ros.integrator import make_plant_step
 from dsmc_ros.plant_node import DIVERGENCE_VELOCITY, DsmcPlant, EXIT_DIVERGED
 from dsmc_ros.ros_common import seconds_to_stamp, STATE_QOS, stamp_to_seconds
-from dsmc_ros.simulation import make_controller
-from ros_harness import Harness, overrides, PAPER, params_file_args, ros_harness
+from ros_harness import Harness, LawTwin, overrides, params_file_args, ros_harness
 
 NAN = float('nan')
 INF = float('inf')
@@ -123,38 +122,6 @@ def state_message(sample: float, names: Sequence[str], position: Sequence[float]
                          effort=[float(v) for v in effort])
     message.header.stamp = seconds_to_stamp(sample * TS)
     return message
-
-
-class LawTwin:
-    """The law offline, fed as DsmcController._on_joint_state feeds it.
-
-    Started at the first state (e(k-1) from q(k) - Ts dq(k) and qd(k-1)), then one update per
-    sample k with qd(k), qd(k+1) of the reference of config/paper.yaml.
-    """
-
-    def __init__(self) -> None:
-        _, config = load_scenario(PAPER)
-        self.controller = make_controller(config)
-        self.reference = config.reference
-
-    @property
-    def gains(self) -> Any:
-        return self.controller.gains
-
-    @gains.setter
-    def gains(self, gains: Any) -> None:
-        self.controller.gains = gains
-
-    def answer(self, sample: int, q: Sequence[float], dq: Sequence[float]) -> list[float]:
-        """Return tau(k) for the state q, dq of sample k (starting the law at its first state)."""
-        if not self.controller.started:
-            previous, _, _ = self.reference.evaluate((sample - 1) * TS)
-            self.controller.start(q, dq, previous.tolist())
-        position, _, _ = self.reference.evaluate((sample * TS, (sample + 1) * TS))
-        qd1, qd2 = position[0].tolist()
-        next_qd1, next_qd2 = position[1].tolist()
-        tau1, tau2, _, _ = self.controller.update(q[0], q[1], qd1, qd2, next_qd1, next_qd2)
-        return [tau1, tau2]
 
 
 class ControllerRig:

@@ -28,8 +28,7 @@ from dsmc_ros.bag import message_counts, read_bag
 from dsmc_ros.config import load_scenario
 from dsmc_ros.integrator import make_plant_step
 from dsmc_ros.ros_common import ManualCallbackGroup, stamp_to_seconds
-from dsmc_ros.simulation import make_controller
-from ros_harness import Harness, PAPER, ROOT, ros_harness
+from ros_harness import Harness, LawTwin, PAPER, ROOT, ros_harness
 
 TS = 1e-4
 """Sample time of config/paper.yaml [s]."""
@@ -194,29 +193,6 @@ class StateTap:
 
     def between(self, start: float, end: float) -> list[int]:
         return [sample for wall, sample, *_ in self.records if start <= wall < end]
-
-
-class LawTwin:
-    """The law offline, fed as DsmcController._on_joint_state feeds it.
-
-    Started at the first state (e(k-1) from q(k) - Ts dq(k) and qd(k-1)), then one update per
-    sample k with qd(k), qd(k+1) of the reference of config/paper.yaml.
-    """
-
-    def __init__(self) -> None:
-        _, config = load_scenario(PAPER)
-        self.controller = make_controller(config)
-        self.reference = config.reference
-
-    def answer(self, sample: int, q: Sequence[float], dq: Sequence[float]) -> list[float]:
-        if not self.controller.started:
-            previous, _, _ = self.reference.evaluate((sample - 1) * TS)
-            self.controller.start(q, dq, previous.tolist())
-        position, _, _ = self.reference.evaluate((sample * TS, (sample + 1) * TS))
-        qd1, qd2 = position[0].tolist()
-        next_qd1, next_qd2 = position[1].tolist()
-        tau1, tau2, _, _ = self.controller.update(q[0], q[1], qd1, qd2, next_qd1, next_qd2)
-        return [tau1, tau2]
 
 
 RESTART_LINE = re.compile(r'\[INFO\] \[(?P<time>[0-9.]+)\] \[dsmc_controller\]: '
