@@ -55,6 +55,9 @@ NODE_NAME: Final = 'dsmc_recorder'
 #: Printed on stdout (followed by ' pid=<pid>') once the bag is open and the subscriptions
 #: exist; dsmc_bringup waits for it.
 READY_LINE: Final = f'{NODE_NAME}: ready'
+#: Printed (with ` <topic> publishers=<n>`) when the number of publishers a subscription has
+#: matched at the DDS level changes: from then on their messages reach the recorder.
+MATCHED_LINE: Final = f'{NODE_NAME}: matched'
 
 #: Message type of every topic the dsmc nodes use (docs/CONTRACTS.md). Relative names are
 #: resolved in the recorder's namespace (and remapped) like the publishers' names.
@@ -216,6 +219,7 @@ class Recorder(Node):
         self._manual_group = ManualCallbackGroup()
         self._subscriptions_by_topic: dict[str, Subscription] = {}
         self._qos_by_topic: dict[str, QoSProfile] = {}
+        self._matched_publishers: dict[str, int] = {}
         self._hot: list[tuple[Any, type, Connection]] = []
         self._warned_publishers: set[tuple[str, str]] = set()
         self._undiscovered: list[str] = []
@@ -271,6 +275,15 @@ class Recorder(Node):
             if self._undiscovered:
                 self._discover()
             self._check_publisher_qos()
+        self._report_matches()
+
+    def _report_matches(self) -> None:
+        """Print MATCHED_LINE for every subscription whose matched publishers changed."""
+        for topic, subscription in self._subscriptions_by_topic.items():
+            count = subscription.get_publisher_count()  # rmw: matched writers of the reader
+            if count != self._matched_publishers.get(topic, 0):
+                self._matched_publishers[topic] = count
+                print(f'{MATCHED_LINE} {topic} publishers={count}', flush=True)
 
     def close(self) -> None:
         """Destroy the subscriptions, close the bag and log the message counts."""

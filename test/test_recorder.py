@@ -108,6 +108,21 @@ class RecorderProcess:
                     break
         raise AssertionError(f'no line {expected!r}; stderr: {self.stderr()}')
 
+    def wait_for_lines(self, expected: set[str], timeout: float = PROCESS_TIMEOUT) -> None:
+        """Wait until a stdout line starting with each of `expected` has come, in any order."""
+        missing = set(expected)
+        deadline = time.monotonic() + timeout
+        while missing and time.monotonic() < deadline:
+            try:
+                line = self.stdout_lines.get(timeout=0.1)
+            except queue.Empty:
+                if self.process.poll() is not None:
+                    break
+                continue
+            missing = {prefix for prefix in missing if not line.startswith(prefix)}
+        if missing:
+            raise AssertionError(f'no lines {sorted(missing)!r}; stderr: {self.stderr()}')
+
     def stop(self, signal_number: int, timeout: float = PROCESS_TIMEOUT) -> int:
         self.process.send_signal(signal_number)
         return self.process.wait(timeout=timeout)
@@ -147,11 +162,13 @@ def wait_until(condition: Any, timeout: float, step: float = 0.01) -> bool:
 
 def publish_known_messages(
     context: Context, after_publishing: Any = lambda: None,
+    before_publishing: Any = lambda: None,
 ) -> dict[str, list[bytes]]:
     """Publish MESSAGES_PER_TOPIC states and commands once the recorder listens.
 
-    Calls ``after_publishing()`` right after the last publish, then waits until every
-    message is acknowledged (the publisher stays alive for retransmissions meanwhile).
+    Calls ``before_publishing()`` once our publishers see the recorder's subscriptions, and
+    ``after_publishing()`` right after the last publish, then waits until every message is
+    acknowledged (the publisher stays alive for retransmissions meanwhile).
 
     The messages are serialized here (rclpy.serialization.serialize_message) and these bytes
     are published (publish_raw), so the test knows every byte on the wire, including the CDR
@@ -168,6 +185,7 @@ def publish_known_messages(
                                          PUBLISHER_QOS)
         assert wait_until(lambda: states.get_subscription_count() >= 1
                           and commands.get_subscription_count() >= 1, PROCESS_TIMEOUT)
+        before_publishing()
         published: dict[str, list[bytes]] = {'/joint_states': [],
                                              '/effort_controller/commands': []}
         for k in range(MESSAGES_PER_TOPIC):
@@ -201,8 +219,13 @@ def test_signal_stops_cleanly_with_every_published_message_in_the_bag(
         with ros_context(fresh_domain_id) as context:
             # Signal right after the last publish: messages still queued or on their way must
             # be taken before the bag is closed.
+            # Matching is two-sided: wait until the recorder's readers have matched our writers
+            # too (a reader drops samples of a writer it has not matched yet).
             published = publish_known_messages(
-                context, lambda: recorder.process.send_signal(stop_signal))
+                context, lambda: recorder.process.send_signal(stop_signal),
+                before_publishing=lambda: recorder.wait_for_lines({
+                    f'{recorder_node.MATCHED_LINE} /joint_states publishers=1',
+                    f'{recorder_node.MATCHED_LINE} /effort_controller/commands publishers=1'}))
             assert recorder.process.wait(timeout=PROCESS_TIMEOUT) == 0, recorder.stderr()
     end_ns = time.time_ns()
 
