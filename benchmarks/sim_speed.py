@@ -27,6 +27,9 @@ from dsmc_ros.config import load_scenario  # noqa: E402
 from dsmc_ros.model import ArmParameters  # noqa: E402
 from dsmc_ros.simulation import simulate  # noqa: E402
 
+TARGET_SECONDS = 1.0
+"""Wall time the paper's scenario should take at most (issue 2)."""
+
 
 def numpy_simulation(plant, controller, samples: int) -> np.ndarray:
     """The same closed loop written per sample with NumPy arrays; returns q, shape (N, 2)."""
@@ -106,6 +109,8 @@ def main() -> int:
           f'{"measured" if numpy_samples == samples else "extrapolated"}: '
           f'{per_sample * samples:.2f} s); max |q difference| {deviation:.2e} rad')
     print(f'speed-up over the NumPy loop: {per_sample * samples / best:.1f}x')
+    print(f'issue target, the scenario in at most {TARGET_SECONDS:g} s: '
+          f'{"met" if best <= TARGET_SECONDS else "not met"} (best {best:.3f} s)')
     return 0 if deviation <= 1e-9 else 1
 
 

@@ -18,14 +18,34 @@ Decision (documented in the README): eq. (29) prints the tau2 gravity term as m2
 Lagrangian of this arm gives m2 l2 g s12, which we use. The two agree for the paper's
 l1 = l2 = 1 m, so the paper's scenario is unaffected.
 
-`make_dynamics_terms` builds the one implementation of eq. (29); the NumPy functions below
-(`mass_matrix`, `gravity_vector`, `forward_dynamics`, ...) are views of the same function.
+Eq. (29) is evaluated in two directions, from one set of parameter products (`ArmCoefficients`):
+
+- Inverse form, `make_dynamics_terms`: M(q) and n = V(q, dq) dq + G(q), for the nominal model
+  of laws (13), (16) and for the NumPy views below (`mass_matrix`, `gravity_vector`,
+  `forward_dynamics`, ...).
+- Forward form, in the plant step (`integrator.make_plant_step`), the hot path: eq. (29) solved
+  for ddq in closed form. With C = m2 l1 l2 c2, S = m2 l1 l2 s2, row 2 of eq. (29) and row 1
+  minus row 2 read
+
+      (m2 l2^2 + C) ddq1 + m2 l2^2 ddq2 = tau2 - S dq1^2 - m2 l2 g s12,
+      ((m1 + m2) l1^2 + C) ddq1 + C ddq2 = tau1 - tau2 - (m1 + m2) l1 g s1 + S (dq1 + dq2)^2,
+
+  (the subtraction cancels the s12 term), so with r_2 and r_d the two right-hand sides,
+
+      ddq1 = (m2 l2^2 r_d - C r_2) / det,   ddq2 = (r_2 - (m2 l2^2 + C) ddq1) / (m2 l2^2),
+      det = m2 l2^2 (m1 + m2) l1^2 - C^2 = m2 l1^2 l2^2 (m1 + m2 s2^2) > 0.
+
+The two forms are the same equation solved two ways, as rigid-body libraries keep inverse and
+forward dynamics (RNEA and ABA) apart for speed. The tests check the inverse form against
+eq. (29) as printed, and that a plant step equals RK4 over `forward_dynamics` of the inverse
+form.
 """
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -68,6 +88,31 @@ class ArmParameters:
         return ArmParameters(m1=m1, m2=m2, l1=self.l1, l2=self.l2, g=self.g)
 
 
+class ArmCoefficients(NamedTuple):
+    """The parameter products that eq. (29) is made of, bound once per parameter set."""
+
+    inertia_distal: float
+    """m2 l2^2 [kg m^2] (M22)."""
+    coupling: float
+    """m2 l1 l2 [kg m^2], times c2 in M and s2 in the velocity terms."""
+    inertia_proximal: float
+    """(m1 + m2) l1^2 [kg m^2]."""
+    gravity_proximal: float
+    """(m1 + m2) l1 g [N m], times s1."""
+    gravity_distal: float
+    """m2 l2 g [N m], times s12 (the Lagrangian's l2, not eq. (29)'s printed l1)."""
+
+
+def arm_coefficients(params: ArmParameters) -> ArmCoefficients:
+    """The parameter products of eq. (29) for `params`."""
+    return ArmCoefficients(
+        inertia_distal=params.m2 * params.l2 ** 2,
+        coupling=params.m2 * params.l1 * params.l2,
+        inertia_proximal=(params.m1 + params.m2) * params.l1 ** 2,
+        gravity_proximal=(params.m1 + params.m2) * params.l1 * params.g,
+        gravity_distal=params.m2 * params.l2 * params.g)
+
+
 DynamicsTerms = Callable[[float, float, float, float], tuple[float, float, float, float, float]]
 """terms(q1, q2, dq1, dq2) -> (M11, M12, M22, n1, n2), n = V(q, dq) dq + G(q)."""
 
@@ -76,19 +121,15 @@ JointAccelerations = Callable[[float, float, float, float, float, float], tuple[
 
 
 def make_dynamics_terms(params: ArmParameters) -> DynamicsTerms:
-    """Build the evaluation of eq. (29) for fixed parameters: the one implementation of it.
+    """Build the inverse form of eq. (29) for fixed parameters.
 
     The returned function takes joint angles q1, q2 [rad] and velocities dq1, dq2 [rad/s] and
     returns the entries of the symmetric mass matrix M(q) (M11, M12, M22) [kg m^2] and the bias
     torques n = V(q, dq) dq + G(q) (n1, n2) [N m]. It works on Python floats, with the parameter
-    products bound once, because the simulator calls it four times per RK4 step and 120,000
-    steps per run.
+    products bound once, because the controller calls it every sample for laws (13) and (16).
     """
-    inertia_distal = params.m2 * params.l2 ** 2  # m2 l2^2
-    coupling = params.m2 * params.l1 * params.l2  # m2 l1 l2
-    inertia_proximal = (params.m1 + params.m2) * params.l1 ** 2  # (m1 + m2) l1^2
-    gravity_proximal = (params.m1 + params.m2) * params.l1 * params.g
-    gravity_distal = params.m2 * params.l2 * params.g  # Lagrangian: l2, not eq. (29)'s l1
+    (inertia_distal, coupling, inertia_proximal, gravity_proximal,
+     gravity_distal) = arm_coefficients(params)
     sin = math.sin
     cos = math.cos
 
@@ -114,7 +155,8 @@ def make_joint_accelerations(params: ArmParameters) -> JointAccelerations:
     """Build the forward dynamics ddq = M(q)^-1 (tau - V(q, dq) dq - G(q)) of eq. (29).
 
     The returned function takes q1, q2 [rad], dq1, dq2 [rad/s], tau1, tau2 [N m] and returns
-    (ddq1, ddq2) [rad/s^2].
+    (ddq1, ddq2) [rad/s^2]. It solves the inverse form by cofactors; the plant step has its own
+    closed-form solution fused into RK4 (module docstring), checked against this one.
     """
     dynamics_terms = make_dynamics_terms(params)
 

@@ -7,6 +7,7 @@ through ROS reproduces it to the last bit.
 """
 from __future__ import annotations
 
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 import math
@@ -121,7 +122,10 @@ def simulate(
     controller.start((q1, q2), (dq1, dq2), (qd1_all[0], qd2_all[0]))
     events = [Event(0.0, 'mass', f'm1 = {plant.arm.m1:g} kg, m2 = {plant.arm.m2:g} kg',
                     {'m1': plant.arm.m1, 'm2': plant.arm.m2, 'source': 'initial'})]
-    rows: list[tuple[float, ...]] = [()] * total
+    # One flat buffer of C doubles, (q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2) per sample:
+    # the floats are freed as they are stored, instead of living on as 960,000 objects.
+    recorded = array('d')
+    record = recorded.extend
     update = controller.update
     change_sample = plant_config.mass_change_sample
     done = 0
@@ -134,24 +138,24 @@ def simulate(
         end = min(total, done + progress_every)
         if change_sample is not None and done < change_sample < end:
             end = change_sample
-        # The hot loop: what plant.advance does, on local variables.
+        # The hot loop: what plant.advance does, on local variables; qd(k), qd(k+1) for k in
+        # [done, end) are entries k + 1 and k + 2 of the table, which starts at k = -1.
         step = plant.step
         q1, q2, dq1, dq2 = plant.state
-        for k in range(done, end):
-            qd1 = qd1_all[k + 1]
-            qd2 = qd2_all[k + 1]
-            tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2,
-                                                qd1_all[k + 2], qd2_all[k + 2])
-            rows[k] = (q1, q2, dq1, dq2, qd1, qd2, tau1, tau2, sigma1, sigma2)
+        for qd1, qd2, next_qd1, next_qd2 in zip(
+                qd1_all[done + 1:end + 1], qd2_all[done + 1:end + 1],
+                qd1_all[done + 2:end + 2], qd2_all[done + 2:end + 2]):
+            tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
+            record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
             q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
         plant.set_state((q1, q2, dq1, dq2), end)
         done = end
         if progress is not None:
             progress(done, total)
-    data = np.array(rows, dtype=np.float64).reshape(total, 10)
+    data = np.frombuffer(recorded, dtype=np.float64).reshape(total, 8)
     trajectory = Trajectory(
-        t=np.arange(total) * sample_time, q=data[:, 0:2], dq=data[:, 2:4],
-        qd=data[:, 4:6], tau=data[:, 6:8], sigma=data[:, 8:10],
+        t=times[1:total + 1], q=data[:, 0:2], dq=data[:, 2:4],
+        qd=reference[1:total + 1], tau=data[:, 4:6], sigma=data[:, 6:8],
         joints=plant_config.joints, sample_time=sample_time,
         epsilon=controller_config.gains.epsilon,
         mass_change_time=plant_config.mass_change_time

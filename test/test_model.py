@@ -8,7 +8,7 @@ import pytest
 from dsmc_ros.integrator import make_plant_step
 from dsmc_ros.model import (
     ArmParameters, coriolis_matrix, forward_dynamics, gravity_vector, inverse_dynamics,
-    mass_matrix, mechanical_energy, velocity_torques)
+    make_joint_accelerations, mass_matrix, mechanical_energy, velocity_torques)
 
 angles = st.floats(-2 * math.pi, 2 * math.pi)
 rates = st.floats(-10.0, 10.0)
@@ -69,6 +69,31 @@ def test_model_reproduces_eq29(params, q, dq, ddq):
 def test_forward_dynamics_inverts_inverse_dynamics(params, q, dq, tau):
     ddq = forward_dynamics(q, dq, tau, params)
     assert np.allclose(inverse_dynamics(q, dq, ddq, params), tau, rtol=0, atol=1e-8)
+
+
+@given(arms, pairs(angles, angles), pairs(rates, rates), pairs(torques, torques),
+       st.floats(1e-5, 1e-2))
+def test_plant_step_is_rk4_over_the_inverse_form(params, q, dq, tau, sample_time):
+    """The plant's closed-form ddq (forward form) agrees with solving M ddq = tau - n."""
+    accelerations = make_joint_accelerations(params)
+
+    def derivative(state):
+        return (state[2], state[3], *accelerations(*state, *tau))
+
+    def shifted(state, slope, factor):
+        return tuple(x + factor * k for x, k in zip(state, slope))
+
+    state = (*q, *dq)
+    k1 = derivative(state)
+    k2 = derivative(shifted(state, k1, sample_time / 2))
+    k3 = derivative(shifted(state, k2, sample_time / 2))
+    k4 = derivative(shifted(state, k3, sample_time))
+    expected = tuple(x + sample_time / 6 * (a + 2 * b + 2 * c + d)
+                     for x, a, b, c, d in zip(state, k1, k2, k3, k4))
+    got = make_plant_step(params, sample_time)(*q, *dq, *tau)
+    # Both sides round differently; scale the tolerance by the size of one step's change.
+    change = max(abs(k) for k in k1 + k4) * sample_time
+    assert np.allclose(got, expected, rtol=1e-12, atol=1e-9 * change + 1e-15)
 
 
 @given(pairs(angles, angles))
