@@ -334,6 +334,41 @@ class PeerNode:
         while not self.stop:
             self.executor.spin_once()
 
+    def run_polled(self, subscription: Any, handle: Callable[[Any, int], int]) -> None:
+        """Wait set loop of the polled modes (waitset, hybrid, combined, thread).
+
+        handle(msg, now_ns) processes one message taken at now_ns and returns the count of
+        messages handled, which paces the executor spins of hybrid mode.
+        """
+        combined = self.mode == 'combined'
+        hot = HotSubscription(subscription, self.node.context, self.args.busy_poll,
+                              self.node if combined else None)
+        spinner = None
+        if self.mode == 'thread':
+            spinner = threading.Thread(target=self._spin_background, daemon=True)
+            spinner.start()
+        spin_every = self.args.spin_every
+        hybrid = self.mode == 'hybrid'
+        executor = self.executor
+        try:
+            while not self.stop and self.node.context.ok():
+                msg = hot.take_combined(SLICE_NS) if combined else hot.take(SLICE_NS)
+                now_ns = time.perf_counter_ns()
+                if combined and hot.other_ready:
+                    executor.spin_once(timeout_sec=0)
+                if msg is None:
+                    self.watchdog()
+                    if hybrid:
+                        executor.spin_once(timeout_sec=0)
+                    continue
+                handled = handle(msg, now_ns)
+                if hybrid and handled % spin_every == 0:
+                    executor.spin_once(timeout_sec=0)
+        finally:
+            if spinner is not None:
+                executor.shutdown(timeout_sec=2.0)
+                spinner.join(timeout=5.0)
+
     def _spin_background(self) -> None:
         """Thread mode: serve parameters, services and timers next to the hot loop."""
         from rclpy.executors import ExternalShutdownException, ShutdownException
@@ -477,44 +512,18 @@ class Pinger(PeerNode):
         self.started = True
         self.send(0)
         if self.mode in POLLED_MODES:
-            self._run_polled()
+            self.run_polled(self.sub, self._handle_polled)
         else:
             self.spin_until_stop()
         if not self.done and not self.error:
             self.error = 'stopped early'
 
-    def _run_polled(self) -> None:
-        """Wait set loop (waitset, hybrid, combined, thread modes)."""
-        combined = self.mode == 'combined'
-        hot = HotSubscription(self.sub, self.node.context, self.args.busy_poll,
-                              self.node if combined else None)
-        spinner = None
-        if self.mode == 'thread':
-            spinner = threading.Thread(target=self._spin_background, daemon=True)
-            spinner.start()
-        spin_every = self.args.spin_every
-        hybrid = self.mode == 'hybrid'
-        executor = self.executor
-        try:
-            while not self.stop:
-                msg = hot.take_combined(SLICE_NS) if combined else hot.take(SLICE_NS)
-                now = time.perf_counter_ns()
-                if combined and hot.other_ready:
-                    executor.spin_once(timeout_sec=0)
-                if msg is None:
-                    self.watchdog()
-                    if hybrid:
-                        executor.spin_once(timeout_sec=0)
-                    continue
-                self.accept(msg, now)
-                if hybrid and self.k % spin_every == 0:
-                    executor.spin_once(timeout_sec=0)
-                if self.k % 1000 == 0:
-                    self.watchdog()
-        finally:
-            if spinner is not None:
-                self.executor.shutdown(timeout_sec=2.0)
-                spinner.join(timeout=5.0)
+    def _handle_polled(self, msg: Any, now_ns: int) -> int:
+        """Polled modes: accept one command; return the round-trip count."""
+        self.accept(msg, now_ns)
+        if self.k % 1000 == 0:
+            self.watchdog()
+        return self.k
 
     def result(self) -> Dict[str, Any]:
         """Return the measured figures."""
@@ -639,32 +648,12 @@ class Ponger(PeerNode):
         if self.mode not in POLLED_MODES:
             self.spin_until_stop()
             return
-        combined = self.mode == 'combined'
-        hot = HotSubscription(self.sub, self.node.context, self.args.busy_poll,
-                              self.node if combined else None)
-        spinner = None
-        if self.mode == 'thread':
-            spinner = threading.Thread(target=self._spin_background, daemon=True)
-            spinner.start()
-        spin_every = self.args.spin_every
-        hybrid = self.mode == 'hybrid'
-        try:
-            while not self.stop and self.node.context.ok():
-                msg = hot.take_combined(SLICE_NS) if combined else hot.take(SLICE_NS)
-                if combined and hot.other_ready:
-                    self.executor.spin_once(timeout_sec=0)
-                if msg is None:
-                    self.watchdog()
-                    if hybrid:
-                        self.executor.spin_once(timeout_sec=0)
-                    continue
-                self.answer(msg)
-                if hybrid and self.answered % spin_every == 0:
-                    self.executor.spin_once(timeout_sec=0)
-        finally:
-            if spinner is not None:
-                self.executor.shutdown(timeout_sec=2.0)
-                spinner.join(timeout=5.0)
+        self.run_polled(self.sub, self._handle_polled)
+
+    def _handle_polled(self, msg: Any, now_ns: int) -> int:
+        """Polled modes: answer one state; return the answer count."""
+        self.answer(msg)
+        return self.answered
 
     def result(self) -> Dict[str, Any]:
         """Return what B measured."""
