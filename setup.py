@@ -15,6 +15,8 @@ setup(
     name=PACKAGE_NAME,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
+    # The recorder hands Fast DDS this file by path, so the package is installed unzipped.
+    package_data={PACKAGE_NAME: ['fastdds_recorder.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
@@ -22,7 +24,7 @@ setup(
     ],
     python_requires='>=3.10',
     install_requires=['numpy', 'matplotlib', 'pyyaml', 'rosbags'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='dsmc_ros maintainers',
     maintainer_email='dsmc_ros@example.org',
     description='Discrete sliding mode control of a two-link arm as ROS 2 nodes',

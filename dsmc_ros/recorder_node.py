@@ -23,12 +23,20 @@ write. So rclpy is initialized with `SignalHandlerOptions.NO` and `StopRequest` 
 handlers that only set a flag, checked at least every `WAIT_TIMEOUT`. A second signal skips the
 draining. After SIGKILL, `dsmc_ros.bag.repair` makes the bag readable; what was written in the
 last `flush_period` before the kill is lost.
+
+Transport. A message the recorder's DDS participant drops because its receive queue is full
+is resent by a reliable writer only after the writer's next heartbeat (Fast DDS: every 3 s, at
+most 256 samples per round), so a burst into a busy recorder that is being stopped can miss the
+bag: Fast DDS's shared-memory port holds 512 datagrams. So `main` gives the process the Fast
+DDS profile `FASTDDS_PROFILE` (a 16384-datagram port, a 4 MiB UDP receive buffer) unless the
+user configured Fast DDS themselves (`fastdds_profile_to_use`).
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 import importlib
 import os
+from pathlib import Path
 import signal
 import sys
 import time
@@ -92,6 +100,17 @@ DRAIN_QUIET_PERIOD: Final = 0.5
 #: ... or after this long in any case [s].
 DRAIN_TIMEOUT: Final = 3.0
 
+#: Fast DDS participant profile of the recorder process: deeper receive queues.
+FASTDDS_PROFILE: Final = Path(__file__).with_name('fastdds_recorder.xml')
+#: RMW implementations that read Fast DDS profiles.
+FASTDDS_RMW_IMPLEMENTATIONS: Final = ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
+#: Environment variables through which a user configures Fast DDS themselves.
+FASTDDS_USER_VARIABLES: Final = (
+    'FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+    'FASTDDS_BUILTIN_TRANSPORTS')
+#: Profile file Fast DDS loads from the working directory when no variable names one.
+FASTDDS_WORKING_DIRECTORY_PROFILE: Final = 'DEFAULT_FASTRTPS_PROFILES.xml'
+
 _NS_PER_S: Final = 1_000_000_000
 _RMW_DURATION_INFINITE: Final = QosTime(9223372036, 854775807)
 
@@ -114,6 +133,31 @@ def import_message_class(msgtype: str) -> type:
         return getattr(importlib.import_module(f'{package}.msg'), name)
     except (ImportError, AttributeError) as error:
         raise ValueError(f'Cannot import message type {msgtype!r}: {error}') from error
+
+
+def fastdds_profile_to_use(
+        environ: Mapping[str, str], working_directory: Path,
+        profile: Path = FASTDDS_PROFILE) -> tuple[Path | None, str]:
+    """Decide whether the recorder process loads `profile`; return (profile or None, why).
+
+    The user's own Fast DDS configuration wins: a profile file named by a variable or found in
+    the working directory, or FASTDDS_BUILTIN_TRANSPORTS. Other RMW implementations do not
+    read Fast DDS profiles.
+    """
+    rmw = environ.get('RMW_IMPLEMENTATION') or 'rmw_fastrtps_cpp'
+    if rmw not in FASTDDS_RMW_IMPLEMENTATIONS:
+        return None, f'RMW_IMPLEMENTATION is {rmw}: Fast DDS receive queues not changed.'
+    for variable in FASTDDS_USER_VARIABLES:
+        if environ.get(variable):
+            return None, (f'{variable} is set: using that Fast DDS configuration, not '
+                          f'{profile.name} (messages beyond its receive queues may be lost '
+                          'at stop).')
+    if (working_directory / FASTDDS_WORKING_DIRECTORY_PROFILE).is_file():
+        return None, (f'{FASTDDS_WORKING_DIRECTORY_PROFILE} in {working_directory} '
+                      f'configures Fast DDS: not using {profile.name}.')
+    if not profile.is_file():
+        return None, f'{profile} is missing: Fast DDS receive queues not changed.'
+    return profile, f'Fast DDS profile {profile} (deeper receive queues).'
 
 
 def _qos_time(nanoseconds: int) -> QosTime:
@@ -468,12 +512,17 @@ def spin_until_stop_requested(recorder: Recorder, stop: StopRequest) -> None:
 
 def main(args: Sequence[str] | None = None) -> int:
     """Run the recorder until SIGINT or SIGTERM; return the process exit code."""
+    profile, profile_note = fastdds_profile_to_use(os.environ, Path.cwd())
+    if profile is not None:
+        # Read when rclpy.init creates the participant; this process only.
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()
     recorder: Recorder | None = None
     try:
         recorder = Recorder()
+        recorder.get_logger().info(profile_note)
         print(f'{READY_LINE} pid={os.getpid()}', flush=True)
         spin_until_stop_requested(recorder, stop)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -108,6 +108,8 @@ def test_install_layout(colcon_install: Path) -> None:
         assert (prefix / 'share' / PACKAGE / 'config' / name).is_file(), name
     # The scripts are not also left in bin/, where `ros2 run` would not look.
     assert not (prefix / 'bin').exists()
+    # Package data the recorder hands to Fast DDS by path: installed as a plain file.
+    assert (_site_packages(prefix) / PACKAGE / 'fastdds_recorder.xml').is_file()
 
 
 def test_installed_executable_starts(colcon_install: Path, tmp_path: Path) -> None:

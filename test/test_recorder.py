@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from typing import Any
+from xml.etree import ElementTree
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import pytest
@@ -218,7 +219,9 @@ def test_signal_stops_cleanly_with_every_published_message_in_the_bag(
         recorder.wait_for_line(recorder_node.READY_LINE)
         with ros_context(fresh_domain_id) as context:
             # Signal right after the last publish: messages still queued or on their way must
-            # be taken before the bag is closed.
+            # be taken before the bag is closed. (The burst fits the receive queue of the
+            # recorder's Fast DDS profile; with the default queue a busy recorder dropped part
+            # of it, resent 3 s later, after the bag was closed.)
             # Matching is two-sided: wait until the recorder's readers have matched our writers
             # too (a reader drops samples of a writer it has not matched yet).
             published = publish_known_messages(
@@ -276,6 +279,100 @@ def test_unknown_storage_exits_with_code_1(tmp_path: Path, ros_env: dict[str, st
         assert recorder.process.wait(timeout=PROCESS_TIMEOUT) == 1
         assert 'storage must be one of' in recorder.stderr()
     assert not (tmp_path / 'x').exists()
+
+
+USER_FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <participant profile_name="user_profile" is_default_profile="true"><rtps/></participant>
+  </profiles>
+</dds>
+"""
+
+
+def shared_memory_port_sizes(pid: int) -> dict[str, int]:
+    """Return the Fast DDS shared-memory ports a process has mapped: file name -> bytes."""
+    sizes: dict[str, int] = {}
+    for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
+        fields = line.split()
+        if len(fields) == 6 and Path(fields[5]).name.startswith('fastrtps_port'):
+            start, end = (int(address, 16) for address in fields[0].split('-'))
+            sizes[Path(fields[5]).name] = sizes.get(Path(fields[5]).name, 0) + end - start
+    return sizes
+
+
+def recorder_port_sizes(env: dict[str, str], cwd: Path) -> tuple[dict[str, int], str]:
+    """Start a recorder, return its mapped shared-memory ports and its log; stop it."""
+    with recorder_process(env, cwd, '-p', f'bag_path:={cwd / "bag"}') as recorder:
+        recorder.wait_for_line(recorder_node.READY_LINE)
+        sizes = shared_memory_port_sizes(recorder.process.pid)
+        assert recorder.stop(signal.SIGINT) == 0
+        return sizes, recorder.stderr()
+
+
+@pytest.mark.skipif(not Path('/proc/self/maps').is_file(), reason='needs Linux /proc')
+def test_recorder_process_gets_deeper_shared_memory_ports_unless_the_user_configures_fastdds(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """The packaged Fast DDS profile is loaded (its ports are larger); a user's profile wins.
+
+    A Fast DDS shared-memory port is a file in /dev/shm whose size grows with its queue
+    capacity; the recorder maps its own listening ports at start-up.
+    """
+    for variable in recorder_node.FASTDDS_USER_VARIABLES:
+        ros_env.pop(variable, None)
+    (tmp_path / 'ours').mkdir()
+    ours, our_log = recorder_port_sizes(ros_env, tmp_path / 'ours')
+    assert f'Fast DDS profile {recorder_node.FASTDDS_PROFILE}' in our_log
+
+    user_profile = tmp_path / 'user_profile.xml'
+    user_profile.write_text(USER_FASTDDS_PROFILE)
+    (tmp_path / 'users').mkdir()
+    theirs, their_log = recorder_port_sizes(
+        dict(ros_env, FASTRTPS_DEFAULT_PROFILES_FILE=str(user_profile)), tmp_path / 'users')
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE is set' in their_log
+
+    assert ours and theirs, (ours, theirs)
+    assert min(ours.values()) > max(theirs.values()), (ours, theirs)
+
+
+def test_fastdds_profile_is_used_by_default_and_parses() -> None:
+    profile, note = recorder_node.fastdds_profile_to_use({}, Path('/nonexistent'))
+    assert profile == recorder_node.FASTDDS_PROFILE and str(profile) in note
+    profile, _ = recorder_node.fastdds_profile_to_use(
+        {'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp', 'FASTRTPS_DEFAULT_PROFILES_FILE': ''},
+        Path('/nonexistent'))
+    assert profile == recorder_node.FASTDDS_PROFILE  # empty variables count as unset
+    root = ElementTree.parse(recorder_node.FASTDDS_PROFILE).getroot()
+    namespace = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    types = [element.text for element in root.iterfind('.//dds:transport_descriptor/dds:type',
+                                                       namespace)]
+    assert sorted(types) == ['SHM', 'UDPv4']  # Fast DDS's built-in set, deeper queues
+    capacity = root.find('.//dds:port_queue_capacity', namespace)
+    assert capacity is not None and int(capacity.text or '0') >= 2 * MESSAGES_PER_TOPIC
+
+
+@pytest.mark.parametrize('variable', recorder_node.FASTDDS_USER_VARIABLES)
+def test_fastdds_profile_yields_to_the_users_variables(variable: str) -> None:
+    profile, note = recorder_node.fastdds_profile_to_use({variable: 'x'}, Path('/nonexistent'))
+    assert profile is None and variable in note
+
+
+def test_fastdds_profile_yields_to_a_working_directory_profile(tmp_path: Path) -> None:
+    (tmp_path / recorder_node.FASTDDS_WORKING_DIRECTORY_PROFILE).write_text(USER_FASTDDS_PROFILE)
+    profile, note = recorder_node.fastdds_profile_to_use({}, tmp_path)
+    assert profile is None and recorder_node.FASTDDS_WORKING_DIRECTORY_PROFILE in note
+
+
+def test_fastdds_profile_only_for_fastdds_and_when_installed(tmp_path: Path) -> None:
+    profile, note = recorder_node.fastdds_profile_to_use(
+        {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, tmp_path)
+    assert profile is None and 'rmw_cyclonedds_cpp' in note
+    profile, note = recorder_node.fastdds_profile_to_use(
+        {'RMW_IMPLEMENTATION': 'rmw_fastrtps_dynamic_cpp'}, tmp_path)
+    assert profile == recorder_node.FASTDDS_PROFILE
+    missing = tmp_path / 'missing.xml'
+    profile, note = recorder_node.fastdds_profile_to_use({}, tmp_path, profile=missing)
+    assert profile is None and 'missing' in note
 
 
 # ---------------------------------------------------------------------------------------------
