@@ -4,9 +4,13 @@ Every test run gets its own ROS_DOMAIN_ID (unless the caller already set one, as
 does) and localhost-only discovery, so parallel runs on one machine never see each other.
 Tests that start processes ask for `fresh_domain_id` so that a process of one test can never
 talk to the next test's nodes.
+
+This process (not its children) also loads test/fastdds_test_process.xml: its publishers hold a
+burst of test messages and resend a dropped one within 0.1 s instead of Fast DDS's 3 s.
 """
 import itertools
 import os
+from pathlib import Path
 
 import pytest
 
@@ -17,6 +21,42 @@ _domains = itertools.count()
 os.environ['ROS_DOMAIN_ID'] = str(_DOMAIN_BASE)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+
+#: Fast DDS profile of this process: publishers that hold a burst (see the file's comment).
+TEST_PROCESS_FASTDDS_PROFILE = Path(__file__).with_name('fastdds_test_process.xml')
+
+
+def _load_test_process_fastdds_profile() -> bool:
+    """Load TEST_PROCESS_FASTDDS_PROFILE into this process only; return whether it was.
+
+    Fast DDS reads its profile file once per process, when the first participant is created
+    (by the first node). So one node is created and destroyed here with the variable set, and
+    the variable is removed again: child processes (the recorder with its own profile) start
+    with the environment as it was. A Fast DDS configuration of the caller's own is kept.
+    """
+    try:
+        import rclpy
+        from rclpy.context import Context
+
+        from dsmc_ros import recorder_node
+    except ImportError:  # the pure math tests run without ROS
+        return False
+    profile, _ = recorder_node.fastdds_profile_to_use(
+        os.environ, Path.cwd(), profile=TEST_PROCESS_FASTDDS_PROFILE)
+    if profile is None:
+        return False
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
+    context = Context()
+    try:
+        rclpy.init(context=context, domain_id=_DOMAIN_BASE)
+        rclpy.create_node('dsmc_ros_test_profile_loader', context=context).destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+        del os.environ['FASTRTPS_DEFAULT_PROFILES_FILE']
+    return True
+
+
+TEST_PROCESS_PROFILE_LOADED = _load_test_process_fastdds_profile()
 
 
 @pytest.fixture

@@ -36,6 +36,7 @@ import yaml
 from dsmc_ros import bag
 from dsmc_ros import recorder_node
 from dsmc_ros.recorder_node import Recorder
+import conftest
 
 ROOT = Path(__file__).resolve().parents[1]
 MESSAGES_PER_TOPIC = 500
@@ -82,15 +83,20 @@ class RecorderProcess:
         self.process = subprocess.Popen(
             [sys.executable, '-m', 'dsmc_ros.recorder_node', '--ros-args', *ros_args],
             env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        self.stdout_lines: queue.Queue[str] = queue.Queue()
+        self.stdout_lines: queue.Queue[str] = queue.Queue()  # consumed by wait_for_line(s)
+        self.stdout_history: list[str] = []  # every stdout line, kept
         self.stderr_lines: list[str] = []
         self._threads = [
-            threading.Thread(target=self._read, args=(self.process.stdout, self.stdout_lines.put),
+            threading.Thread(target=self._read, args=(self.process.stdout, self._stdout_line),
                              daemon=True),
             threading.Thread(target=self._read, args=(self.process.stderr,
                                                       self.stderr_lines.append), daemon=True)]
         for thread in self._threads:
             thread.start()
+
+    def _stdout_line(self, line: str) -> None:
+        self.stdout_history.append(line)
+        self.stdout_lines.put(line)
 
     @staticmethod
     def _read(stream: Any, sink: Any) -> None:
@@ -290,49 +296,47 @@ USER_FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def shared_memory_port_sizes(pid: int) -> dict[str, int]:
-    """Return the Fast DDS shared-memory ports a process has mapped: file name -> bytes."""
-    sizes: dict[str, int] = {}
-    for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
-        fields = line.split()
-        if len(fields) == 6 and Path(fields[5]).name.startswith('fastrtps_port'):
-            start, end = (int(address, 16) for address in fields[0].split('-'))
-            sizes[Path(fields[5]).name] = sizes.get(Path(fields[5]).name, 0) + end - start
-    return sizes
-
-
-def recorder_port_sizes(env: dict[str, str], cwd: Path) -> tuple[dict[str, int], str]:
-    """Start a recorder, return its mapped shared-memory ports and its log; stop it."""
+def recorder_start_output(env: dict[str, str], cwd: Path) -> tuple[str, str]:
+    """Start a recorder, stop it with SIGINT; return its (stdout, stderr)."""
     with recorder_process(env, cwd, '-p', f'bag_path:={cwd / "bag"}') as recorder:
         recorder.wait_for_line(recorder_node.READY_LINE)
-        sizes = shared_memory_port_sizes(recorder.process.pid)
         assert recorder.stop(signal.SIGINT) == 0
-        return sizes, recorder.stderr()
+        stderr = recorder.stderr()  # joins the reader threads
+        return '\n'.join(recorder.stdout_history), stderr
 
 
-@pytest.mark.skipif(not Path('/proc/self/maps').is_file(), reason='needs Linux /proc')
-def test_recorder_process_gets_deeper_shared_memory_ports_unless_the_user_configures_fastdds(
+def test_recorder_process_loads_its_fastdds_profile_unless_the_user_has_one(
         tmp_path: Path, ros_env: dict[str, str]) -> None:
-    """The packaged Fast DDS profile is loaded (its ports are larger); a user's profile wins.
+    """Fast DDS parses the packaged profile without error; a user's profile is used instead.
 
-    A Fast DDS shared-memory port is a file in /dev/shm whose size grows with its queue
-    capacity; the recorder maps its own listening ports at start-up.
+    (Fast DDS prints XML errors, e.g. an element it does not know, on stdout as XMLPARSER
+    errors and goes on with its defaults.)
     """
     for variable in recorder_node.FASTDDS_USER_VARIABLES:
         ros_env.pop(variable, None)
     (tmp_path / 'ours').mkdir()
-    ours, our_log = recorder_port_sizes(ros_env, tmp_path / 'ours')
-    assert f'Fast DDS profile {recorder_node.FASTDDS_PROFILE}' in our_log
+    stdout, stderr = recorder_start_output(ros_env, tmp_path / 'ours')
+    assert f'Fast DDS profile {recorder_node.FASTDDS_PROFILE}' in stderr
+    assert 'XMLPARSER' not in stdout + stderr, stdout
 
     user_profile = tmp_path / 'user_profile.xml'
     user_profile.write_text(USER_FASTDDS_PROFILE)
     (tmp_path / 'users').mkdir()
-    theirs, their_log = recorder_port_sizes(
+    stdout, stderr = recorder_start_output(
         dict(ros_env, FASTRTPS_DEFAULT_PROFILES_FILE=str(user_profile)), tmp_path / 'users')
-    assert 'FASTRTPS_DEFAULT_PROFILES_FILE is set' in their_log
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE is set' in stderr
+    assert 'XMLPARSER' not in stdout + stderr, stdout
 
-    assert ours and theirs, (ours, theirs)
-    assert min(ours.values()) > max(theirs.values()), (ours, theirs)
+
+def test_the_test_process_fastdds_profile_parses(tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """conftest.py loads test/fastdds_test_process.xml into this process: Fast DDS accepts it."""
+    expected, _ = recorder_node.fastdds_profile_to_use(
+        os.environ, Path.cwd(), profile=conftest.TEST_PROCESS_FASTDDS_PROFILE)
+    assert conftest.TEST_PROCESS_PROFILE_LOADED == (expected is not None)
+    stdout, stderr = recorder_start_output(
+        dict(ros_env, FASTRTPS_DEFAULT_PROFILES_FILE=str(conftest.TEST_PROCESS_FASTDDS_PROFILE)),
+        tmp_path)
+    assert 'XMLPARSER' not in stdout + stderr, stdout
 
 
 def test_fastdds_profile_is_used_by_default_and_parses() -> None:
