@@ -28,7 +28,8 @@ import sys
 import tempfile
 import time
 
-ROOT = Path(__file__).resolve().parents[1]
+from ros_loop import environment, ROOT  # benchmarks/ is on sys.path when run as a script
+
 sys.path.insert(0, str(ROOT))
 
 PROFILE_HEAD = ('<?xml version="1.0" encoding="UTF-8"?>\n'
@@ -133,9 +134,7 @@ def main() -> int:
         (scratch_path / 'defaults.xml').write_text(DEFAULTS_PROFILE)
         # Read by this process's participants (created after this point).
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(scratch_path / 'publisher.xml')
-        base = dict(os.environ, ROS_DOMAIN_ID=str(args.domain),
-                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-        base['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), base.get('PYTHONPATH')]))
+        base = environment(args.domain)
         base.pop('FASTRTPS_DEFAULT_PROFILES_FILE')
         configurations = {
             'dsmc_ros profile': base,
