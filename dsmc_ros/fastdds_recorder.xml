@@ -15,8 +15,8 @@
       <transport_descriptor>
         <transport_id>dsmc_recorder_shm</transport_id>
         <type>SHM</type>
-        <!-- Messages waiting in the recorder's shared-memory port (default 512): one per
-             datagram, ~100 bytes of shared memory each. -->
+        <!-- Messages waiting in the recorder's shared-memory port (default 512), one per
+             datagram: the port file grows from 52 KiB to 364 KiB. -->
         <port_queue_capacity>16384</port_queue_capacity>
       </transport_descriptor>
       <transport_descriptor>
