@@ -226,8 +226,9 @@ def test_signal_stops_cleanly_with_every_published_message_in_the_bag(
         with ros_context(fresh_domain_id) as context:
             # Signal right after the last publish: messages still queued or on their way must
             # be taken before the bag is closed. (The burst fits the receive queue of the
-            # recorder's Fast DDS profile; with the default queue a busy recorder dropped part
-            # of it, resent 3 s later, after the bag was closed.)
+            # recorder's Fast DDS profile, and this process's writers resend within 0.1 s
+            # (conftest.py): with Fast DDS's defaults a busy recorder dropped part of it, resent
+            # 3 s later, after the bag was closed.)
             # Matching is two-sided: wait until the recorder's readers have matched our writers
             # too (a reader drops samples of a writer it has not matched yet).
             published = publish_known_messages(
