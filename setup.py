@@ -16,7 +16,7 @@ setup(
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
     # The recorder hands Fast DDS this file by path, so the package is installed unzipped.
-    package_data={PACKAGE_NAME: ['fastdds_recorder.xml']},
+    package_data={PACKAGE_NAME + '.nodes': ['fastdds_recorder.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
@@ -33,13 +33,13 @@ setup(
     extras_require={'test': ['pytest', 'hypothesis']},
     entry_points={
         'console_scripts': [
-            'plant_node = dsmc_ros.plant_node:main',
-            'controller_node = dsmc_ros.controller_node:main',
-            'recorder_node = dsmc_ros.recorder_node:main',
-            'dsmc_sim = dsmc_ros.sim:main',
-            'dsmc_bringup = dsmc_ros.bringup:main',
-            'dsmc_param = dsmc_ros.param_cli:main',
-            'dsmc_analyze = dsmc_ros.analyze:main',
+            'plant_node = dsmc_ros.nodes.plant:main',
+            'controller_node = dsmc_ros.nodes.controller:main',
+            'recorder_node = dsmc_ros.nodes.recorder:main',
+            'dsmc_sim = dsmc_ros.cli.sim:main',
+            'dsmc_bringup = dsmc_ros.cli.bringup:main',
+            'dsmc_param = dsmc_ros.cli.param:main',
+            'dsmc_analyze = dsmc_ros.cli.analyze:main',
         ],
     },
 )

@@ -74,12 +74,13 @@ def one_run(env: dict[str, str], workdir: Path, messages: int) -> tuple[dict[str
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from dsmc_ros import bag, recorder_node
+    from dsmc_ros import bag
+    from dsmc_ros.nodes import recorder as recorder_node
 
     bag_path = workdir / 'bag'
     with open(workdir / 'recorder.log', 'w') as log:
         recorder = subprocess.Popen(
-            [sys.executable, '-m', 'dsmc_ros.recorder_node', '--ros-args', '-p',
+            [sys.executable, '-m', 'dsmc_ros.nodes.recorder', '--ros-args', '-p',
              f'bag_path:={bag_path}'], env=env, cwd=workdir, stdout=subprocess.PIPE,
             stderr=log, text=True, preexec_fn=starve)
     hog = None

@@ -53,11 +53,11 @@ def run_loop(samples: int, domain: int) -> tuple[int, float]:
     """plant_node + controller_node for `samples` samples; return (samples, wall s)."""
     env = environment(domain)
     params = ['--ros-args', '--params-file', str(PAPER)]
-    controller = subprocess.Popen([sys.executable, '-m', 'dsmc_ros.controller_node'] + params,
+    controller = subprocess.Popen([sys.executable, '-m', 'dsmc_ros.nodes.controller'] + params,
                                   env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         completed = subprocess.run(
-            [sys.executable, '-m', 'dsmc_ros.plant_node'] + params
+            [sys.executable, '-m', 'dsmc_ros.nodes.plant'] + params
             + ['-p', f'duration:={samples * 1e-4!r}'],
             env=env, capture_output=True, text=True, timeout=1200)
     finally:
@@ -77,7 +77,7 @@ def run_bringup(duration: float, domain: int, output: Path) -> tuple[int, float,
     """dsmc_bringup with recording and analysis; return (samples, plant wall s, total s)."""
     started = time.perf_counter()
     completed = subprocess.run(
-        [sys.executable, '-m', 'dsmc_ros.bringup', '--params', str(PAPER), '--duration',
+        [sys.executable, '-m', 'dsmc_ros.cli.bringup', '--params', str(PAPER), '--duration',
          repr(duration), '--domain-id', str(domain), '--output', str(output)],
         env=environment(domain), capture_output=True, text=True, timeout=3600)
     total = time.perf_counter() - started
@@ -92,9 +92,9 @@ def compare_with_simulator(analysis: Path, duration: float) -> float:
     """Largest |difference| of q and tau between the bag's analysis and dsmc_sim."""
     import numpy as np
 
-    from dsmc_ros.config import load_scenario
-    from dsmc_ros.results import read_trajectory_csv
-    from dsmc_ros.simulation import simulate
+    from dsmc_ros.params import load_scenario
+    from dsmc_ros.results.files import read_trajectory_csv
+    from dsmc_ros.core.simulation import simulate
     plant, controller = load_scenario(PAPER)
     expected = simulate(plant, controller, duration=duration).trajectory.as_columns()
     recorded = read_trajectory_csv(analysis / 'trajectory.csv')

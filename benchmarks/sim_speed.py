@@ -4,7 +4,7 @@
     python benchmarks/sim_speed.py [--params config/paper.yaml] [--repeat 5]
                                    [--numpy-samples 20000]
 
-Times dsmc_ros.simulation.simulate (the closed loop dsmc_sim runs: RK4 plant step, eq. (28),
+Times dsmc_ros.core.simulation.simulate (the closed loop dsmc_sim runs: RK4 plant step, eq. (28),
 one row stored per sample), best of --repeat runs, and in the same run a straightforward
 per-sample NumPy implementation of the same loop (M(q) as a 2x2 array, np.linalg.solve per RK4
 stage, vector arithmetic), which must reproduce the same trajectory to 1e-9. It prints the time
@@ -23,9 +23,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dsmc_ros.config import load_scenario  # noqa: E402
-from dsmc_ros.model import ArmParameters  # noqa: E402
-from dsmc_ros.simulation import simulate  # noqa: E402
+from dsmc_ros.params import load_scenario  # noqa: E402
+from dsmc_ros.core.model import ArmParameters  # noqa: E402
+from dsmc_ros.core.simulation import simulate  # noqa: E402
 
 TARGET_SECONDS = 1.0
 """Wall time the paper's scenario should take at most (issue 2)."""
@@ -95,7 +95,7 @@ def main() -> int:
         result = simulate(plant, controller)
         timings.append(time.perf_counter() - started)
     best, median = min(timings), float(np.median(timings))
-    print(f'dsmc_ros.simulation.simulate, {args.params.name}: {samples} samples')
+    print(f'dsmc_ros.core.simulation.simulate, {args.params.name}: {samples} samples')
     print(f'  best {best:.3f} s ({1e6 * best / samples:.2f} us/sample), median {median:.3f} s '
           f'of {len(timings)} runs: {" ".join(f"{t:.3f}" for t in timings)}')
     numpy_samples = min(samples, args.numpy_samples)

@@ -38,10 +38,10 @@ def _load_test_process_fastdds_profile() -> bool:
         import rclpy
         from rclpy.context import Context
 
-        from dsmc_ros import recorder_node
+        from dsmc_ros.nodes import process
     except ImportError:  # the pure math tests run without ROS
         return False
-    profile, _ = recorder_node.fastdds_profile_to_use(
+    profile, _ = process.fastdds_profile_to_use(
         os.environ, Path.cwd(), profile=TEST_PROCESS_FASTDDS_PROFILE)
     if profile is None:
         return False

@@ -14,9 +14,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from dsmc_ros.config import load_scenario
-from dsmc_ros.ros_common import HotSubscription, ManualCallbackGroup
-from dsmc_ros.simulation import make_controller
+from dsmc_ros.params import load_scenario
+from dsmc_ros.nodes.waitset import HotSubscription, ManualCallbackGroup
+from dsmc_ros.core.simulation import make_controller
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper.yaml'

@@ -11,10 +11,11 @@ import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
-from dsmc_ros.analyze import main as analyze_main
-from dsmc_ros.config import load_scenario
-from dsmc_ros.results import compute_metrics, read_trajectory_csv
-from dsmc_ros.simulation import simulate
+from dsmc_ros.cli.analyze import main as analyze_main
+from dsmc_ros.params import load_scenario
+from dsmc_ros.results.files import read_trajectory_csv
+from dsmc_ros.results.metrics import compute_metrics
+from dsmc_ros.core.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper.yaml'
@@ -36,7 +37,7 @@ def test_recorded_lockstep_run_gives_the_simulators_metrics(tmp_path, ros_env, f
                                                             storage):
     run = tmp_path / 'run'
     completed = subprocess.run(
-        [sys.executable, '-m', 'dsmc_ros.bringup', '--params', str(PAPER), '--duration',
+        [sys.executable, '-m', 'dsmc_ros.cli.bringup', '--params', str(PAPER), '--duration',
          str(DURATION), '--domain-id', str(fresh_domain_id), '--output', str(run),
          '--storage', storage],
         env=ros_env, cwd=tmp_path, capture_output=True, text=True, timeout=240)

@@ -32,11 +32,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from dsmc_ros.config import SPECS
-from dsmc_ros.controller_node import DsmcController
-from dsmc_ros.integrator import make_plant_step
-from dsmc_ros.plant_node import DIVERGENCE_VELOCITY, DsmcPlant, EXIT_DIVERGED
-from dsmc_ros.ros_common import seconds_to_stamp, STATE_QOS, stamp_to_seconds
+from dsmc_ros.params import SPECS
+from dsmc_ros.nodes.controller import DsmcController
+from dsmc_ros.core.integrator import make_plant_step
+from dsmc_ros.interface import EXIT_DIVERGED
+from dsmc_ros.nodes.plant import DIVERGENCE_VELOCITY, DsmcPlant
+from dsmc_ros.nodes.glue import seconds_to_stamp, STATE_QOS, stamp_to_seconds
 from ros_harness import Harness, LawTwin, overrides, params_file_args, ros_harness
 
 NAN = float('nan')

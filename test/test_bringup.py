@@ -18,8 +18,10 @@ import types
 
 import pytest
 
-from dsmc_ros import bringup
-from dsmc_ros.bringup import ChildSpec, OutputSink, ProgressTracker, Supervisor
+from dsmc_ros import interface
+from dsmc_ros.cli import bringup, supervisor
+from dsmc_ros.cli.bringup import ProgressTracker
+from dsmc_ros.cli.supervisor import ChildSpec, OutputSink, Supervisor
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 LINUX = sys.platform.startswith('linux')
@@ -112,20 +114,20 @@ def capture_sink() -> tuple[OutputSink, io.StringIO, io.StringIO]:
 # --- pure helpers ------------------------------------------------------------------------
 
 def test_parse_progress_line_of_the_plant() -> None:
-    progress = bringup.parse_progress_line(
+    progress = interface.parse_progress_line(
         'dsmc_plant: progress t=1.2345/12.0000 s samples_per_s=3100.5')
-    assert progress == bringup.Progress(1.2345, 12.0, 3100.5)
+    assert progress == interface.Progress(1.2345, 12.0, 3100.5)
     assert progress.fraction == pytest.approx(1.2345 / 12.0)
     assert bringup.format_progress(progress) == 't = 1.23 / 12.00 s (10 %), 3100 samples/s'
-    assert bringup.parse_progress_line('dsmc_plant: started') is None
-    assert bringup.parse_progress_line('dsmc_plant: progress t=x/12 s samples_per_s=1') is None
+    assert interface.parse_progress_line('dsmc_plant: started') is None
+    assert interface.parse_progress_line('dsmc_plant: progress t=x/12 s samples_per_s=1') is None
 
 
 def test_parse_done_line_of_the_plant() -> None:
-    assert bringup.parse_done_line(
+    assert interface.parse_done_line(
         'dsmc_plant: done exit=0 samples=2000 wall_s=0.812 overruns=0') == \
-        bringup.PlantDone(0, 2000, 0.812)
-    assert bringup.parse_done_line('dsmc_plant: progress t=1/2 s samples_per_s=3') is None
+        interface.PlantDone(0, 2000, 0.812)
+    assert interface.parse_done_line('dsmc_plant: progress t=1/2 s samples_per_s=3') is None
 
 
 @pytest.mark.parametrize('returncode, sent, main, failed, description', [
@@ -145,7 +147,7 @@ def test_parse_done_line_of_the_plant() -> None:
 ])
 def test_classify_exit(returncode: int | None, sent: tuple[int, ...], main: bool,
                        failed: bool, description: str) -> None:
-    assert bringup.classify_exit(returncode, sent, main) == (failed, description)
+    assert supervisor.classify_exit(returncode, sent, main) == (failed, description)
 
 
 @pytest.mark.parametrize('value', ['/tmp/runs/x/bag', "/tmp/it's: # odd", '123', 'true', ''])
@@ -251,7 +253,7 @@ def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> N
     params = ['--ros-args', '--params-file', str(plan.params_file)]
     assert recorder[-7:] == params + [
         '-p', f"bag_path:='{tmp_path / 'bag'}'", '-p', 'storage:=sqlite3']
-    assert specs[0].ready_line == bringup.RECORDER_READY_LINE
+    assert specs[0].ready_line == interface.RECORDER_READY_PREFIX
     # Overrides after the params file, where rcl lets them win; both wait for the recorder.
     assert controller[-5:] == params + ['-p', 'start_subscribers:=2']
     assert plant[-7:] == params + ['-p', 'start_subscribers:=2', '-p', 'duration:=2.0']
@@ -263,10 +265,10 @@ def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> N
 
 
 def test_resolve_node_command_falls_back_to_the_module() -> None:
-    command, fallback = bringup.resolve_node_command('no_such_executable_xyz', 'dsmc_ros.sim')
+    command, fallback = bringup.resolve_node_command('no_such_executable_xyz', 'dsmc_ros.cli.sim')
     assert fallback
     assert command[:2] == [sys.executable, '-c']
-    assert 'from dsmc_ros.sim import main' in command[2]
+    assert 'from dsmc_ros.cli.sim import main' in command[2]
 
 
 # --- Supervisor with dummy children ------------------------------------------------------
@@ -299,7 +301,7 @@ def test_normal_completion_stops_the_others_in_reverse_order(tmp_path: Path) -> 
     assert '[plant] dsmc_plant: done exit=0 samples=300' in output
     assert '[recorder] dsmc_recorder: ready pid=' in output
     assert '[plant] some stderr output' in err.getvalue()
-    assert tracker.done == bringup.PlantDone(0, 300, 0.3)
+    assert tracker.done == interface.PlantDone(0, 300, 0.3)
     assert all(not process_running(s.pid) for s in result.statuses)
 
 
@@ -410,10 +412,10 @@ class FakeAnalysis:
 def install_analysis(monkeypatch: pytest.MonkeyPatch, analysis: FakeAnalysis | None) -> None:
     module = None
     if analysis is not None:
-        module = types.ModuleType('dsmc_ros.analyze')
+        module = types.ModuleType('dsmc_ros.cli.analyze')
         module.main = analysis.main
     # None in sys.modules: importing it raises ModuleNotFoundError, like a missing module.
-    monkeypatch.setitem(sys.modules, 'dsmc_ros.analyze', module)
+    monkeypatch.setitem(sys.modules, 'dsmc_ros.cli.analyze', module)
 
 
 def test_main_runs_the_nodes_then_the_analysis(
@@ -472,7 +474,7 @@ def test_main_without_recorder_or_analysis(
 
 SUPERVISOR_SCRIPT = textwrap.dedent('''\
     import json, sys
-    from dsmc_ros.bringup import ChildSpec, OutputSink, Supervisor
+    from dsmc_ros.cli.supervisor import ChildSpec, OutputSink, Supervisor
     specs = [ChildSpec(**spec) for spec in json.loads(sys.argv[1])]
     supervisor = Supervisor(specs, main_child=sys.argv[2], sink=OutputSink(in_place=False))
     with supervisor.handle_stop_signals():
@@ -653,7 +655,7 @@ def test_bringup_paper_short(tmp_path: Path, ros_env: dict[str, str],
     """The paper scenario for 0.2 s with the real nodes: exit 0, a bag, the analysis."""
     env = dict(ros_env, PYTHONPATH=os.pathsep.join(
         [str(REPO_ROOT)] + ([ros_env['PYTHONPATH']] if ros_env.get('PYTHONPATH') else [])))
-    command = [sys.executable, '-m', 'dsmc_ros.bringup', '--duration', '0.2',
+    command = [sys.executable, '-m', 'dsmc_ros.cli.bringup', '--duration', '0.2',
                '--domain-id', str(fresh_domain_id), '--output', 'tmp']
     process = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)

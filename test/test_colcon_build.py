@@ -109,7 +109,7 @@ def test_install_layout(colcon_install: Path) -> None:
     # The scripts are not also left in bin/, where `ros2 run` would not look.
     assert not (prefix / 'bin').exists()
     # Package data the recorder hands to Fast DDS by path: installed as a plain file.
-    assert (_site_packages(prefix) / PACKAGE / 'fastdds_recorder.xml').is_file()
+    assert (_site_packages(prefix) / PACKAGE / 'nodes' / 'fastdds_recorder.xml').is_file()
 
 
 def test_installed_executable_starts(colcon_install: Path, tmp_path: Path) -> None:
@@ -124,7 +124,7 @@ def test_installed_executable_starts(colcon_install: Path, tmp_path: Path) -> No
 
     # With that PYTHONPATH the installed modules, not the repository's, are the ones imported.
     where = subprocess.run(
-        [sys.executable, '-c', 'import dsmc_ros.sim; print(dsmc_ros.sim.__file__)'],
+        [sys.executable, '-c', 'import dsmc_ros.cli.sim; print(dsmc_ros.cli.sim.__file__)'],
         cwd=tmp_path, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True,
         timeout=RUN_TIMEOUT, check=False)
     assert where.returncode == 0, where.stderr

@@ -4,10 +4,11 @@ from pathlib import Path
 
 import pytest
 
-from dsmc_ros.config import (
-    CONTROLLER_NODE, CONTROLLER_PARAMETERS, ConfigError, load_params_file, load_scenario,
-    PLANT_NODE, PLANT_PARAMETERS, SPECS, validate)
-from dsmc_ros.laws import Law
+from dsmc_ros.core.laws import Law
+from dsmc_ros.interface import CONTROLLER_NODE, PLANT_NODE
+from dsmc_ros.params import (
+    CONTROLLER_PARAMETERS, ConfigError, load_params_file, load_scenario, PLANT_PARAMETERS,
+    SPECS, validate)
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 
@@ -80,6 +81,6 @@ def test_every_parameter_has_description_and_a_valid_default():
 
 
 def test_readme_parameter_tables_are_generated_from_the_code():
-    from dsmc_ros.docs import parameter_tables
+    from dsmc_ros.params.docs import parameter_tables
     readme = (CONFIG.parent / 'README.md').read_text(encoding='utf-8')
-    assert parameter_tables() in readme, 'run python -m dsmc_ros.docs and update README.md'
+    assert parameter_tables() in readme, 'run python -m dsmc_ros.params.docs and update README.md'

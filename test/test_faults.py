@@ -1,6 +1,6 @@
 """Faults injected into the real node processes: dead and restarted peers, a stopped bringup.
 
-The nodes run as processes (``python -m dsmc_ros.plant_node --ros-args --params-file
+The nodes run as processes (``python -m dsmc_ros.nodes.plant --ros-args --params-file
 config/paper.yaml -p ...``) on a domain of their own (the `ros_env` fixture); the test watches
 them from an rclpy node of its own on that domain, and kills them with signals. Every process a
 test starts is stopped and reaped by the test, also when it fails.
@@ -25,9 +25,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from dsmc_ros.bag import message_counts, read_bag
-from dsmc_ros.config import load_scenario
-from dsmc_ros.integrator import make_plant_step
-from dsmc_ros.ros_common import ManualCallbackGroup, stamp_to_seconds
+from dsmc_ros.params import load_scenario
+from dsmc_ros.core.integrator import make_plant_step
+from dsmc_ros.nodes.glue import stamp_to_seconds
+from dsmc_ros.nodes.waitset import ManualCallbackGroup
 from ros_harness import Harness, LawTwin, PAPER, ROOT, ros_harness
 
 TS = 1e-4
@@ -251,7 +252,7 @@ def test_plant_holds_time_when_the_controller_is_killed_and_resumes_with_a_new_o
         node = harness.node('fault_tap')
         tap = StateTap(harness, node)
         diagnostics = DiagnosticsWatch(node, 'dsmc_plant')
-        plant = NodeProcess('plant', 'dsmc_ros.plant_node', [
+        plant = NodeProcess('plant', 'dsmc_ros.nodes.plant', [
             '-p', 'duration:=100.0', '-p', 'mass_change_time:=-1.0',
             '-p', 'command_timeout:=0.5', '-p', 'start_subscribers:=2'], env, tmp_path)
         processes.append(plant)
@@ -260,7 +261,7 @@ def test_plant_holds_time_when_the_controller_is_killed_and_resumes_with_a_new_o
                                   timeout=START_TIMEOUT), plant.output()
         # state_timeout: a stall of the slow machine must not restart the law (see the twin)
         controller_arguments = ['-p', 'state_timeout:=600.0']
-        first = NodeProcess('controller_a', 'dsmc_ros.controller_node', controller_arguments,
+        first = NodeProcess('controller_a', 'dsmc_ros.nodes.controller', controller_arguments,
                             env, tmp_path)
         processes.append(first)
         assert harness.spin_until(lambda: len(tap.samples) >= 1000, timeout=RUN_TIMEOUT), (
@@ -281,7 +282,7 @@ def test_plant_holds_time_when_the_controller_is_killed_and_resumes_with_a_new_o
         assert warned[-1].message == 'no command: time held'
 
         restarted = time.monotonic()
-        second = NodeProcess('controller_b', 'dsmc_ros.controller_node', controller_arguments,
+        second = NodeProcess('controller_b', 'dsmc_ros.nodes.controller', controller_arguments,
                              env, tmp_path)
         processes.append(second)
         assert harness.spin_until(
@@ -316,14 +317,14 @@ def test_controller_survives_a_killed_plant_and_answers_a_new_one_from_sample_ze
         references = harness.subscribe(node, JointState, 'dsmc_controller/reference',
                                        lambda m: answers.append((time.monotonic(), sample_of(m))))
         diagnostics = DiagnosticsWatch(node, 'dsmc_controller')
-        controller = NodeProcess('controller', 'dsmc_ros.controller_node',
+        controller = NodeProcess('controller', 'dsmc_ros.nodes.controller',
                                  ['-p', 'state_timeout:=1.0'], env, tmp_path)
         processes.append(controller)
         assert harness.spin_until(lambda: references.get_publisher_count() >= 1,
                                   timeout=START_TIMEOUT), controller.output()
         plant_arguments = ['-p', 'duration:=100.0', '-p', 'command_timeout:=0.5',
                            '-p', 'mass_change_time:=-1.0']
-        first = NodeProcess('plant_a', 'dsmc_ros.plant_node', plant_arguments, env, tmp_path)
+        first = NodeProcess('plant_a', 'dsmc_ros.nodes.plant', plant_arguments, env, tmp_path)
         processes.append(first)
         assert harness.spin_until(lambda: len(answers) >= 500, timeout=RUN_TIMEOUT), (
             controller.output() + first.output())
@@ -341,7 +342,7 @@ def test_controller_survives_a_killed_plant_and_answers_a_new_one_from_sample_ze
         # the new plant waits for the tap too (start_subscribers 2): the tap sees all of it
         tap = StateTap(harness, node)
         restarted, restarted_clock = time.monotonic(), time.time()
-        second = NodeProcess('plant_b', 'dsmc_ros.plant_node',
+        second = NodeProcess('plant_b', 'dsmc_ros.nodes.plant',
                              plant_arguments + ['-p', 'start_subscribers:=2'], env, tmp_path)
         processes.append(second)
         assert harness.spin_until(
@@ -376,13 +377,13 @@ PROGRESS_LINE = re.compile(r'^\[bringup\] t = ([0-9.]+) / ', re.MULTILINE)
 
 
 class BringupProcess:
-    """`python -m dsmc_ros.bringup ...`, output to a file; stopped and reaped in `stop`."""
+    """`python -m dsmc_ros.cli.bringup ...`, output to a file; stopped and reaped in `stop`."""
 
     def __init__(self, arguments: Sequence[str], env: dict[str, str], log: Path) -> None:
         self.log_path = log
         self._log = open(log, 'wb')
         self.process = subprocess.Popen(
-            [sys.executable, '-m', 'dsmc_ros.bringup', *arguments], cwd=ROOT, env=env,
+            [sys.executable, '-m', 'dsmc_ros.cli.bringup', *arguments], cwd=ROOT, env=env,
             stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             start_new_session=True)
         self.children: set[int] = set()

@@ -4,10 +4,10 @@ import math
 from hypothesis import given, strategies as st
 import pytest
 
-from dsmc_ros.laws import (
+from dsmc_ros.core.laws import (
     characteristic_model_step, ControllerGains, DiscreteSlidingModeController,
     equivalent_control, Law, phi, sliding_surface, switching_torque)
-from dsmc_ros.model import ArmParameters, make_dynamics_terms
+from dsmc_ros.core.model import ArmParameters, make_dynamics_terms
 
 small = st.floats(-0.3, 0.3)
 angle = st.floats(-2.0, 2.0)
@@ -80,7 +80,7 @@ def test_printed_eq15_sign_does_not_hold():
 def test_equivalent_control_equals_eq14_with_f1_f2_of_eq4():
     """The cancellation-free form equals eq. (14) written with f1, f2 of eq. (4)."""
     import numpy as np
-    from dsmc_ros.model import coriolis_matrix, gravity_vector, mass_matrix
+    from dsmc_ros.core.model import coriolis_matrix, gravity_vector, mass_matrix
     params = ArmParameters(m1=1.1, m2=0.8, l1=0.9, l2=1.1)
     ts = 1e-3
     q, previous_q = np.array([1.0, 0.7]), np.array([0.998, 0.701])

@@ -5,8 +5,8 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
-from dsmc_ros.integrator import make_plant_step
-from dsmc_ros.model import (
+from dsmc_ros.core.integrator import make_plant_step
+from dsmc_ros.core.model import (
     ArmParameters, coriolis_matrix, forward_dynamics, gravity_vector, inverse_dynamics,
     make_joint_accelerations, mass_matrix, mechanical_energy, velocity_torques)
 

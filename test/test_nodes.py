@@ -16,11 +16,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from dsmc_ros.config import load_scenario
-from dsmc_ros.controller_node import DsmcController
-from dsmc_ros.laws import DiscreteSlidingModeController
-from dsmc_ros.plant_node import DsmcPlant
-from dsmc_ros.simulation import simulate
+from dsmc_ros.params import load_scenario
+from dsmc_ros.nodes.controller import DsmcController
+from dsmc_ros.core.laws import DiscreteSlidingModeController
+from dsmc_ros.nodes.plant import DsmcPlant
+from dsmc_ros.core.simulation import simulate
 from ros_harness import overrides, PAPER, params_file_args, ros_harness
 
 EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -204,7 +204,7 @@ def test_dsmc_param_retunes_a_running_loop_from_the_next_sample(capsys):
     """`dsmc_param set` (the ros2 param set path) while the lockstep loop runs."""
     import threading
 
-    from dsmc_ros.param_cli import main as dsmc_param
+    from dsmc_ros.cli.param import main as dsmc_param
     with ros_harness() as harness:
         plant, controller, tap = start_loop(harness, 1.0)
         stop = threading.Event()

@@ -7,8 +7,8 @@ import threading
 
 import pytest
 
-from dsmc_ros.param_values import format_get_output, parse_parameter_value, parsed_from_message
-from dsmc_ros.param_values import ParameterType, ParsedValue
+from dsmc_ros.params.values import format_get_output, parse_parameter_value, parsed_from_message
+from dsmc_ros.params.values import ParameterType, ParsedValue
 
 T = ParameterType
 
@@ -110,7 +110,7 @@ def test_format_get_output_like_ros2cli() -> None:
 
 def test_parsed_value_round_trips_through_the_message() -> None:
     pytest.importorskip('rclpy')
-    from dsmc_ros.param_cli import to_parameter_value_message
+    from dsmc_ros.cli.param import to_parameter_value_message
     for text in ('true', '3', '0.5', 'foo', '[true]', '[1, 2]', '[0.5, 1.5]', '[a, b]', '[]'):
         parsed = parse_parameter_value(text)
         assert parsed_from_message(to_parameter_value_message(parsed)) == parsed
@@ -190,7 +190,7 @@ def live_node(fresh_domain_id: int, monkeypatch: pytest.MonkeyPatch) -> Iterator
 
 def test_set_get_list_against_a_live_node(live_node: LiveNode,
                                           capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmc_ros import param_cli
+    from dsmc_ros.cli import param as param_cli
 
     assert param_cli.main(['set', '/' + LiveNode.NAME, 'x', '0.5']) == 0
     assert capsys.readouterr().out == 'Set parameter successful\n'
@@ -223,7 +223,7 @@ def test_set_get_list_against_a_live_node(live_node: LiveNode,
 
 def test_rejected_value_prints_the_reason_and_keeps_the_value(
         live_node: LiveNode, capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmc_ros import param_cli
+    from dsmc_ros.cli import param as param_cli
 
     assert param_cli.main(['set', LiveNode.NAME, 'x', '-0.5']) == 1
     captured = capsys.readouterr()
@@ -245,7 +245,7 @@ def test_rejected_value_prints_the_reason_and_keeps_the_value(
 
 def test_get_of_an_undeclared_parameter_fails(live_node: LiveNode,
                                               capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmc_ros import param_cli
+    from dsmc_ros.cli import param as param_cli
 
     assert param_cli.main(['get', LiveNode.NAME, 'no_such_parameter']) == 1
     assert capsys.readouterr().err == 'Parameter not set\n'
@@ -253,7 +253,7 @@ def test_get_of_an_undeclared_parameter_fails(live_node: LiveNode,
 
 def test_missing_node_is_an_error_after_the_timeout(live_node: LiveNode,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmc_ros import param_cli
+    from dsmc_ros.cli import param as param_cli
 
     assert param_cli.main(['get', '/no_such_node', 'x', '--timeout', '0.5']) == 1
     error = capsys.readouterr().err
@@ -262,7 +262,7 @@ def test_missing_node_is_an_error_after_the_timeout(live_node: LiveNode,
 
 def test_value_outside_int64_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip('rclpy')
-    from dsmc_ros import param_cli
+    from dsmc_ros.cli import param as param_cli
 
     with pytest.raises(SystemExit) as exit_info:
         param_cli.main(['set', 'node', 'n', str(2 ** 64)])

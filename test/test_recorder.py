@@ -1,6 +1,6 @@
 """Tests of the dsmc_recorder node: in-process with a private context, and as a process.
 
-The process tests start ``python -m dsmc_ros.recorder_node``, publish known messages from this
+The process tests start ``python -m dsmc_ros.nodes.recorder``, publish known messages from this
 process, stop the recorder with a signal (or kill it) and compare the bag with what was
 published, byte by byte. Every process is killed and reaped in ``finally``.
 """
@@ -34,8 +34,10 @@ from std_msgs.msg import Float64MultiArray, String
 import yaml
 
 from dsmc_ros import bag
-from dsmc_ros import recorder_node
-from dsmc_ros.recorder_node import Recorder
+from dsmc_ros import interface
+from dsmc_ros.nodes import process as node_process
+from dsmc_ros.nodes import recorder as recorder_node
+from dsmc_ros.nodes.recorder import Recorder
 import conftest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -75,13 +77,13 @@ def ros_context(domain_id: int) -> Iterator[Context]:
 
 
 class RecorderProcess:
-    """`python -m dsmc_ros.recorder_node` with its output collected by reader threads."""
+    """`python -m dsmc_ros.nodes.recorder` with its output collected by reader threads."""
 
     def __init__(self, env: dict[str, str], cwd: Path, *ros_args: str) -> None:
         env = dict(env)
         env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
         self.process = subprocess.Popen(
-            [sys.executable, '-m', 'dsmc_ros.recorder_node', '--ros-args', *ros_args],
+            [sys.executable, '-m', 'dsmc_ros.nodes.recorder', '--ros-args', *ros_args],
             env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.stdout_lines: queue.Queue[str] = queue.Queue()  # consumed by wait_for_line(s)
         self.stdout_history: list[str] = []  # every stdout line, kept
@@ -222,7 +224,7 @@ def test_signal_stops_cleanly_with_every_published_message_in_the_bag(
     start_ns = time.time_ns()
     with recorder_process(ros_env, tmp_path, '-p', f'bag_path:={bag_path}',
                           '-p', f'storage:={storage}') as recorder:
-        recorder.wait_for_line(recorder_node.READY_LINE)
+        recorder.wait_for_line(interface.RECORDER_READY_PREFIX)
         with ros_context(fresh_domain_id) as context:
             # Signal right after the last publish: messages still queued or on their way must
             # be taken before the bag is closed. (The burst fits the receive queue of the
@@ -234,8 +236,8 @@ def test_signal_stops_cleanly_with_every_published_message_in_the_bag(
             published = publish_known_messages(
                 context, lambda: recorder.process.send_signal(stop_signal),
                 before_publishing=lambda: recorder.wait_for_lines({
-                    f'{recorder_node.MATCHED_LINE} /joint_states publishers=1',
-                    f'{recorder_node.MATCHED_LINE} /effort_controller/commands publishers=1'}))
+                    interface.format_matched_line('/joint_states', 1),
+                    interface.format_matched_line('/effort_controller/commands', 1)}))
             assert recorder.process.wait(timeout=PROCESS_TIMEOUT) == 0, recorder.stderr()
     end_ns = time.time_ns()
 
@@ -266,7 +268,7 @@ def test_sigkill_after_a_flush_loses_nothing_once_repaired(
     bag_path = tmp_path / 'killed'
     with recorder_process(ros_env, tmp_path, '-p', f'bag_path:={bag_path}',
                           '-p', f'storage:={storage}', '-p', 'flush_period:=0.1') as recorder:
-        recorder.wait_for_line(recorder_node.READY_LINE)
+        recorder.wait_for_line(interface.RECORDER_READY_PREFIX)
         with ros_context(fresh_domain_id) as context:
             published = publish_known_messages(context)
         time.sleep(0.5)  # several flush periods
@@ -300,7 +302,7 @@ USER_FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
 def recorder_start_output(env: dict[str, str], cwd: Path) -> tuple[str, str]:
     """Start a recorder, stop it with SIGINT; return its (stdout, stderr)."""
     with recorder_process(env, cwd, '-p', f'bag_path:={cwd / "bag"}') as recorder:
-        recorder.wait_for_line(recorder_node.READY_LINE)
+        recorder.wait_for_line(interface.RECORDER_READY_PREFIX)
         assert recorder.stop(signal.SIGINT) == 0
         stderr = recorder.stderr()  # joins the reader threads
         return '\n'.join(recorder.stdout_history), stderr
@@ -313,11 +315,11 @@ def test_recorder_process_loads_its_fastdds_profile_unless_the_user_has_one(
     (Fast DDS prints XML errors, e.g. an element it does not know, on stdout as XMLPARSER
     errors and goes on with its defaults.)
     """
-    for variable in recorder_node.FASTDDS_USER_VARIABLES:
+    for variable in node_process.FASTDDS_USER_VARIABLES:
         ros_env.pop(variable, None)
     (tmp_path / 'ours').mkdir()
     stdout, stderr = recorder_start_output(ros_env, tmp_path / 'ours')
-    assert f'Fast DDS profile {recorder_node.FASTDDS_PROFILE}' in stderr
+    assert f'Fast DDS profile {node_process.FASTDDS_PROFILE}' in stderr
     assert 'XMLPARSER' not in stdout + stderr, stdout
 
     user_profile = tmp_path / 'user_profile.xml'
@@ -331,7 +333,7 @@ def test_recorder_process_loads_its_fastdds_profile_unless_the_user_has_one(
 
 def test_the_test_process_fastdds_profile_parses(tmp_path: Path, ros_env: dict[str, str]) -> None:
     """conftest.py loads test/fastdds_test_process.xml into this process: Fast DDS accepts it."""
-    expected, _ = recorder_node.fastdds_profile_to_use(
+    expected, _ = node_process.fastdds_profile_to_use(
         os.environ, Path.cwd(), profile=conftest.TEST_PROCESS_FASTDDS_PROFILE)
     assert conftest.TEST_PROCESS_PROFILE_LOADED == (expected is not None)
     stdout, stderr = recorder_start_output(
@@ -341,13 +343,13 @@ def test_the_test_process_fastdds_profile_parses(tmp_path: Path, ros_env: dict[s
 
 
 def test_fastdds_profile_is_used_by_default_and_parses() -> None:
-    profile, note = recorder_node.fastdds_profile_to_use({}, Path('/nonexistent'))
-    assert profile == recorder_node.FASTDDS_PROFILE and str(profile) in note
-    profile, _ = recorder_node.fastdds_profile_to_use(
+    profile, note = node_process.fastdds_profile_to_use({}, Path('/nonexistent'))
+    assert profile == node_process.FASTDDS_PROFILE and str(profile) in note
+    profile, _ = node_process.fastdds_profile_to_use(
         {'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp', 'FASTRTPS_DEFAULT_PROFILES_FILE': ''},
         Path('/nonexistent'))
-    assert profile == recorder_node.FASTDDS_PROFILE  # empty variables count as unset
-    root = ElementTree.parse(recorder_node.FASTDDS_PROFILE).getroot()
+    assert profile == node_process.FASTDDS_PROFILE  # empty variables count as unset
+    root = ElementTree.parse(node_process.FASTDDS_PROFILE).getroot()
     namespace = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
     types = [element.text for element in root.iterfind('.//dds:transport_descriptor/dds:type',
                                                        namespace)]
@@ -356,27 +358,27 @@ def test_fastdds_profile_is_used_by_default_and_parses() -> None:
     assert capacity is not None and int(capacity.text or '0') >= 2 * MESSAGES_PER_TOPIC
 
 
-@pytest.mark.parametrize('variable', recorder_node.FASTDDS_USER_VARIABLES)
+@pytest.mark.parametrize('variable', node_process.FASTDDS_USER_VARIABLES)
 def test_fastdds_profile_yields_to_the_users_variables(variable: str) -> None:
-    profile, note = recorder_node.fastdds_profile_to_use({variable: 'x'}, Path('/nonexistent'))
+    profile, note = node_process.fastdds_profile_to_use({variable: 'x'}, Path('/nonexistent'))
     assert profile is None and variable in note
 
 
 def test_fastdds_profile_yields_to_a_working_directory_profile(tmp_path: Path) -> None:
-    (tmp_path / recorder_node.FASTDDS_WORKING_DIRECTORY_PROFILE).write_text(USER_FASTDDS_PROFILE)
-    profile, note = recorder_node.fastdds_profile_to_use({}, tmp_path)
-    assert profile is None and recorder_node.FASTDDS_WORKING_DIRECTORY_PROFILE in note
+    (tmp_path / node_process.FASTDDS_WORKING_DIRECTORY_PROFILE).write_text(USER_FASTDDS_PROFILE)
+    profile, note = node_process.fastdds_profile_to_use({}, tmp_path)
+    assert profile is None and node_process.FASTDDS_WORKING_DIRECTORY_PROFILE in note
 
 
 def test_fastdds_profile_only_for_fastdds_and_when_installed(tmp_path: Path) -> None:
-    profile, note = recorder_node.fastdds_profile_to_use(
+    profile, note = node_process.fastdds_profile_to_use(
         {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, tmp_path)
     assert profile is None and 'rmw_cyclonedds_cpp' in note
-    profile, note = recorder_node.fastdds_profile_to_use(
+    profile, note = node_process.fastdds_profile_to_use(
         {'RMW_IMPLEMENTATION': 'rmw_fastrtps_dynamic_cpp'}, tmp_path)
-    assert profile == recorder_node.FASTDDS_PROFILE
+    assert profile == node_process.FASTDDS_PROFILE
     missing = tmp_path / 'missing.xml'
-    profile, note = recorder_node.fastdds_profile_to_use({}, tmp_path, profile=missing)
+    profile, note = node_process.fastdds_profile_to_use({}, tmp_path, profile=missing)
     assert profile is None and 'missing' in note
 
 

@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dsmc_ros.config import load_scenario
-from dsmc_ros.laws import Law
-from dsmc_ros.results import CSV_COLUMNS, read_trajectory_csv
-from dsmc_ros.sim import main as sim_main
-from dsmc_ros.simulation import ArmPlant, simulate
+from dsmc_ros.params import load_scenario
+from dsmc_ros.core.laws import Law
+from dsmc_ros.results.files import CSV_COLUMNS, read_trajectory_csv
+from dsmc_ros.cli.sim import main as sim_main
+from dsmc_ros.core.simulation import ArmPlant, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / 'config' / 'paper.yaml'

@@ -6,7 +6,7 @@ import time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from dsmc_ros.plant_node import DsmcPlant
+from dsmc_ros.nodes.plant import DsmcPlant
 from ros_harness import overrides, params_file_args, ROOT, ros_harness
 
 REALTIME = ROOT / 'config' / 'realtime.yaml'

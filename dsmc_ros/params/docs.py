@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import sys
 
-from .config import CONTROLLER_NODE, CONTROLLER_PARAMETERS, ParameterSpec, PLANT_NODE
-from .config import PLANT_PARAMETERS
+from ..interface import CONTROLLER_NODE, PLANT_NODE
+from .spec import ParameterSpec
+from .table import CONTROLLER_PARAMETERS, PLANT_PARAMETERS
 
 
 def _default_text(spec: ParameterSpec) -> str:

@@ -154,6 +154,21 @@ def parsed_from_message(message: object) -> ParsedValue:
     return ParsedValue(parameter_type, list(value))
 
 
+def parameter_value(message: object) -> PythonValue:
+    """Return the value of an rcl_interfaces/msg/ParameterValue as plain Python (None if unset).
+
+    Works on rclpy messages and on messages decoded by rosbags alike (NumPy arrays and
+    scalars become lists of Python numbers); an unknown type code gives None.
+    """
+    try:
+        value = parsed_from_message(message).value
+    except ValueError:
+        return None
+    if isinstance(value, list):
+        return [item.item() if hasattr(item, 'item') else item for item in value]
+    return value.item() if hasattr(value, 'item') else value
+
+
 def format_get_output(value: ParsedValue, hide_type: bool = False) -> str:
     """Return what `ros2 param get` prints for `value`.
 

@@ -1,10 +1,8 @@
-"""`dsmc_analyze BAG --output DIR`: rebuild a run from a rosbag2 bag and write its results.
+"""A recorded run rebuilt from a rosbag2 bag, on the sample grid (what `dsmc_analyze` writes).
 
-Reads a bag of either storage (mcap, sqlite3) with rosbags, rebuilds per sample k the state,
-reference, torque and sliding surface, and the payload and parameter changes, and writes the
-same trajectory.csv, metrics.json and figure2.png as `dsmc_sim` (the same functions write them),
-the figure with a fourth panel: ||sigma|| with the +/- epsilon band and markers at every
-parameter or mass change.
+`read_run` decodes a bag of either storage (mcap, sqlite3) with rosbags; `build_trajectory`
+rebuilds per sample k the state, reference, torque and sliding surface, and the payload and
+parameter changes, as the same `Trajectory` the offline simulator produces.
 
 How the bag maps onto samples (simulation time comes from the messages, never from the bag's
 receive-time stamps):
@@ -24,58 +22,34 @@ receive-time stamps):
 """
 from __future__ import annotations
 
-import argparse
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-import sys
 from typing import Any
 
 import numpy as np
 
-from .bag import BagError, read_bag
-from .config import (
-    CONTROLLER_NODE, ConfigError, defaults, load_params_file, PLANT_NODE, reference_from,
-    validate)
-from .results import Event, Trajectory
-from .sim import summary_lines, write_outputs
+from ..bag import BagError, header_stamp_ns, read_bag
+from ..core.record import Event, Trajectory
+from ..interface import (
+    CONTROLLER_NODE, EFFORT_COMMANDS, JOINT_STATES, MASS_CHANGE, PARAMETER_EVENTS,
+    PLANT_NODE, REFERENCE, SLIDING_SURFACE)
+from ..params import ConfigError, defaults, load_params_file, reference_from, validate
+from ..params.values import parameter_value
 
 TOPICS = {
-    'joint_states': '/joint_states',
-    'commands': '/effort_controller/commands',
-    'reference': '/dsmc_controller/reference',
-    'sliding_surface': '/dsmc_controller/sliding_surface',
-    'mass_change': '/dsmc_plant/mass_change',
-    'parameter_events': '/parameter_events',
+    'joint_states': JOINT_STATES.absolute,
+    'commands': EFFORT_COMMANDS.absolute,
+    'reference': REFERENCE.absolute,
+    'sliding_surface': SLIDING_SURFACE.absolute,
+    'mass_change': MASS_CHANGE.absolute,
+    'parameter_events': PARAMETER_EVENTS.absolute,
 }
+"""Where the analysis finds each stream in a bag (dsmc_analyze's --<stream>-topic flags)."""
 
 
 class AnalysisError(ValueError):
     """The bag does not hold a run that can be analysed."""
-
-
-def _stamp_ns(message: Any) -> int:
-    stamp = message.header.stamp
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def _parameter_value(value: Any) -> Any:
-    """A rcl_interfaces/ParameterValue as plain Python (None for unset)."""
-    kind = int(value.type)
-    fields = {1: 'bool_value', 2: 'integer_value', 3: 'double_value', 4: 'string_value',
-              5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
-              8: 'double_array_value', 9: 'string_array_value'}
-    name = fields.get(kind)
-    if name is None:
-        return None
-    result = getattr(value, name)
-    if kind in (2,):
-        return int(result)
-    if kind == 3:
-        return float(result)
-    if kind >= 5:
-        return [v.item() if hasattr(v, 'item') else v for v in list(result)]
-    return result
 
 
 @dataclass
@@ -103,7 +77,7 @@ def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
         raise AnalysisError(f'{bag} has no {topics["joint_states"]} messages')
     states, seen = [], set()
     for bag_ns, message in raw_states:
-        stamp = _stamp_ns(message)
+        stamp = header_stamp_ns(message)
         if stamp not in seen:  # the lockstep watchdog re-publishes a held state unchanged
             seen.add(stamp)
             states.append((stamp, bag_ns, message))
@@ -111,8 +85,8 @@ def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
     return BagRun(
         states=states,
         commands=data.get(topics['commands'], []),
-        references={_stamp_ns(m): m for _, m in data.get(topics['reference'], [])},
-        sigmas={_stamp_ns(m): m for _, m in data.get(topics['sliding_surface'], [])},
+        references={header_stamp_ns(m): m for _, m in data.get(topics['reference'], [])},
+        sigmas={header_stamp_ns(m): m for _, m in data.get(topics['sliding_surface'], [])},
         mass_events=[m for _, m in data.get(topics['mass_change'], [])],
         parameter_events=data.get(topics['parameter_events'], []))
 
@@ -124,7 +98,7 @@ def declared_parameters(run: BagRun) -> dict[str, dict[str, Any]]:
         node = str(event.node).rsplit('/', 1)[-1]
         if node in declared:
             for parameter in event.new_parameters:
-                declared[node].setdefault(parameter.name, _parameter_value(parameter.value))
+                declared[node].setdefault(parameter.name, parameter_value(parameter.value))
     return declared
 
 
@@ -230,7 +204,7 @@ def _final_value(run: BagRun, node: str, name: str, initial: float) -> float:
         if str(event.node).rsplit('/', 1)[-1] == node:
             for parameter in event.changed_parameters:
                 if parameter.name == name:
-                    value = _parameter_value(parameter.value)
+                    value = parameter_value(parameter.value)
     return value
 
 
@@ -240,7 +214,7 @@ def _events(run: BagRun, by_sample: Mapping[int, tuple[int, Any, Any]], sample_t
     mass_change_time = None
     for message in run.mass_events:
         values = {kv.key: kv.value for status in message.status for kv in status.values}
-        time = _stamp_ns(message) * 1e-9
+        time = header_stamp_ns(message) * 1e-9
         source = values.get('source', '')
         details = {'m1': float(values.get('m1', 'nan')), 'm2': float(values.get('m2', 'nan')),
                    'source': source}
@@ -258,49 +232,9 @@ def _events(run: BagRun, by_sample: Mapping[int, tuple[int, Any, Any]], sample_t
             continue
         index = int(np.searchsorted(bag_times, bag_ns, side='right')) - 1
         time = receive_times[max(index, 0)][1] * sample_time if len(bag_times) else start
-        text = ', '.join(f'{p.name} = {_parameter_value(p.value)}' for p in changed)
+        text = ', '.join(f'{p.name} = {parameter_value(p.value)}' for p in changed)
         events.append(Event(time, 'parameter', f'{node}: {text}',
-                            {'node': node, **{p.name: _parameter_value(p.value)
+                            {'node': node, **{p.name: parameter_value(p.value)
                                               for p in changed}}))
     events.sort(key=lambda event: event.time)
     return events, mass_change_time
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """Command-line interface of dsmc_analyze."""
-    parser = argparse.ArgumentParser(
-        prog='dsmc_analyze', description='Analyse a recorded dsmc_ros run (rosbag2, mcap or '
-        'sqlite3): writes trajectory.csv, metrics.json and figure2.png like dsmc_sim.')
-    parser.add_argument('bag', type=Path, help='bag directory (or its .mcap / .db3 file)')
-    parser.add_argument('--output', required=True, type=Path, help='output directory')
-    parser.add_argument('--params', type=Path, default=None,
-                        help='params file for what the bag lacks (reference, Lambda, Ts)')
-    parser.add_argument('--sample-time', type=float, default=None,
-                        help='Ts [s] (default: from the bag, the params file, or the stamps)')
-    for name, topic in TOPICS.items():
-        parser.add_argument(f'--{name.replace("_", "-")}-topic', default=topic,
-                            help=f'topic name in the bag (default {topic})')
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of dsmc_analyze."""
-    args = build_parser().parse_args(argv)
-    topics = {name: getattr(args, f'{name}_topic') for name in TOPICS}
-    try:
-        print(f'dsmc_analyze: reading {args.bag}', file=sys.stderr, flush=True)
-        run = read_run(args.bag, topics)
-        trajectory = build_trajectory(run, args.params, args.sample_time)
-    except (AnalysisError, ConfigError) as error:
-        print(f'dsmc_analyze: error: {error}', file=sys.stderr)
-        return 2
-    metrics = write_outputs(trajectory, args.output, sigma_panel=True,
-                            title=f'{args.bag.name}: recorded run')
-    print(f'dsmc_analyze: {len(trajectory.t)} samples from {args.bag}; wrote '
-          f'{args.output}/trajectory.csv, metrics.json, figure2.png')
-    print('\n'.join(summary_lines(metrics)))
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

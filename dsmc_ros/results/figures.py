@@ -10,7 +10,7 @@ matplotlib.use('Agg')  # no display on our machines; the files are the product
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .results import Trajectory  # noqa: E402
+from ..core.record import Trajectory  # noqa: E402
 
 _JOINT_COLOURS = ('tab:blue', 'tab:red')
 _MAX_POINTS = 20_000

@@ -14,11 +14,11 @@ import math
 
 import numpy as np
 
-from .config import ControllerConfig, PlantConfig
 from .integrator import ArmState, make_plant_step, PlantStep
 from .laws import DiscreteSlidingModeController
 from .model import ArmParameters
-from .results import Event, Trajectory
+from .record import Event, Trajectory
+from .scenario import ControllerConfig, PlantConfig
 
 ProgressCallback = Callable[[int, int], None]
 """progress(samples_done, samples_total)."""

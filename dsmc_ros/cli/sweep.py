@@ -1,6 +1,6 @@
 """Sweep Lambda of eq. (8) over a params file's scenario and tabulate the metrics.
 
-    python -m dsmc_ros.sweep --params config/paper.yaml [--values -0.9 -0.5 0 ...]
+    python -m dsmc_ros.cli.sweep --params config/paper.yaml [--values -0.9 -0.5 0 ...]
                              [--duration SECONDS] [--jobs N]
 
 The paper gives no Lambda; this is how config/paper.yaml's default was chosen (the README shows
@@ -20,9 +20,9 @@ import sys
 
 import numpy as np
 
-from .config import ConfigError, load_scenario
-from .results import compute_metrics
-from .simulation import simulate
+from ..core.simulation import simulate
+from ..params import ConfigError, load_scenario
+from ..results.metrics import compute_metrics
 
 DEFAULT_VALUES = (-0.99, -0.98, -0.95, -0.9, -0.8, -0.7, -0.6, -0.5, -0.4, -0.3, -0.2, -0.1,
                   0.0, 0.2, 0.5)
@@ -66,7 +66,7 @@ def format_table(rows: Sequence[dict[str, float]]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: run the sweep and print the table."""
-    parser = argparse.ArgumentParser(prog='python -m dsmc_ros.sweep', description=__doc__,
+    parser = argparse.ArgumentParser(prog='python -m dsmc_ros.cli.sweep', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--params', required=True, type=Path)
     parser.add_argument('--values', type=float, nargs='+', default=list(DEFAULT_VALUES),

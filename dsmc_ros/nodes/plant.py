@@ -38,18 +38,18 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .config import PLANT_NODE, PLANT_PARAMETERS, plant_config
-from .ros_common import (
-    check_parameters, CountedParametersNode, Diagnostics, EVENT_QOS,
-    HotSubscription, ManualCallbackGroup, plain_value, seconds_to_stamp, spin_hot, STATE_QOS,
-    STREAM_QOS)
-from .simulation import ArmPlant
+from ..core.simulation import ArmPlant
+from ..interface import (
+    APPLY_MASS_CHANGE_SERVICE, CLOCK, EFFORT_COMMANDS, EXIT_DIVERGED, EXIT_OK,
+    format_done_line, format_progress_line, JOINT_STATES, MASS_CHANGE, PLANT_NODE)
+from ..params import plant_config, PLANT_PARAMETERS
+from .glue import (
+    check_parameters, CountedParametersNode, Diagnostics, EVENT_QOS, plain_value,
+    seconds_to_stamp, STATE_QOS, STREAM_QOS)
+from .waitset import HotSubscription, ManualCallbackGroup, spin_hot
 
 DIVERGENCE_VELOCITY = 1e4
 """|dq| [rad/s] beyond which the simulation is declared diverged and the plant stops."""
-
-EXIT_OK = 0
-EXIT_DIVERGED = 3
 
 
 class DsmcPlant(CountedParametersNode):
@@ -64,19 +64,20 @@ class DsmcPlant(CountedParametersNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
-        self._clock_publisher = self.create_publisher(Clock, '/clock', STREAM_QOS)
-        self._state_publisher = self.create_publisher(JointState, 'joint_states', STREAM_QOS)
-        self._mass_publisher = self.create_publisher(DiagnosticArray, '~/mass_change',
-                                                     EVENT_QOS)
+        self._clock_publisher = self.create_publisher(Clock, CLOCK.name, STREAM_QOS)
+        self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name,
+                                                       STREAM_QOS)
+        self._mass_publisher = self.create_publisher(DiagnosticArray,
+                                                      MASS_CHANGE.published_as, EVENT_QOS)
         # In lockstep the command is the hot path, served by spin_hot's private wait set; in
         # realtime mode the executor serves it between timer ticks.
         lockstep = self.config.mode == 'lockstep'
         self._command_subscription = self.create_subscription(
-            Float64MultiArray, 'effort_controller/commands', self._on_command, STATE_QOS,
+            Float64MultiArray, EFFORT_COMMANDS.name, self._on_command, STATE_QOS,
             callback_group=ManualCallbackGroup() if lockstep else None)
         self.hot = HotSubscription(self._command_subscription, self) if lockstep \
             else None
-        self._service = self.create_service(Trigger, '~/apply_mass_change',
+        self._service = self.create_service(Trigger, APPLY_MASS_CHANGE_SERVICE,
                                             self._on_apply_mass_change)
 
         self._state_message = JointState(name=list(self.config.joints), position=[0.0, 0.0],
@@ -132,8 +133,7 @@ class DsmcPlant(CountedParametersNode):
             return
         elapsed = max(now - self._progress_wall, 1e-9)
         rate = (self.plant.sample - self._progress_sample) / elapsed
-        print(f'dsmc_plant: progress t={self.plant.time:.4f}/{self.config.duration:.4f} s '
-              f'samples_per_s={rate:.1f}', flush=True)
+        print(format_progress_line(self.plant.time, self.config.duration, rate), flush=True)
         self._progress_wall = now
         self._progress_sample = self.plant.sample
 
@@ -152,8 +152,7 @@ class DsmcPlant(CountedParametersNode):
             self.get_logger().info(summary)
         else:
             self.get_logger().error(summary)
-        print(f'dsmc_plant: done exit={code} samples={self.plant.sample} '
-              f'wall_s={wall:.3f} overruns={self.overruns}', flush=True)
+        print(format_done_line(code, self.plant.sample, wall, self.overruns), flush=True)
         self.diagnostics.publish()
         self.finished.set_result(code)
 

@@ -1,8 +1,11 @@
-"""rclpy glue shared by the nodes: parameters from the spec table, QoS, time, diagnostics."""
+"""rclpy glue shared by the nodes: parameters from the spec table, QoS, time, diagnostics.
+
+The hot-path wait sets are in dsmc_ros.nodes.waitset.
+"""
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 import math
 import time
 from typing import Any
@@ -11,16 +14,12 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
-from rclpy.callback_groups import CallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.subscription import Subscription
 from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-from .config import ParameterSpec
+from ..params import ParameterSpec
 
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -221,116 +220,3 @@ class Diagnostics:
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self._publisher.publish(array)
-
-
-class ManualCallbackGroup(CallbackGroup):
-    """Entities in this group are never waited on or executed by an executor.
-
-    The hot subscription of a lockstep loop lives here and is served by `HotSubscription`
-    directly: a private wait set of one entity instead of the executor's per-call rebuild of a
-    wait set of every entity, which is what limits a SingleThreadedExecutor's round-trip rate.
-    """
-
-    def can_execute(self, entity: Any) -> bool:
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        pass
-
-
-class HotSubscription:
-    """Wait on one subscription, plus its node's services and timers, with one rcl wait set.
-
-    The message callback runs here, without an executor; when a service request (a parameter
-    change, `ros2 service call`) or a timer is ready, `serve` says so and the caller lets the
-    executor run it. Nothing is polled, so the loop costs what the messages cost.
-
-    Args:
-        subscription: A subscription created with a ManualCallbackGroup.
-        node: Its node; its services and timers must all exist before the first `serve`.
-
-    """
-
-    def __init__(self, subscription: Subscription, node: Node) -> None:
-        self._handle = subscription.handle
-        self._message_type = subscription.msg_type
-        self._callback = subscription.callback
-        self._node = node
-        self._wait_set: Any = None
-        self._timers: list[Any] = []
-        self._services: list[Any] = []
-
-    def _build(self) -> None:
-        self._timers = [timer.handle for timer in self._node.timers]
-        self._services = [service.handle for service in self._node.services]
-        # WaitSet(subscriptions, guard_conditions, timers, clients, services, events, context)
-        self._wait_set = _rclpy.WaitSet(1, 0, len(self._timers), 0, len(self._services), 0,
-                                        self._node.context.handle)
-
-    def serve(self, timeout_ns: int) -> tuple[bool, bool]:
-        """Take one message (waiting up to timeout_ns) and run the callback.
-
-        Returns:
-            (a message was handled, a service or timer of the node is ready for the executor)
-
-        """
-        taken = self._handle.take_message(self._message_type, False)
-        busy = False
-        if taken is None and timeout_ns > 0:
-            if self._wait_set is None:
-                self._build()
-            wait_set = self._wait_set
-            wait_set.clear_entities()
-            wait_set.add_subscription(self._handle)
-            for timer in self._timers:
-                wait_set.add_timer(timer)
-            for service in self._services:
-                wait_set.add_service(service)
-            wait_set.wait(timeout_ns)
-            busy = bool(wait_set.get_ready_entities('timer')
-                        or wait_set.get_ready_entities('service'))
-            taken = self._handle.take_message(self._message_type, False)
-        if taken is None:
-            return False, busy
-        self._callback(taken[0])
-        return True, busy
-
-
-_INTERRUPTED_CONVERSION = 'Unable to convert call argument'
-"""pybind11's message when a Python exception (a signal's) interrupts an argument conversion."""
-
-
-def spin_hot(
-    node: Node, hot: HotSubscription, done: Callable[[], bool], idle_ns: int = 20_000_000,
-    serve_every: int = 1000,
-) -> None:
-    """Run a node whose hot subscription is served by hand until done() or shutdown.
-
-    The executor runs the node's services (parameter changes, `ros2 service call`) and timers
-    (watchdogs, diagnostics) as soon as one is ready, and otherwise every `serve_every` hot
-    messages and whenever the hot topic is idle for `idle_ns` (for everything else, e.g. QoS
-    events), so the loop runs at full speed and retuning still takes effect within a sample.
-    """
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    served = 0
-    try:
-        while not done() and node.context.ok():
-            handled, busy = hot.serve(idle_ns)
-            if handled:
-                served += 1
-                if not busy and served % serve_every:
-                    continue
-            executor.spin_once(timeout_sec=0)
-    except (ExternalShutdownException, RuntimeError) as error:  # RCLError is a RuntimeError
-        # SIGINT/SIGTERM shut the context down between our check and the next wait, or
-        # SIGINT's KeyboardInterrupt came while a take converted a message to Python, which
-        # pybind11 reports as a RuntimeError: both are a normal stop, anything else is not.
-        if node.context.ok() and _INTERRUPTED_CONVERSION not in str(error):
-            raise
-    finally:
-        executor.remove_node(node)
-        executor.shutdown(timeout_sec=1.0)

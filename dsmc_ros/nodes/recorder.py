@@ -33,20 +33,17 @@ user configured Fast DDS themselves (`fastdds_profile_to_use`).
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 import importlib
 import os
 from pathlib import Path
-import signal
 import sys
 import time
-from types import FrameType
 from typing import Any, Final
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy, HistoryPolicy, qos_check_compatible, qos_profile_parameter_events,
@@ -56,32 +53,18 @@ from rclpy.subscription import Subscription
 from rosbags.interfaces import (
     Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
 
-from .bag import BagError, BagWriter, STORAGE_PLUGINS
-from .ros_common import ManualCallbackGroup
+from ..bag import BagError, BagWriter, STORAGE_PLUGINS
+from ..interface import (
+    format_matched_line, format_ready_line, PARAMETER_EVENTS, RECORDER_NODE,
+    TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS)
+from .process import fastdds_profile_to_use, StopRequest
+from .waitset import ManualCallbackGroup, WaitSet
 
-NODE_NAME: Final = 'dsmc_recorder'
-#: Printed on stdout (followed by ' pid=<pid>') once the bag is open and the subscriptions
-#: exist; dsmc_bringup waits for it.
-READY_LINE: Final = f'{NODE_NAME}: ready'
-#: Printed (with ` <topic> publishers=<n>`) when the number of publishers a subscription has
-#: matched at the DDS level changes: from then on their messages reach the recorder.
-MATCHED_LINE: Final = f'{NODE_NAME}: matched'
-
-#: Message type of every topic the dsmc nodes use (docs/CONTRACTS.md). Relative names are
+NODE_NAME: Final = RECORDER_NODE
+#: Message type of every topic the dsmc nodes use (dsmc_ros.interface). Relative names are
 #: resolved in the recorder's namespace (and remapped) like the publishers' names.
-KNOWN_TOPIC_TYPES: Final = {
-    'joint_states': 'sensor_msgs/msg/JointState',
-    'effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
-    'dsmc_controller/reference': 'sensor_msgs/msg/JointState',
-    'dsmc_controller/sliding_surface': 'sensor_msgs/msg/JointState',
-    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
-    'dsmc_plant/mass_change': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
+KNOWN_TOPIC_TYPES: Final = TOPIC_TYPES
 DEFAULT_TOPICS: Final = tuple(KNOWN_TOPIC_TYPES)
-#: Topics whose publishers are transient_local (a late recorder still gets their history).
-TRANSIENT_LOCAL_TOPICS: Final = frozenset({'dsmc_plant/mass_change'})
 DEFAULT_STORAGE: Final = 'mcap'
 DEFAULT_QUEUE_DEPTH: Final = 10000
 DEFAULT_FLUSH_PERIOD: Final = 0.2
@@ -99,17 +82,6 @@ GRAPH_PERIOD: Final = 1.0
 DRAIN_QUIET_PERIOD: Final = 0.5
 #: ... or after this long in any case [s].
 DRAIN_TIMEOUT: Final = 3.0
-
-#: Fast DDS participant profile of the recorder process: deeper receive queues.
-FASTDDS_PROFILE: Final = Path(__file__).with_name('fastdds_recorder.xml')
-#: RMW implementations that read Fast DDS profiles.
-FASTDDS_RMW_IMPLEMENTATIONS: Final = ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
-#: Environment variables through which a user configures Fast DDS themselves.
-FASTDDS_USER_VARIABLES: Final = (
-    'FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
-    'FASTDDS_BUILTIN_TRANSPORTS')
-#: Profile file Fast DDS loads from the working directory when no variable names one.
-FASTDDS_WORKING_DIRECTORY_PROFILE: Final = 'DEFAULT_FASTRTPS_PROFILES.xml'
 
 _NS_PER_S: Final = 1_000_000_000
 _RMW_DURATION_INFINITE: Final = QosTime(9223372036, 854775807)
@@ -135,31 +107,6 @@ def import_message_class(msgtype: str) -> type:
         raise ValueError(f'Cannot import message type {msgtype!r}: {error}') from error
 
 
-def fastdds_profile_to_use(
-        environ: Mapping[str, str], working_directory: Path,
-        profile: Path = FASTDDS_PROFILE) -> tuple[Path | None, str]:
-    """Decide whether the recorder process loads `profile`; return (profile or None, why).
-
-    The user's own Fast DDS configuration wins: a profile file named by a variable or found in
-    the working directory, or FASTDDS_BUILTIN_TRANSPORTS. Other RMW implementations do not
-    read Fast DDS profiles.
-    """
-    rmw = environ.get('RMW_IMPLEMENTATION') or 'rmw_fastrtps_cpp'
-    if rmw not in FASTDDS_RMW_IMPLEMENTATIONS:
-        return None, f'RMW_IMPLEMENTATION is {rmw}: Fast DDS receive queues not changed.'
-    for variable in FASTDDS_USER_VARIABLES:
-        if environ.get(variable):
-            return None, (f'{variable} is set: using that Fast DDS configuration, not '
-                          f'{profile.name} (messages beyond its receive queues may be lost '
-                          'at stop).')
-    if (working_directory / FASTDDS_WORKING_DIRECTORY_PROFILE).is_file():
-        return None, (f'{FASTDDS_WORKING_DIRECTORY_PROFILE} in {working_directory} '
-                      f'configures Fast DDS: not using {profile.name}.')
-    if not profile.is_file():
-        return None, f'{profile} is missing: Fast DDS receive queues not changed.'
-    return profile, f'Fast DDS profile {profile} (deeper receive queues).'
-
-
 def _qos_time(nanoseconds: int) -> QosTime:
     if nanoseconds <= 0:  # rclpy: 0 = unspecified = infinite
         return _RMW_DURATION_INFINITE
@@ -179,36 +126,6 @@ def bag_qos(profile: QoSProfile) -> Qos:
         liveliness_lease_duration=_qos_time(profile.liveliness_lease_duration.nanoseconds),
         avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
     )
-
-
-class StopRequest:
-    """Set by SIGINT, SIGTERM or SIGHUP; the handler only counts (no I/O, no exception)."""
-
-    SIGNALS: Final = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-    def __init__(self) -> None:
-        """Create an unset request; `install` connects it to the signals."""
-        self.signal_count = 0
-        self.signal_number: int | None = None
-
-    @property
-    def requested(self) -> bool:
-        """Return True once a stop signal arrived."""
-        return self.signal_count > 0
-
-    @property
-    def hurried(self) -> bool:
-        """Return True after a second stop signal (skip draining)."""
-        return self.signal_count > 1
-
-    def install(self) -> None:
-        """Install the handlers (main thread only)."""
-        for signal_number in self.SIGNALS:
-            signal.signal(signal_number, self._handle)
-
-    def _handle(self, signal_number: int, frame: FrameType | None) -> None:
-        self.signal_count += 1
-        self.signal_number = signal_number
 
 
 class Recorder(Node):
@@ -322,12 +239,12 @@ class Recorder(Node):
         self._report_matches()
 
     def _report_matches(self) -> None:
-        """Print MATCHED_LINE for every subscription whose matched publishers changed."""
+        """Print the matched line for every subscription whose matched publishers changed."""
         for topic, subscription in self._subscriptions_by_topic.items():
             count = subscription.get_publisher_count()  # rmw: matched writers of the reader
             if count != self._matched_publishers.get(topic, 0):
                 self._matched_publishers[topic] = count
-                print(f'{MATCHED_LINE} {topic} publishers={count}', flush=True)
+                print(format_matched_line(topic, count), flush=True)
 
     def close(self) -> None:
         """Destroy the subscriptions, close the bag and log the message counts."""
@@ -362,7 +279,7 @@ class Recorder(Node):
 
     def _known_qos(self, key: str) -> QoSProfile:
         """Return the QoS matching the dsmc publishers of a built-in topic."""
-        if key == '/parameter_events':
+        if key == PARAMETER_EVENTS.name:
             return qos_profile_parameter_events
         durability = (DurabilityPolicy.TRANSIENT_LOCAL if key in TRANSIENT_LOCAL_TOPICS
                       else DurabilityPolicy.VOLATILE)
@@ -446,31 +363,6 @@ class Recorder(Node):
         self._hot.append((subscription.handle, message_class, connection))
 
 
-class _SubscriptionWaiter:
-    """One rcl wait set over the recorder's subscriptions, rebuilt when they change."""
-
-    def __init__(self, recorder: Recorder) -> None:
-        self._recorder = recorder
-        self._handles: list[Any] = []
-        self._wait_set: Any = None
-
-    def wait(self, timeout_s: float) -> None:
-        """Block until a subscription has data or ``timeout_s`` passed."""
-        handles = self._recorder.subscription_handles
-        if handles != self._handles or self._wait_set is None:
-            self._handles = handles
-            self._wait_set = _rclpy.WaitSet(
-                len(handles), 0, 0, 0, 0, 0, self._recorder.context.handle)
-        if not handles:
-            time.sleep(timeout_s)
-            return
-        wait_set = self._wait_set
-        wait_set.clear_entities()
-        for handle in handles:
-            wait_set.add_subscription(handle)
-        wait_set.wait(int(timeout_s * _NS_PER_S))
-
-
 def spin_until_stop_requested(recorder: Recorder, stop: StopRequest) -> None:
     """Record until ``stop`` is requested, then take what is still queued.
 
@@ -484,14 +376,15 @@ def spin_until_stop_requested(recorder: Recorder, stop: StopRequest) -> None:
     """
     executor = SingleThreadedExecutor(context=recorder.context)
     executor.add_node(recorder)
-    waiter = _SubscriptionWaiter(recorder)
+    waiter = WaitSet(recorder.context)
     next_service = time.monotonic()
     try:
         while not stop.requested:
             if recorder.take_pending():
                 time.sleep(POLL_PERIOD)
             else:
-                waiter.wait(WAIT_TIMEOUT)
+                waiter.set_subscriptions(recorder.subscription_handles)
+                waiter.wait(int(WAIT_TIMEOUT * _NS_PER_S))
             now = time.monotonic()
             if now >= next_service:
                 next_service = now + SERVICE_PERIOD
@@ -504,7 +397,8 @@ def spin_until_stop_requested(recorder: Recorder, stop: StopRequest) -> None:
                 quiet_since = time.monotonic()
             elif time.monotonic() - quiet_since >= DRAIN_QUIET_PERIOD:
                 break
-            waiter.wait(DRAIN_QUIET_PERIOD / 5)
+            waiter.set_subscriptions(recorder.subscription_handles)
+            waiter.wait(int(DRAIN_QUIET_PERIOD / 5 * _NS_PER_S))
     finally:
         executor.remove_node(recorder)
         executor.shutdown(timeout_sec=0.0)
@@ -523,7 +417,7 @@ def main(args: Sequence[str] | None = None) -> int:
     try:
         recorder = Recorder()
         recorder.get_logger().info(profile_note)
-        print(f'{READY_LINE} pid={os.getpid()}', flush=True)
+        print(format_ready_line(os.getpid()), flush=True)
         spin_until_stop_requested(recorder, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

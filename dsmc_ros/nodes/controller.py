@@ -34,15 +34,16 @@ from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .config import (
-    CONTROLLER_NODE, CONTROLLER_PARAMETERS, controller_config, controller_gains, nominal_from,
-    reference_from)
-from .laws import DiscreteSlidingModeController
-from .ros_common import (
-    check_parameters, CountedParametersNode, HotSubscription, ManualCallbackGroup, plain_value,
-    spin_hot, STATE_QOS, stamp_to_seconds, STREAM_QOS)
-from .simulation import make_controller
-from .trajectory import ReferenceTable
+from ..core.laws import DiscreteSlidingModeController
+from ..core.reference import ReferenceTable
+from ..core.simulation import make_controller
+from ..interface import CONTROLLER_NODE, EFFORT_COMMANDS, JOINT_STATES, REFERENCE, SLIDING_SURFACE
+from ..params import (
+    CONTROLLER_PARAMETERS, controller_config, controller_gains, nominal_from, reference_from)
+from .glue import (
+    check_parameters, CountedParametersNode, plain_value, STATE_QOS, stamp_to_seconds,
+    STREAM_QOS)
+from .waitset import HotSubscription, ManualCallbackGroup, spin_hot
 
 _GAIN_NAMES = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
 _REFERENCE_NAMES = {'reference_offset', 'reference_amplitude', 'reference_frequency',
@@ -70,14 +71,15 @@ class DsmcController(CountedParametersNode):
         self._command_matches = 0  # command subscriptions matched so far (DDS total count)
         self._matches_answered = 0  # ... when the last state was answered
         self._command_publisher = self.create_publisher(
-            Float64MultiArray, 'effort_controller/commands', STREAM_QOS,
+            Float64MultiArray, EFFORT_COMMANDS.name, STREAM_QOS,
             event_callbacks=PublisherEventCallbacks(matched=self._on_command_matched))
-        self._reference_publisher = self.create_publisher(JointState, '~/reference', STREAM_QOS)
-        self._sigma_publisher = self.create_publisher(JointState, '~/sliding_surface',
-                                                      STREAM_QOS)
+        self._reference_publisher = self.create_publisher(
+            JointState, REFERENCE.published_as, STREAM_QOS)
+        self._sigma_publisher = self.create_publisher(
+            JointState, SLIDING_SURFACE.published_as, STREAM_QOS)
         # joint_states is the hot path: served by spin_hot's private wait set, not the executor
         self._subscription = self.create_subscription(
-            JointState, 'joint_states', self._on_joint_state, STATE_QOS,
+            JointState, JOINT_STATES.name, self._on_joint_state, STATE_QOS,
             callback_group=ManualCallbackGroup())
         self.hot = HotSubscription(self._subscription, self)
         self._command = Float64MultiArray()

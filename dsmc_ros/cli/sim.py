@@ -12,37 +12,9 @@ from pathlib import Path
 import sys
 import time
 
-from .config import ConfigError, load_scenario
-from .plotting import plot_figure2
-from .results import compute_metrics, Trajectory, write_metrics_json, write_trajectory_csv
-from .simulation import simulate
-
-
-def write_outputs(trajectory: Trajectory, output: Path, title: str,
-                  sigma_panel: bool = False) -> dict:
-    """Write trajectory.csv, metrics.json and figure2.png into `output`; return the metrics."""
-    output.mkdir(parents=True, exist_ok=True)
-    write_trajectory_csv(output / 'trajectory.csv', trajectory)
-    metrics = compute_metrics(trajectory)
-    write_metrics_json(output / 'metrics.json', metrics)
-    plot_figure2(trajectory, output / 'figure2.png', sigma_panel=sigma_panel, title=title)
-    return metrics
-
-
-def summary_lines(metrics: dict) -> list[str]:
-    """A few lines of the headline metrics, for the terminal."""
-    lines = []
-    for name, joint in metrics['joints'].items():
-        before = joint['rms_error_before_change']
-        after = joint['rms_error_after_change']
-        lines.append(
-            f'  {name}: RMS e before/after mass change '
-            f'{before if before is None else f"{before:.3e}"} / '
-            f'{after if after is None else f"{after:.3e}"} rad, '
-            f'max |tau| {joint["max_abs_torque"]:.2f} N m')
-    fraction = metrics['fraction_sigma_within_epsilon']
-    lines.append(f'  ||sigma|| <= epsilon in {100.0 * fraction:.1f} % of samples')
-    return lines
+from ..core.simulation import simulate
+from ..params import ConfigError, load_scenario
+from ..results.outputs import summary_lines, write_outputs
 
 
 def _progress(done: int, total: int) -> None:

@@ -6,7 +6,7 @@
 
 A thin layer over the node's parameter services (rclpy's AsyncParameterClient) for machines
 without ros2cli. VALUE is read as YAML exactly like `ros2 param set` does (see
-`dsmc_ros.param_values`), and the output is that of ros2cli: ``Set parameter successful`` or
+`dsmc_ros.params.values`), and the output is that of ros2cli: ``Set parameter successful`` or
 ``Setting parameter failed: <reason>`` (stderr, exit 1), ``Double value is: 0.5``, and the
 sorted parameter names indented by two spaces. NODE may be given with or without the leading
 '/'. The node is looked for in the ROS graph of ROS_DOMAIN_ID for up to --timeout seconds.
@@ -37,8 +37,8 @@ from rclpy.task import Future
 from rcl_interfaces.msg import Parameter as ParameterMessage
 from rcl_interfaces.msg import ParameterValue
 
-from .param_values import format_get_output, parse_parameter_value, parsed_from_message
-from .param_values import ParameterType, ParsedValue, TYPE_NAMES, VALUE_FIELDS
+from ..params.values import format_get_output, parse_parameter_value, parsed_from_message
+from ..params.values import ParameterType, ParsedValue, TYPE_NAMES, VALUE_FIELDS
 
 PROG: Final = 'dsmc_param'
 DEFAULT_TIMEOUT: Final = 5.0

@@ -1,0 +1,1 @@
+"""Analysis of recorded runs: a rosbag2 bag rebuilt into a run on the sample grid."""

@@ -1,0 +1,120 @@
+"""The bag format dsmc_ros writes and reads: rosbag2 version 9, MCAP or SQLite 3; no rclpy here.
+
+Bags are rosbag2 directories in format version 9: ``<bag>/metadata.yaml`` plus one storage
+file ``<bag>/<bag name>.mcap`` or ``<bag>/<bag name>.db3``. Every topic carries its message
+definition (``ros2msg`` text including all nested types) and its ``type_description_hash``
+(RIHS01): an MCAP bag is self-contained for Foxglove and PlotJuggler (no message packages
+needed), ``ros2 bag info/play`` read either storage, and ``read_bag`` decodes bags written by
+other tools with the bag's own definitions.
+
+Timestamps. The timestamp stored with each message (the MCAP log time, the ``timestamp`` column
+of the db3, ``timestamp_ns`` below) is the time the recorder *received* the message: wall clock
+(system time), nanoseconds since the Unix epoch, as ``ros2 bag record`` stores by default. It
+is never simulation time, even when the nodes run on ``/clock``. Analysis uses the simulation
+time in the message itself, ``header.stamp``, wherever a message has a header (joint_states,
+reference, sliding_surface, mass_change, diagnostics; ``/clock`` carries it in ``clock``);
+``header_stamp_ns`` and ``header_stamps_ns`` extract it. Messages without a header
+(``effort_controller/commands``, ``/parameter_events``) are placed on the simulation time axis
+by the lockstep protocol (the command answers the joint_states that precedes it), not by their
+receive time.
+
+Unclean stop. ``BagWriter.flush`` makes everything written so far survive a SIGKILL of the
+process (MCAP: closes the pending chunk and writes it to the file; SQLite 3: commits the
+transaction). A killed recording lacks ``metadata.yaml`` (and, for MCAP, the summary and
+footer), which rosbags refuses to read; ``repair`` restores both from the storage file.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import os
+from pathlib import Path
+from typing import Final, NamedTuple
+
+from rosbags.rosbag2 import StoragePlugin
+
+BAG_VERSION: Final = 9
+STORAGE_MCAP: Final = 'mcap'
+STORAGE_SQLITE3: Final = 'sqlite3'
+STORAGE_PLUGINS: Final = {
+    STORAGE_MCAP: StoragePlugin.MCAP,
+    STORAGE_SQLITE3: StoragePlugin.SQLITE3,
+}
+STORAGE_FILE_SUFFIXES: Final = {STORAGE_MCAP: '.mcap', STORAGE_SQLITE3: '.db3'}
+METADATA_FILE: Final = 'metadata.yaml'
+TIMESTAMP_KEY: Final = 'dsmc_ros.timestamp'
+TIMESTAMP_MEANING: Final = 'receive time, wall clock, ns since epoch'
+
+MCAP_MAGIC: Final = b'\x89MCAP0\r\n'
+MCAP_OP_FOOTER: Final = 0x02
+MCAP_OP_DATA_END: Final = 0x0F
+IDL_SEPARATOR: Final = '=' * 80 + '\n'
+
+
+class BagError(Exception):
+    """A bag cannot be written, read or repaired."""
+
+
+class IncompleteBagError(BagError):
+    """The bag was not closed (no metadata.yaml or no MCAP footer); see `repair`."""
+
+
+class RawRecord(NamedTuple):
+    """One message as stored: topic, type, bag timestamp [ns] and serialized CDR bytes."""
+
+    topic: str
+    msgtype: str
+    timestamp_ns: int
+    data: bytes
+
+
+class BagRecord(NamedTuple):
+    """One decoded message: topic, type, bag timestamp [ns] and the message object."""
+
+    topic: str
+    msgtype: str
+    timestamp_ns: int
+    message: object
+
+
+@dataclass(frozen=True)
+class RepairReport:
+    """What `repair` did to a bag that was not closed.
+
+    Attributes:
+        path: The bag directory.
+        storage: 'mcap' or 'sqlite3'.
+        message_counts: Messages per topic readable after the repair.
+        bytes_discarded: Bytes of an incomplete trailing MCAP record that were cut off.
+        wrote_metadata: True if metadata.yaml was (re)written.
+    """
+
+    path: Path
+    storage: str
+    message_counts: dict[str, int]
+    bytes_discarded: int
+    wrote_metadata: bool
+
+
+def storage_path(path: Path) -> tuple[Path, str]:
+    """Return (storage file, storage id) of a bag directory or storage file."""
+    if path.is_file():
+        for storage, suffix in STORAGE_FILE_SUFFIXES.items():
+            if path.suffix == suffix:
+                return path, storage
+        raise BagError(f'{path} is neither a bag directory nor an .mcap or .db3 file.')
+    if not path.is_dir():
+        raise BagError(f'{path} does not exist.')
+    found = [(p, s) for s, suffix in STORAGE_FILE_SUFFIXES.items()
+             for p in sorted(path.glob(f'*{suffix}'))]
+    if len(found) != 1:
+        raise BagError(f'{path}: expected one .mcap or .db3 file, found {len(found)}.')
+    return found[0]
+
+
+def has_mcap_end_magic(storage_file: Path) -> bool:
+    """Return True if the MCAP file ends with its closing magic (it was closed)."""
+    with storage_file.open('rb') as stream:
+        if stream.seek(0, os.SEEK_END) < 2 * len(MCAP_MAGIC):
+            return False
+        stream.seek(-len(MCAP_MAGIC), os.SEEK_END)
+        return stream.read() == MCAP_MAGIC

@@ -1,0 +1,176 @@
+"""Reading rosbag2 bags of either storage, with the definitions they carry; no rclpy here.
+
+Messages are decoded with the definitions stored in the bag (so bags of other tools and custom
+types work). Timestamps: see dsmc_ros.bag.layout; analysis uses the header stamps
+(`header_stamp_ns`), never the bag's receive times.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
+import os
+from pathlib import Path
+
+import numpy as np
+from rosbags.highlevel import AnyReader
+from rosbags.interfaces import Connection
+from rosbags.typesys import get_typestore, Stores
+
+from .layout import (
+    BagError, BagRecord, has_mcap_end_magic, IncompleteBagError, METADATA_FILE, RawRecord,
+    STORAGE_MCAP, storage_path)
+
+
+def _open_reader(path: Path) -> AnyReader:
+    """Open a bag (directory or storage file) with the definitions it carries."""
+    storage_file, storage = storage_path(path)
+    if path.is_dir() and not (path / METADATA_FILE).exists():
+        raise IncompleteBagError(
+            f'{path} has no {METADATA_FILE} (was the recorder killed?); '
+            'run dsmc_ros.bag.repair(path) first.')
+    if storage == STORAGE_MCAP and not has_mcap_end_magic(storage_file):
+        raise IncompleteBagError(
+            f'{storage_file} has no MCAP footer (was the recorder killed?); '
+            'run dsmc_ros.bag.repair(path) first.')
+    reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY))
+    try:
+        reader.open()
+    except Exception as error:
+        raise BagError(f'{path}: {error}') from error
+    return reader
+
+
+def _selected(reader: AnyReader, topics: Iterable[str] | None) -> list[Connection]:
+    wanted = None if topics is None else set(topics)
+    return [c for c in reader.connections if wanted is None or c.topic in wanted]
+
+
+@contextmanager
+def _messages(
+    path: str | os.PathLike[str], topics: Iterable[str] | None,
+) -> Iterator[tuple[AnyReader, list[Connection], Iterator[tuple[Connection, int, bytes]]]]:
+    """Open a bag; give (reader, selected connections, their messages in timestamp order)."""
+    reader = _open_reader(Path(path))
+    try:
+        connections = _selected(reader, topics)
+        yield reader, connections, (reader.messages(connections=connections) if connections
+                                    else iter(()))
+    finally:
+        reader.close()
+
+
+def iter_raw(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | None = None,
+) -> Iterator[RawRecord]:
+    """Yield the stored messages in bag-timestamp order, without decoding them.
+
+    Args:
+        path: Bag directory (with metadata.yaml) or a single .mcap / .db3 file.
+        topics: Only these fully qualified topic names (default: all).
+
+    Raises:
+        IncompleteBagError: The bag was not closed; `repair` it first.
+    """
+    with _messages(path, topics) as (_, _, messages):
+        for connection, timestamp_ns, data in messages:
+            yield RawRecord(connection.topic, connection.msgtype, timestamp_ns, bytes(data))
+
+
+def iter_bag(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | None = None,
+) -> Iterator[BagRecord]:
+    """Yield decoded messages in bag-timestamp order.
+
+    Messages are decoded with the definitions stored in the bag (so bags of other tools and
+    custom types work); bags without definitions fall back to the ROS 2 Jazzy types.
+
+    Args:
+        path: Bag directory (with metadata.yaml) or a single .mcap / .db3 file.
+        topics: Only these fully qualified topic names (default: all).
+
+    Raises:
+        IncompleteBagError: The bag was not closed; `repair` it first.
+    """
+    with _messages(path, topics) as (reader, _, messages):
+        for connection, timestamp_ns, data in messages:
+            yield BagRecord(connection.topic, connection.msgtype, timestamp_ns,
+                            reader.deserialize(data, connection.msgtype))
+
+
+def read_bag(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | None = None,
+) -> dict[str, list[tuple[int, object]]]:
+    """Return {topic: [(bag timestamp ns, decoded message), ...]} in timestamp order.
+
+    Every selected topic registered in the bag is a key, also one without messages.
+
+    Raises:
+        IncompleteBagError: The bag was not closed; `repair` it first.
+    """
+    with _messages(path, topics) as (reader, connections, messages):
+        result: dict[str, list[tuple[int, object]]] = {c.topic: [] for c in connections}
+        deserialize = reader.deserialize
+        for connection, timestamp_ns, data in messages:
+            result[connection.topic].append((timestamp_ns, deserialize(data, connection.msgtype)))
+        return result
+
+
+def read_raw(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | None = None,
+) -> dict[str, list[tuple[int, bytes]]]:
+    """Return {topic: [(bag timestamp ns, CDR bytes), ...]} in timestamp order."""
+    with _messages(path, topics) as (_, connections, messages):
+        result: dict[str, list[tuple[int, bytes]]] = {c.topic: [] for c in connections}
+        for connection, timestamp_ns, data in messages:
+            result[connection.topic].append((timestamp_ns, bytes(data)))
+        return result
+
+
+def topic_types(path: str | os.PathLike[str]) -> dict[str, str]:
+    """Return {topic: message type} of every topic registered in the bag."""
+    reader = _open_reader(Path(path))
+    try:
+        return {c.topic: c.msgtype for c in reader.connections}
+    finally:
+        reader.close()
+
+
+def message_counts(path: str | os.PathLike[str]) -> dict[str, int]:
+    """Return {topic: number of messages} from the bag's index (no message is decoded)."""
+    reader = _open_reader(Path(path))
+    try:
+        counts: dict[str, int] = {}
+        for connection in reader.connections:
+            counts[connection.topic] = counts.get(connection.topic, 0) + connection.msgcount
+        return counts
+    finally:
+        reader.close()
+
+
+def header_stamp_ns(message: object) -> int | None:
+    """Return ``header.stamp`` (or ``clock`` of rosgraph_msgs/Clock) in ns, None if absent."""
+    stamp = getattr(getattr(message, 'header', None), 'stamp', None)
+    if stamp is None:
+        stamp = getattr(message, 'clock', None)
+    if stamp is None:
+        return None
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def header_stamps_ns(records: Sequence[tuple[int, object]]) -> np.ndarray:
+    """Return the header stamps [ns] of (timestamp, message) pairs as an int64 array.
+
+    Raises:
+        BagError: A message has no header stamp.
+    """
+    stamps = np.empty(len(records), dtype=np.int64)
+    for index, (_, message) in enumerate(records):
+        stamp = header_stamp_ns(message)
+        if stamp is None:
+            raise BagError(f'{type(message).__name__} has no header stamp.')
+        stamps[index] = stamp
+    return stamps

@@ -1,0 +1,109 @@
+"""One node parameter as a table entry: its default, unit, range and whether it can change live.
+
+`ParameterSpec.check` is the one validation of a value, used by the nodes' on-set callbacks,
+by the params-file loader and by the offline tools alike. No rclpy here.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import math
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One node parameter: its default (whose type is the parameter's type) and its limits.
+
+    Attributes:
+        name: ROS parameter name.
+        default: Default value: float, int, str, or a list of float/str.
+        description: What it is, with its unit.
+        minimum, maximum: Inclusive range for numbers (each element of a list), or None.
+        exclusive_minimum: True if the minimum itself is not allowed (e.g. epsilon > 0).
+        exclusive_maximum: True if the maximum itself is not allowed (e.g. |lambda| < 1).
+        read_only: True where the value cannot change while the node runs.
+        choices: Allowed strings, for string parameters.
+        length: Required list length, or None.
+
+    """
+
+    name: str
+    default: Any
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: bool = False
+    exclusive_maximum: bool = False
+    read_only: bool = False
+    choices: tuple[str, ...] = ()
+    length: int | None = None
+
+    @property
+    def kind(self) -> str:
+        """'float', 'int', 'str', 'float_list' or 'str_list'."""
+        if isinstance(self.default, bool):
+            return 'bool'
+        if isinstance(self.default, float):
+            return 'float'
+        if isinstance(self.default, int):
+            return 'int'
+        if isinstance(self.default, str):
+            return 'str'
+        if isinstance(self.default[0], str):
+            return 'str_list'
+        return 'float_list'
+
+    def range_text(self) -> str:
+        """Human-readable range for the README and descriptors."""
+        if self.choices:
+            return ' | '.join(self.choices)
+        low = '' if self.minimum is None else (
+            f'{self.minimum:g} <' if self.exclusive_minimum else f'{self.minimum:g} <=')
+        high = '' if self.maximum is None else (
+            f'< {self.maximum:g}' if self.exclusive_maximum else f'<= {self.maximum:g}')
+        return f'{low} x {high}'.strip() if (low or high) else 'any'
+
+    def check(self, value: Any) -> str | None:
+        """Return why `value` is not acceptable for this parameter, or None if it is."""
+        kind = self.kind
+        if kind in ('float', 'int'):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                return f'{self.name} must be a number, got {type(value).__name__}'
+            if kind == 'int' and not isinstance(value, int):
+                return f'{self.name} must be an integer, got {value!r}'
+            return self._check_number(float(value))
+        if kind == 'str':
+            if not isinstance(value, str):
+                return f'{self.name} must be a string, got {type(value).__name__}'
+            if self.choices and value not in self.choices:
+                return f'{self.name} must be one of {", ".join(self.choices)}, got {value!r}'
+            return None
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            return f'{self.name} must be a list, got {type(value).__name__}'
+        if self.length is not None and len(value) != self.length:
+            return f'{self.name} needs {self.length} values, got {len(value)}'
+        if kind == 'str_list':
+            if not all(isinstance(v, str) and v for v in value):
+                return f'{self.name} must be a list of non-empty strings'
+            if len(set(value)) != len(value):
+                return f'{self.name} must not repeat names'
+            return None
+        for element in value:
+            if isinstance(element, bool) or not isinstance(element, (int, float)):
+                return f'{self.name} must be a list of numbers'
+            reason = self._check_number(float(element))
+            if reason:
+                return reason
+        return None
+
+    def _check_number(self, value: float) -> str | None:
+        if not math.isfinite(value):
+            return f'{self.name} must be finite, got {value!r}'
+        if self.minimum is not None and (
+                value < self.minimum or (self.exclusive_minimum and value == self.minimum)):
+            return f'{self.name} must be {self.range_text()}, got {value!r}'
+        if self.maximum is not None and (
+                value > self.maximum or (self.exclusive_maximum and value == self.maximum)):
+            return f'{self.name} must be {self.range_text()}, got {value!r}'
+        return None

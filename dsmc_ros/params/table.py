@@ -1,0 +1,107 @@
+"""The parameter table of the plant and controller nodes.
+
+One table (`PLANT_PARAMETERS`, `CONTROLLER_PARAMETERS`) names every node parameter with its
+default, unit, range and whether it can change live. The nodes declare their ROS parameters from
+it, the params-file loader validates against it, and docs/ros-interface.md is generated from it.
+"""
+from __future__ import annotations
+
+import math
+
+from ..core.laws import Law, LAW_NAMES
+from ..core.model import STANDARD_GRAVITY
+from ..core.reference import PAPER_AMPLITUDE, PAPER_FREQUENCY, PAPER_OFFSET, PAPER_PHASE
+from ..interface import CONTROLLER_NODE, PLANT_NODE
+from .spec import ParameterSpec
+
+MODES = ('lockstep', 'realtime')
+DEFAULT_JOINTS = ('joint1', 'joint2')
+PAPER_INITIAL_VELOCITY = (0.2 * math.pi, 0.0)
+
+_MASS = dict(minimum=0.001, maximum=1000.0)
+_LENGTH = dict(minimum=0.001, maximum=100.0)
+
+PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('joints', list(DEFAULT_JOINTS), 'Joint names, in the order of q1, q2',
+                  read_only=True, length=2),
+    ParameterSpec('m1', 1.0, 'Point mass at the end of link 1 [kg]', **_MASS),
+    ParameterSpec('m2', 1.0, 'Point mass at the end of link 2 [kg]', **_MASS),
+    ParameterSpec('l1', 1.0, 'Length of link 1 [m]', read_only=True, **_LENGTH),
+    ParameterSpec('l2', 1.0, 'Length of link 2 [m]', read_only=True, **_LENGTH),
+    ParameterSpec('g', STANDARD_GRAVITY, 'Gravitational acceleration [m/s^2]',
+                  minimum=0.0, maximum=100.0, read_only=True),
+    ParameterSpec('sample_time', 0.0001, 'Sample time Ts [s]; the torque is held over each '
+                  'sample', minimum=1e-6, maximum=1.0, read_only=True),
+    ParameterSpec('substeps', 1, 'RK4 steps per sample', minimum=1, maximum=1000,
+                  read_only=True),
+    ParameterSpec('initial_position', [1.0, 0.8], 'Initial joint angles q(0) [rad]',
+                  minimum=-100.0, maximum=100.0, read_only=True, length=2),
+    ParameterSpec('initial_velocity', list(PAPER_INITIAL_VELOCITY),
+                  'Initial joint velocities dq(0) [rad/s]', minimum=-1000.0, maximum=1000.0,
+                  read_only=True, length=2),
+    ParameterSpec('duration', 12.0, 'Simulation time after which the plant exits [s]',
+                  minimum=0.0, maximum=1e6, exclusive_minimum=True, read_only=True),
+    ParameterSpec('mode', 'lockstep', 'lockstep: wait for the command answering each state; '
+                  'realtime: wall-clock timer at 1/Ts applying the latest command',
+                  read_only=True, choices=MODES),
+    ParameterSpec('command_timeout', 0.5, 'Wall time without a valid command before the '
+                  'watchdog applies zero torque (realtime) or re-publishes the state and '
+                  'holds simulation time (lockstep) [s]', minimum=0.001, maximum=3600.0),
+    ParameterSpec('mass_change_time', 6.0, 'Simulation time of the scheduled payload change '
+                  '[s]; negative disables it', minimum=-1.0, maximum=1e6, read_only=True),
+    ParameterSpec('mass_change_m1', 1.5, 'm1 after a payload change [kg]', **_MASS),
+    ParameterSpec('mass_change_m2', 1.25, 'm2 after a payload change [kg]', **_MASS),
+    ParameterSpec('torque_limit', 200.0, 'Largest accepted |effort command| per joint [N m]; '
+                  'larger commands are rejected', minimum=0.0, maximum=1e6,
+                  exclusive_minimum=True),
+    ParameterSpec('start_subscribers', 1, 'Matched joint_states subscribers to wait for before '
+                  'the first sample (the controller; 2 with a recorder, whose /clock and '
+                  'mass_change subscriptions are awaited too)', minimum=1, maximum=100,
+                  read_only=True),
+)
+
+CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('joints', list(DEFAULT_JOINTS), 'Joint names, in the order of q1, q2; '
+                  'joint_states are matched by name', read_only=True, length=2),
+    ParameterSpec('law', Law.MODEL_FREE_DSMC.value, 'Control law: model_free_dsmc = eq. (28), '
+                  'dsmc = eq. (16), computed_torque = eq. (13)', choices=LAW_NAMES),
+    ParameterSpec('eta_eq', 27.5, 'eta_eq of eq. (27) [N m]; eq. (28) uses eta_eq + eta_sm',
+                  minimum=0.0, maximum=1e6),
+    ParameterSpec('eta_sm', 27.5, 'eta_sm of eq. (17) [N m]', minimum=0.0, maximum=1e6),
+    ParameterSpec('epsilon', 0.03, 'Boundary-layer width epsilon of eq. (17) [rad]',
+                  minimum=0.0, maximum=100.0, exclusive_minimum=True),
+    ParameterSpec('lambda', [0.5, 0.5], 'Diagonal of Lambda in sigma(k) = e(k) + Lambda '
+                  'e(k-1), eq. (8), per joint (dimensionless)', minimum=-1.0, maximum=1.0,
+                  exclusive_minimum=True, exclusive_maximum=True, length=2),
+    ParameterSpec('sample_time', 0.0001, 'Sample time Ts [s]; must equal the plant\'s',
+                  minimum=1e-6, maximum=1.0, read_only=True),
+    ParameterSpec('reference_offset', list(PAPER_OFFSET), 'Reference offset per joint [rad]',
+                  minimum=-100.0, maximum=100.0, length=2),
+    ParameterSpec('reference_amplitude', list(PAPER_AMPLITUDE),
+                  'Reference amplitude per joint [rad]', minimum=-100.0, maximum=100.0,
+                  length=2),
+    ParameterSpec('reference_frequency', list(PAPER_FREQUENCY),
+                  'Reference frequency per joint [Hz]', minimum=0.0, maximum=1000.0, length=2),
+    ParameterSpec('reference_phase', list(PAPER_PHASE), 'Reference phase per joint [rad]',
+                  minimum=-100.0, maximum=100.0, length=2),
+    ParameterSpec('nominal_m1', 1.0, 'Nominal m1 of the model in eq. (14) [kg]', **_MASS),
+    ParameterSpec('nominal_m2', 1.0, 'Nominal m2 of the model in eq. (14) [kg]', **_MASS),
+    ParameterSpec('nominal_l1', 1.0, 'Nominal l1 of the model in eq. (14) [m]', **_LENGTH),
+    ParameterSpec('nominal_l2', 1.0, 'Nominal l2 of the model in eq. (14) [m]', **_LENGTH),
+    ParameterSpec('nominal_g', STANDARD_GRAVITY, 'Nominal g of the model in eq. (14) '
+                  '[m/s^2]', minimum=0.0, maximum=100.0),
+    ParameterSpec('torque_limit', 150.0, 'Per-joint torque saturation of the command [N m]',
+                  minimum=0.0, maximum=1e6, exclusive_minimum=True),
+    ParameterSpec('state_timeout', 1.0, 'Wall time without a valid joint_states message '
+                  'after which the controller stops commanding [s]',
+                  minimum=0.001, maximum=3600.0),
+    ParameterSpec('start_subscribers', 1, 'Matched subscribers of the command topic to wait '
+                  'for before answering the first state (the plant; 2 with a recorder, which '
+                  'must then also match reference and sliding_surface)', minimum=1,
+                  maximum=100, read_only=True),
+)
+
+SPECS: dict[str, dict[str, ParameterSpec]] = {
+    PLANT_NODE: {spec.name: spec for spec in PLANT_PARAMETERS},
+    CONTROLLER_NODE: {spec.name: spec for spec in CONTROLLER_PARAMETERS},
+}

@@ -1,0 +1,50 @@
+"""trajectory.csv and metrics.json, written by `dsmc_sim` and `dsmc_analyze` alike.
+
+trajectory.csv has the header `t,q1,q2,dq1,dq2,qd1,qd2,tau1,tau2,sigma1,sigma2` and one row per
+sample k: the state at t_k, the reference at t_k, the torque held over [t_k, t_k+1) and sigma(k).
+Units: s, rad, rad/s, rad, N m, rad.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.record import Trajectory
+
+CSV_COLUMNS = ('t', 'q1', 'q2', 'dq1', 'dq2', 'qd1', 'qd2', 'tau1', 'tau2', 'sigma1', 'sigma2')
+
+
+def write_trajectory_csv(path: str | Path, trajectory: Trajectory) -> None:
+    """Write trajectory.csv (repr precision: a float read back is the same float)."""
+    table = trajectory.as_columns()
+    with open(path, 'w', encoding='utf-8', newline='') as stream:
+        stream.write(','.join(CSV_COLUMNS) + '\n')
+        stream.writelines(','.join(map(repr, row)) + '\n' for row in table.tolist())
+
+
+def read_trajectory_csv(path: str | Path) -> NDArray[np.float64]:
+    """Read trajectory.csv back into an (N, 11) array; checks the header."""
+    with open(path, encoding='utf-8') as stream:
+        header = stream.readline().strip()
+        if header != ','.join(CSV_COLUMNS):
+            raise ValueError(f'{path}: unexpected header {header!r}')
+        return np.loadtxt(stream, delimiter=',', ndmin=2)
+
+
+def write_metrics_json(path: str | Path, metrics: Mapping[str, Any]) -> None:
+    """Write metrics.json (NaN/inf are written as null: the file stays strict JSON)."""
+    def clean(value: Any) -> Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, Mapping):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v) for v in value]
+        return value
+    Path(path).write_text(json.dumps(clean(metrics), indent=2) + '\n', encoding='utf-8')

@@ -1,0 +1,68 @@
+"""Tracking, sliding and effort metrics of a closed-loop run (the figures of metrics.json)."""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.record import Trajectory
+
+DEFAULT_TRANSIENT_TIME = 1.0
+"""Seconds after the start excluded from the max ||sigma|| metric (the reaching phase)."""
+
+
+def _rms(values: NDArray[np.float64]) -> float | None:
+    return float(np.sqrt(np.mean(values ** 2))) if values.size else None
+
+
+def _max_abs(values: NDArray[np.float64]) -> float | None:
+    return float(np.max(np.abs(values))) if values.size else None
+
+
+def compute_metrics(
+    trajectory: Trajectory, transient_time: float = DEFAULT_TRANSIENT_TIME,
+) -> dict[str, Any]:
+    """Tracking, sliding and effort metrics of a run.
+
+    - per joint: RMS and max |e| [rad] before and after the mass change (after = t_k >= the
+      change; with no change everything counts as before);
+    - max ||sigma|| [rad] after `transient_time` [s]; fraction of all samples with
+      ||sigma|| <= epsilon;
+    - per joint: total variation sum_k |tau(k+1) - tau(k)| [N m] (a chattering measure), max
+      |tau| [N m], control energy sum_k tau(k)^2 Ts [N^2 m^2 s]; and the total energy.
+    """
+    error = trajectory.error
+    change = trajectory.mass_change_time
+    after = trajectory.t >= change if change is not None else np.zeros(len(trajectory.t), bool)
+    sigma_norm = np.hypot(trajectory.sigma[:, 0], trajectory.sigma[:, 1])
+    settled = trajectory.t >= transient_time
+    energy = trajectory.tau ** 2 * trajectory.sample_time
+    joints: dict[str, Any] = {}
+    for index, name in enumerate(trajectory.joints):
+        joints[name] = {
+            'rms_error_before_change': _rms(error[~after, index]),
+            'max_abs_error_before_change': _max_abs(error[~after, index]),
+            'rms_error_after_change': _rms(error[after, index]),
+            'max_abs_error_after_change': _max_abs(error[after, index]),
+            'torque_total_variation': float(np.sum(np.abs(np.diff(trajectory.tau[:, index])))),
+            'max_abs_torque': _max_abs(trajectory.tau[:, index]),
+            'control_energy': float(np.sum(energy[:, index])),
+        }
+    return {
+        'samples': int(len(trajectory.t)),
+        'sample_time': trajectory.sample_time,
+        'duration': float(len(trajectory.t) * trajectory.sample_time),
+        'mass_change_time': change,
+        'epsilon': trajectory.epsilon,
+        'transient_time': transient_time,
+        'units': {'error': 'rad', 'sigma': 'rad', 'torque': 'N m',
+                  'total_variation': 'N m', 'control_energy': 'N^2 m^2 s'},
+        'joints': joints,
+        'max_sigma_norm_after_transient': _max_abs(sigma_norm[settled]),
+        'fraction_sigma_within_epsilon': float(np.mean(sigma_norm <= trajectory.epsilon)),
+        'control_energy_total': float(np.sum(energy)),
+        'finite': bool(np.all(np.isfinite(trajectory.as_columns()))),
+        'events': [{'time': e.time, 'kind': e.kind, 'description': e.description,
+                    **{k: v for k, v in e.values.items()}} for e in trajectory.events],
+    }
