@@ -1,7 +1,6 @@
 """Offline simulator: the paper's scenario, computed torque, and the dsmc_sim command."""
 from dataclasses import replace
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,9 +10,7 @@ from dsmc_ros.core.laws import Law
 from dsmc_ros.results.files import CSV_COLUMNS, read_trajectory_csv
 from dsmc_ros.cli.sim import main as sim_main
 from dsmc_ros.core.simulation import ArmPlant, simulate
-
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / 'config' / 'paper.yaml'
+from harness.paths import PAPER
 
 
 @pytest.fixture(scope='module')

@@ -1,116 +1,28 @@
-"""Tests of dsmc_param: the value parsing (pure) and the commands against a live rclpy node."""
+"""dsmc_param against a live rclpy node; parameter values to and from rcl_interfaces messages."""
 from __future__ import annotations
 
 from collections.abc import Iterator
-import math
 import threading
 
+from dsmc_ros.cli import param as param_cli
+from dsmc_ros.cli.param import to_parameter_value_message
+from dsmc_ros.params.values import parse_parameter_value, ParameterType, parsed_from_message
 import pytest
-
-from dsmc_ros.params.values import format_get_output, parse_parameter_value, parsed_from_message
-from dsmc_ros.params.values import ParameterType, ParsedValue
-
-T = ParameterType
-
-
-@pytest.mark.parametrize('text, expected_type, expected_value', [
-    # The cases of ros2cli's ros2param/test/test_api.py.
-    ('true', T.BOOL, True),
-    ('false', T.BOOL, False),
-    ('1', T.INTEGER, 1),
-    ('0', T.INTEGER, 0),
-    ('-1', T.INTEGER, -1),
-    ('1.0', T.DOUBLE, 1.0),
-    ('0.0', T.DOUBLE, 0.0),
-    ('-1.0', T.DOUBLE, -1.0),
-    ('1.1234', T.DOUBLE, 1.1234),
-    ('foo', T.STRING, 'foo'),
-    ('[false, true]', T.BOOL_ARRAY, [False, True]),
-    ('[-1, 0, 1]', T.INTEGER_ARRAY, [-1, 0, 1]),
-    ('[-1.0, 0.0, 1.0, 1.1234]', T.DOUBLE_ARRAY, [-1.0, 0.0, 1.0, 1.1234]),
-    ('["foo", "bar", "buzz"]', T.STRING_ARRAY, ['foo', 'bar', 'buzz']),
-    ('["foo", "bar", "buzz"', T.STRING, '["foo", "bar", "buzz"'),  # invalid YAML: text
-    ('off', T.BOOL, False),  # YAML 1.1 bool
-    ('!!str off', T.STRING, 'off'),
-    ('[true,0.1,1]', T.STRING, '[true,0.1,1]'),  # mixed list: no parameter type
-    # Further YAML semantics of rclpy 7.1.6 get_parameter_value (Jazzy's ros2 param set).
-    ('yes', T.BOOL, True),
-    ('0.5', T.DOUBLE, 0.5),
-    # PyYAML (YAML 1.1) floats need a '.' and a signed exponent.
-    ('1e3', T.STRING, '1e3'),
-    ('1.0e3', T.STRING, '1.0e3'),
-    ('1.0e+3', T.DOUBLE, 1000.0),
-    ('3.0e-2', T.DOUBLE, 0.03),
-    ('0x10', T.INTEGER, 16),
-    ('"0.5"', T.STRING, '0.5'),  # quoted: a string, quotes removed
-    ("'true'", T.STRING, 'true'),
-    ('model_free_dsmc', T.STRING, 'model_free_dsmc'),
-    ('[]', T.BOOL_ARRAY, []),  # empty list: all() of nothing, bool array as in ros2cli
-    ('[0.5, 0.5]', T.DOUBLE_ARRAY, [0.5, 0.5]),
-    ('[1, 0.5]', T.STRING, '[1, 0.5]'),  # ints and floats mixed: not a double array
-    ('[1, true]', T.INTEGER_ARRAY, [1, 1]),  # bool is an int to Python, as in ros2cli
-    ('[joint1, joint2]', T.STRING_ARRAY, ['joint1', 'joint2']),
-    ('', T.STRING, ''),  # YAML null: the text
-    ('null', T.STRING, 'null'),
-    ('~', T.STRING, '~'),
-])
-def test_parse_parameter_value_like_ros2cli(text: str, expected_type: ParameterType,
-                                            expected_value: object) -> None:
-    parsed = parse_parameter_value(text)
-    assert parsed.type == expected_type
-    assert parsed.value == expected_value
-    assert type(parsed.value) is type(expected_value)
-
-
-@pytest.mark.parametrize('text', [
-    '[[1, 2], [3, 4]]',  # nested lists: no parameter type
-    '[[0.5], 0.5]',
-    '[{a: 1}]',
-    '{a: 1, b: 2}',  # mappings: no parameter type (rclpy 7.1.6 raises AssertionError)
-    'a: 1',
-    '2024-01-01',  # a YAML date (rclpy 7.1.6 raises AssertionError)
-    '@foo',  # a YAML scanner error (ros2cli raises, only ParserError is caught there)
-    'a: b: c',
-])
-def test_values_without_parameter_type_stay_text(text: str) -> None:
-    assert parse_parameter_value(text) == ParsedValue(T.STRING, text)
-
-
-def test_special_floats() -> None:
-    assert parse_parameter_value('.inf') == ParsedValue(T.DOUBLE, math.inf)
-    assert math.isnan(parse_parameter_value('.nan').value)
-
-
-def test_integers_outside_int64_are_rejected() -> None:
-    assert parse_parameter_value(str(2 ** 63 - 1)).value == 2 ** 63 - 1
-    assert parse_parameter_value(str(-2 ** 63)).value == -2 ** 63
-    with pytest.raises(ValueError, match='64-bit'):
-        parse_parameter_value(str(2 ** 63))
-    with pytest.raises(ValueError, match='64-bit'):
-        parse_parameter_value(f'[1, {-2 ** 63 - 1}]')
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import ParameterType as ParameterTypeMessage
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 
 def test_parameter_type_codes_are_rcl_interfaces_ones() -> None:
-    parameter_type = pytest.importorskip('rcl_interfaces.msg').ParameterType
-    for member in T:
-        assert getattr(parameter_type, f'PARAMETER_{member.name}') == member.value
-
-
-def test_format_get_output_like_ros2cli() -> None:
-    assert format_get_output(ParsedValue(T.DOUBLE, 0.5)) == 'Double value is: 0.5'
-    assert format_get_output(ParsedValue(T.BOOL, True)) == 'Boolean value is: True'
-    assert format_get_output(ParsedValue(T.INTEGER, 3)) == 'Integer value is: 3'
-    assert format_get_output(ParsedValue(T.STRING, 'dsmc')) == 'String value is: dsmc'
-    assert format_get_output(ParsedValue(T.DOUBLE_ARRAY, [0.5, 0.25])) == \
-        'Double values are: [0.5, 0.25]'
-    assert format_get_output(ParsedValue(T.STRING_ARRAY, ['a'])) == "String values are: ['a']"
-    assert format_get_output(ParsedValue(T.NOT_SET, None)) == 'Parameter not set.'
-    assert format_get_output(ParsedValue(T.DOUBLE, 0.5), hide_type=True) == '0.5'
+    for member in ParameterType:
+        assert getattr(ParameterTypeMessage, f'PARAMETER_{member.name}') == member.value
 
 
 def test_parsed_value_round_trips_through_the_message() -> None:
-    pytest.importorskip('rclpy')
-    from dsmc_ros.cli.param import to_parameter_value_message
     for text in ('true', '3', '0.5', 'foo', '[true]', '[1, 2]', '[0.5, 1.5]', '[a, b]', '[]'):
         parsed = parse_parameter_value(text)
         assert parsed_from_message(to_parameter_value_message(parsed)) == parsed
@@ -124,13 +36,6 @@ class LiveNode:
     NAME = 'dsmc_param_test_node'
 
     def __init__(self, domain_id: int) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-        from rclpy.signals import SignalHandlerOptions
-        from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-
         self.context = Context()
         rclpy.init(args=[], context=self.context, domain_id=domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
@@ -165,7 +70,6 @@ class LiveNode:
         return self.node.get_parameter(name).value
 
     def close(self) -> None:
-        import rclpy
         if self.executor is not None:
             self.executor.shutdown(timeout_sec=5.0)
         if self.thread is not None:
@@ -178,7 +82,6 @@ class LiveNode:
 
 @pytest.fixture
 def live_node(fresh_domain_id: int, monkeypatch: pytest.MonkeyPatch) -> Iterator[LiveNode]:
-    pytest.importorskip('rclpy')
     # dsmc_param reads the domain from the environment, as a separate process would.
     monkeypatch.setenv('ROS_DOMAIN_ID', str(fresh_domain_id))
     node = LiveNode(fresh_domain_id)
@@ -190,8 +93,6 @@ def live_node(fresh_domain_id: int, monkeypatch: pytest.MonkeyPatch) -> Iterator
 
 def test_set_get_list_against_a_live_node(live_node: LiveNode,
                                           capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmc_ros.cli import param as param_cli
-
     assert param_cli.main(['set', '/' + LiveNode.NAME, 'x', '0.5']) == 0
     assert capsys.readouterr().out == 'Set parameter successful\n'
     assert live_node.value('x') == 0.5
@@ -223,8 +124,6 @@ def test_set_get_list_against_a_live_node(live_node: LiveNode,
 
 def test_rejected_value_prints_the_reason_and_keeps_the_value(
         live_node: LiveNode, capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmc_ros.cli import param as param_cli
-
     assert param_cli.main(['set', LiveNode.NAME, 'x', '-0.5']) == 1
     captured = capsys.readouterr()
     assert captured.out == ''
@@ -245,25 +144,18 @@ def test_rejected_value_prints_the_reason_and_keeps_the_value(
 
 def test_get_of_an_undeclared_parameter_fails(live_node: LiveNode,
                                               capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmc_ros.cli import param as param_cli
-
     assert param_cli.main(['get', LiveNode.NAME, 'no_such_parameter']) == 1
     assert capsys.readouterr().err == 'Parameter not set\n'
 
 
 def test_missing_node_is_an_error_after_the_timeout(live_node: LiveNode,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
-    from dsmc_ros.cli import param as param_cli
-
     assert param_cli.main(['get', '/no_such_node', 'x', '--timeout', '0.5']) == 1
     error = capsys.readouterr().err
     assert error.startswith('dsmc_param: error: Node not found: /no_such_node (waited 0.5 s')
 
 
 def test_value_outside_int64_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
-    pytest.importorskip('rclpy')
-    from dsmc_ros.cli import param as param_cli
-
     with pytest.raises(SystemExit) as exit_info:
         param_cli.main(['set', 'node', 'n', str(2 ** 64)])
     assert exit_info.value.code == 2

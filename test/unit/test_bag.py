@@ -10,6 +10,9 @@ import subprocess
 import sys
 import textwrap
 
+from dsmc_ros import bag
+from harness.cdr import command_cdr, FLOAT64_ARRAY, JOINT_STATE, joint_state_cdr, TYPESTORE
+from harness.paths import ROOT
 import numpy as np
 import pytest
 from rosbags.interfaces import (
@@ -18,40 +21,11 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 import yaml
 
-from dsmc_ros import bag
-
-ROOT = Path(__file__).resolve().parents[1]
 STORAGES = ('mcap', 'sqlite3')
-JOINT_STATE = 'sensor_msgs/msg/JointState'
-FLOAT64_ARRAY = 'std_msgs/msg/Float64MultiArray'
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 RELIABLE_DEPTH_1000 = Qos(
     QosHistory.KEEP_LAST, 1000, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
     QosTime(9223372036, 854775807), QosTime(9223372036, 854775807), QosLiveliness.AUTOMATIC,
     QosTime(9223372036, 854775807), False)
-
-
-def joint_state_cdr(k: int) -> bytes:
-    """CDR of a JointState of sample k (stamp k ms, two joints, values depending on k)."""
-    types = TYPESTORE.types
-    message = types[JOINT_STATE](
-        header=types['std_msgs/msg/Header'](
-            stamp=types['builtin_interfaces/msg/Time'](sec=k // 1000, nanosec=k % 1000 * 10**6),
-            frame_id=''),
-        name=['joint1', 'joint2'],
-        position=np.array([0.001 * k, -0.002 * k]),
-        velocity=np.array([1.0 + k, 2.0]),
-        effort=np.array([3.0, 4.0 - k]))
-    return bytes(TYPESTORE.serialize_cdr(message, JOINT_STATE))
-
-
-def command_cdr(k: int) -> bytes:
-    """CDR of a Float64MultiArray with two torques depending on k."""
-    types = TYPESTORE.types
-    message = types[FLOAT64_ARRAY](
-        layout=types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=k),
-        data=np.array([0.5 * k, -0.25 * k]))
-    return bytes(TYPESTORE.serialize_cdr(message, FLOAT64_ARRAY))
 
 
 def write_sample_bag(path: Path, storage: str, count: int, fast: bool = True) -> None:
@@ -226,12 +200,12 @@ def test_writer_refuses_existing_path_and_unknown_storage(tmp_path: Path) -> Non
         writer.add_topic('/a', JOINT_STATE)
 
 
-KILLED_WRITER = textwrap.dedent('''
+KILLED_WRITER = textwrap.dedent("""
     import os, signal, sys
     sys.path.insert(0, {root!r})
     sys.path.insert(0, {test_dir!r})
     from dsmc_ros import bag
-    from test_bag import command_cdr, joint_state_cdr
+    from harness.cdr import command_cdr, joint_state_cdr
     writer = bag.BagWriter({path!r}, {storage!r})
     writer.open()
     states = writer.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
@@ -242,7 +216,7 @@ KILLED_WRITER = textwrap.dedent('''
         if k + 1 == {flushed}:
             writer.flush()
     os.kill(os.getpid(), signal.SIGKILL)
-''')
+""")
 
 
 @pytest.mark.parametrize('storage', STORAGES)

@@ -21,7 +21,8 @@ from dsmc_ros.nodes.controller import DsmcController
 from dsmc_ros.core.laws import DiscreteSlidingModeController
 from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.core.simulation import simulate
-from ros_harness import overrides, PAPER, params_file_args, ros_harness
+from harness.paths import PAPER
+from harness.ros import overrides, params_file_args, ros_harness
 
 EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -85,9 +86,10 @@ def test_lockstep_loop_reproduces_dsmc_sim(tmp_path):
     positions = np.array([list(s.position) for s in tap.states[:samples]])
     velocities = np.array([list(s.velocity) for s in tap.states[:samples]])
     commands = np.array(tap.commands[:samples])
-    assert np.abs(positions - trajectory.q).max() <= 1e-9
-    assert np.abs(velocities - trajectory.dq).max() <= 1e-9
-    assert np.abs(commands - trajectory.tau).max() <= 1e-9
+    # bit for bit: the nodes run the very same float operations as dsmc_sim, in the same order
+    assert np.array_equal(positions, trajectory.q)
+    assert np.array_equal(velocities, trajectory.dq)
+    assert np.array_equal(commands, trajectory.tau)
     # effort of state k+1 is the torque applied over [t_k, t_k+1)
     efforts = np.array([list(s.effort) for s in tap.states[1:samples + 1]])
     assert np.array_equal(efforts, commands)

@@ -7,9 +7,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from dsmc_ros.nodes.plant import DsmcPlant
-from ros_harness import overrides, params_file_args, ROOT, ros_harness
-
-REALTIME = ROOT / 'config' / 'realtime.yaml'
+from harness.paths import REALTIME
+from harness.ros import overrides, params_file_args, ros_harness
 
 
 def test_realtime_watchdog_zero_torque_then_recovery():

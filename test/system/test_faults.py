@@ -9,27 +9,26 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 import math
-import os
 from pathlib import Path
 import re
 import signal
-import subprocess
-import sys
 import time
-from typing import Any, IO
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from dsmc_ros.bag import message_counts, read_bag
+from dsmc_ros.core.integrator import make_plant_step
+from dsmc_ros.nodes.glue import stamp_to_seconds
+from dsmc_ros.nodes.waitset import ManualCallbackGroup
+from dsmc_ros.params import load_scenario
+from harness.paths import PAPER
+from harness.processes import (
+    BringupProcess, descendants, node_env, NodeProcess, process_running, STOP_TIMEOUT)
+from harness.ros import Harness, LawTwin, ros_harness
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-
-from dsmc_ros.bag import message_counts, read_bag
-from dsmc_ros.params import load_scenario
-from dsmc_ros.core.integrator import make_plant_step
-from dsmc_ros.nodes.glue import stamp_to_seconds
-from dsmc_ros.nodes.waitset import ManualCallbackGroup
-from ros_harness import Harness, LawTwin, PAPER, ROOT, ros_harness
 
 TS = 1e-4
 """Sample time of config/paper.yaml [s]."""
@@ -37,53 +36,9 @@ START_TIMEOUT = 90.0
 """Longest wait for processes to start and discover each other [s] (slow, shared machine)."""
 RUN_TIMEOUT = 180.0
 """Longest wait for the loop to get somewhere [s]."""
-STOP_TIMEOUT = 30.0
-"""Longest wait for a process to stop after a signal, before SIGKILL [s]."""
 
 
 # --- processes ----------------------------------------------------------------------------
-
-class NodeProcess:
-    """A node started as `python -m MODULE --ros-args --params-file config/paper.yaml ...`.
-
-    Output goes to a file (a pipe nobody reads could fill up and block the node).
-    """
-
-    def __init__(self, name: str, module: str, arguments: Sequence[str],
-                 env: dict[str, str], log_dir: Path) -> None:
-        self.name = name
-        self.log_path = log_dir / f'{name}.log'
-        self._log: IO[bytes] = open(self.log_path, 'wb')
-        command = [sys.executable, '-m', module, '--ros-args', '--params-file', str(PAPER),
-                   *arguments]
-        self.process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=self._log,
-                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                        start_new_session=True)
-
-    @property
-    def running(self) -> bool:
-        return self.process.poll() is None
-
-    def output(self) -> str:
-        return self.log_path.read_text(errors='replace')
-
-    def kill9(self) -> None:
-        """Send SIGKILL and reap."""
-        self.process.kill()
-        self.process.wait(STOP_TIMEOUT)
-
-    def stop(self, signal_number: int = signal.SIGINT) -> int:
-        """Stop with `signal_number` (SIGKILL after STOP_TIMEOUT); reap; return the code."""
-        if self.process.poll() is None:
-            self.process.send_signal(signal_number)
-            try:
-                self.process.wait(STOP_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-        code = self.process.wait()
-        self._log.close()
-        return code
-
 
 @pytest.fixture
 def processes() -> Iterator[list[Any]]:
@@ -94,44 +49,6 @@ def processes() -> Iterator[list[Any]]:
     finally:
         for process in reversed(started):
             process.stop(signal.SIGKILL)
-
-
-def node_env(ros_env: dict[str, str]) -> dict[str, str]:
-    """Return ros_env with this source tree importable."""
-    env = dict(ros_env)
-    env['PYTHONPATH'] = os.pathsep.join(
-        [str(ROOT)] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
-    return env
-
-
-def process_running(pid: int) -> bool:
-    """Return True if `pid` exists and is not a zombie."""
-    try:
-        stat = Path(f'/proc/{pid}/stat').read_text()
-    except (FileNotFoundError, ProcessLookupError):
-        return False
-    return stat.rsplit(')', 1)[1].split()[0] != 'Z'
-
-
-def descendants(pid: int) -> set[int]:
-    """Return the pids of every living descendant of `pid` (from /proc)."""
-    children: dict[int, list[int]] = {}
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
-        except (FileNotFoundError, ProcessLookupError):
-            continue
-        children.setdefault(int(fields[1]), []).append(int(entry.name))
-    found: set[int] = set()
-    todo = [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            if child not in found:
-                found.add(child)
-                todo.append(child)
-    return found
 
 
 # --- the test's own node on the test's domain ---------------------------------------------
@@ -374,36 +291,6 @@ def test_controller_survives_a_killed_plant_and_answers_a_new_one_from_sample_ze
 
 PROGRESS_LINE = re.compile(r'^\[bringup\] t = ([0-9.]+) / ', re.MULTILINE)
 """Bringup's progress line when its stdout is not a terminal."""
-
-
-class BringupProcess:
-    """`python -m dsmc_ros.cli.bringup ...`, output to a file; stopped and reaped in `stop`."""
-
-    def __init__(self, arguments: Sequence[str], env: dict[str, str], log: Path) -> None:
-        self.log_path = log
-        self._log = open(log, 'wb')
-        self.process = subprocess.Popen(
-            [sys.executable, '-m', 'dsmc_ros.cli.bringup', *arguments], cwd=ROOT, env=env,
-            stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True)
-        self.children: set[int] = set()
-
-    def output(self) -> str:
-        return self.log_path.read_text(errors='replace')
-
-    def stop(self, signal_number: int = signal.SIGKILL) -> int:
-        if self.process.poll() is None:
-            self.process.send_signal(signal_number)
-            try:
-                self.process.wait(STOP_TIMEOUT * 3)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-        code = self.process.wait()
-        for pid in self.children:  # a failed test must not leave nodes behind
-            if process_running(pid):
-                os.kill(pid, signal.SIGKILL)
-        self._log.close()
-        return code
 
 
 def test_sigterm_to_bringup_stops_every_child_and_closes_the_bag(

@@ -38,7 +38,7 @@ from dsmc_ros.core.integrator import make_plant_step
 from dsmc_ros.interface import EXIT_DIVERGED
 from dsmc_ros.nodes.plant import DIVERGENCE_VELOCITY, DsmcPlant
 from dsmc_ros.nodes.glue import seconds_to_stamp, STATE_QOS, stamp_to_seconds
-from ros_harness import Harness, LawTwin, overrides, params_file_args, ros_harness
+from harness.ros import Harness, LawTwin, overrides, params_file_args, ros_harness
 
 NAN = float('nan')
 INF = float('inf')

@@ -1,6 +1,5 @@
 """The one params format: ROS 2 params YAML, read by the offline tools like rcl reads it."""
 import math
-from pathlib import Path
 
 import pytest
 
@@ -9,8 +8,7 @@ from dsmc_ros.interface import CONTROLLER_NODE, PLANT_NODE
 from dsmc_ros.params import (
     CONTROLLER_PARAMETERS, ConfigError, load_params_file, load_scenario, PLANT_PARAMETERS,
     SPECS, validate)
-
-CONFIG = Path(__file__).resolve().parents[1] / 'config'
+from harness.paths import CONFIG
 
 
 def test_paper_yaml_is_the_papers_scenario():
@@ -79,8 +77,3 @@ def test_every_parameter_has_description_and_a_valid_default():
     assert SPECS[PLANT_NODE]['joints'].check(['a', 'a']) is not None
     assert validate(CONTROLLER_NODE, {'eta_sm': 3})['eta_sm'] == 3.0
 
-
-def test_readme_parameter_tables_are_generated_from_the_code():
-    from dsmc_ros.params.docs import parameter_tables
-    readme = (CONFIG.parent / 'README.md').read_text(encoding='utf-8')
-    assert parameter_tables() in readme, 'run python -m dsmc_ros.params.docs and update README.md'

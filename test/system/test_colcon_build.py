@@ -12,9 +12,9 @@ from pathlib import Path
 import subprocess
 import sys
 
+from harness.paths import ROOT as REPO_ROOT
 import pytest
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = 'dsmc_ros'
 EXECUTABLES = (
     'plant_node',

@@ -1,4 +1,8 @@
-"""In-process ROS test harness: a private rclpy context, an executor, and helpers to spin."""
+"""In-process ROS: a private rclpy context, an executor, helpers to spin, known messages.
+
+Also the offline twin of the controller's law (`LawTwin`) that node and system tests compare
+the nodes' answers with.
+"""
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
@@ -8,18 +12,18 @@ from pathlib import Path
 import time
 from typing import Any
 
+from dsmc_ros.core.simulation import make_controller
+from dsmc_ros.nodes.waitset import HotSubscription, ManualCallbackGroup
+from dsmc_ros.params import load_scenario
+from harness.paths import PAPER
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
-from dsmc_ros.params import load_scenario
-from dsmc_ros.nodes.waitset import HotSubscription, ManualCallbackGroup
-from dsmc_ros.core.simulation import make_controller
-
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / 'config' / 'paper.yaml'
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 
 @dataclass
@@ -40,7 +44,7 @@ class Harness:
 
     def subscribe(self, node: Node, message_type: Any, topic: str,
                   callback: Callable[[Any], None], qos: Any = 1000) -> Any:
-        """A test subscription served like the nodes' hot ones, so it never falls behind."""
+        """Subscribe a test callback, served like the nodes' hot subscriptions (never behind)."""
         subscription = node.create_subscription(message_type, topic, callback, qos,
                                                 callback_group=ManualCallbackGroup())
         self.hots.append(HotSubscription(subscription, node))
@@ -79,7 +83,10 @@ class Harness:
 
 @contextlib.contextmanager
 def ros_harness(domain_id: int | None = None) -> Iterator[Harness]:
-    """A fresh rclpy context (on `domain_id`, default ROS_DOMAIN_ID) and executor, shut down."""
+    """Yield a fresh rclpy context (on `domain_id`, default ROS_DOMAIN_ID) with an executor.
+
+    The nodes added to the harness are destroyed and the context is shut down at the end.
+    """
     context = Context()
     rclpy.init(context=context, domain_id=domain_id)
     executor = SingleThreadedExecutor(context=context)
@@ -91,6 +98,17 @@ def ros_harness(domain_id: int | None = None) -> Iterator[Harness]:
             executor.remove_node(node)
             node.destroy_node()
         executor.shutdown()
+        rclpy.try_shutdown(context=context)
+
+
+@contextlib.contextmanager
+def ros_context(domain_id: int) -> Iterator[Context]:
+    """Yield a private rclpy context on `domain_id`, always shut down."""
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    try:
+        yield context
+    finally:
         rclpy.try_shutdown(context=context)
 
 
@@ -136,3 +154,26 @@ class LawTwin:
         next_qd1, next_qd2 = position[1].tolist()
         tau1, tau2, _, _ = self.controller.update(q[0], q[1], qd1, qd2, next_qd1, next_qd2)
         return [tau1, tau2]
+
+
+# --- known messages (the recorder tests publish these and find them in the bag) -------------
+
+#: QoS of the recorder tests' publishers: reliable, deep enough for a whole burst.
+PUBLISHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+
+
+def joint_state(k: int) -> JointState:
+    """Return the JointState of sample k (stamp k ms, values depending on k)."""
+    message = JointState(name=['joint1', 'joint2'], position=[0.001 * k, -0.5],
+                         velocity=[float(k), 2.0], effort=[3.0, -float(k)])
+    message.header.stamp.sec, message.header.stamp.nanosec = divmod(k * 1_000_000, 10**9)
+    return message
+
+
+def command(k: int) -> Float64MultiArray:
+    """Return the torque command k (data and layout.data_offset depending on k)."""
+    message = Float64MultiArray(data=[0.25 * k, -0.125 * k])
+    message.layout.data_offset = k
+    return message

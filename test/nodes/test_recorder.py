@@ -1,0 +1,134 @@
+"""The dsmc_recorder node in this process: topics, late joiners, parameters, QoS in the bag."""
+from __future__ import annotations
+
+from pathlib import Path
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from dsmc_ros import bag
+from dsmc_ros.nodes import recorder as recorder_node
+from dsmc_ros.nodes.recorder import Recorder
+from harness.ros import joint_state, PUBLISHER_QOS, ros_context
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy, HistoryPolicy, qos_profile_parameter_events, QoSProfile, ReliabilityPolicy)
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+import yaml
+
+
+def make_recorder(context: Context, **values: Any) -> Recorder:
+    return Recorder(context=context, parameter_overrides=[
+        Parameter(name, value=value) for name, value in values.items()])
+
+
+def record_until(recorder: Recorder, condition: Any, timeout: float = 15.0) -> bool:
+    """Run the recorder's loop by hand (take, housekeeping) until condition() holds."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        if not recorder.take_pending():
+            time.sleep(0.005)
+        recorder.housekeeping()
+    return True
+
+
+def test_in_process_records_known_and_discovered_topics(
+        tmp_path: Path, fresh_domain_id: int) -> None:
+    with ros_context(fresh_domain_id) as context:
+        recorder = make_recorder(context, bag_path=str(tmp_path / 'bag'), storage='sqlite3',
+                                 topics=['joint_states', 'extra/notes'])
+        publisher_node = Node('publisher', context=context)
+        try:
+            assert recorder.message_counts == {'/joint_states': 0}  # notes: not in the graph
+            notes = publisher_node.create_publisher(String, 'extra/notes', PUBLISHER_QOS)
+            states = publisher_node.create_publisher(JointState, 'joint_states', PUBLISHER_QOS)
+            # The recorder finds /extra/notes in the graph (type and QoS from the publisher).
+            assert record_until(recorder, lambda: notes.get_subscription_count() >= 1
+                                and states.get_subscription_count() >= 1)
+            for k in range(40):
+                states.publish(joint_state(k))
+                notes.publish(String(data=f'note {k}'))
+            assert record_until(
+                recorder, lambda: recorder.message_counts == {'/joint_states': 40,
+                                                              '/extra/notes': 40})
+        finally:
+            recorder.close()
+            recorder.destroy_node()
+            publisher_node.destroy_node()
+    recorded = bag.read_bag(tmp_path / 'bag')
+    assert [m.data for _, m in recorded['/extra/notes']] == [f'note {k}' for k in range(40)]
+    assert bag.topic_types(tmp_path / 'bag')['/extra/notes'] == 'std_msgs/msg/String'
+    assert [list(m.velocity) for _, m in recorded['/joint_states']][:2] == [[0.0, 2.0],
+                                                                            [1.0, 2.0]]
+
+
+def test_late_recorder_gets_the_transient_local_mass_change(
+        tmp_path: Path, fresh_domain_id: int) -> None:
+    event_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    with ros_context(fresh_domain_id) as context:
+        plant = Node('dsmc_plant', context=context)
+        recorder = None
+        try:
+            mass_change = plant.create_publisher(DiagnosticArray, '~/mass_change', event_qos)
+            event = DiagnosticArray(status=[DiagnosticStatus(
+                name='dsmc_plant/payload', values=[KeyValue(key='m2', value='2.5')])])
+            event_bytes = serialize_message(event)
+            mass_change.publish(event_bytes)  # before the recorder exists
+            recorder = make_recorder(context, bag_path=str(tmp_path / 'bag'),
+                                     topics=['dsmc_plant/mass_change'])
+            assert record_until(
+                recorder, lambda: recorder.message_counts['/dsmc_plant/mass_change'] == 1)
+        finally:
+            if recorder is not None:
+                recorder.close()
+                recorder.destroy_node()
+            plant.destroy_node()
+    ((_, data),) = bag.read_raw(tmp_path / 'bag')['/dsmc_plant/mass_change']
+    assert data == event_bytes
+    info = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    (topic,) = info['rosbag2_bagfile_information']['topics_with_message_count']
+    assert topic['topic_metadata']['offered_qos_profiles'][0]['durability'] == 'transient_local'
+
+
+def test_parameters_are_declared_read_only_with_descriptions(
+        tmp_path: Path, fresh_domain_id: int) -> None:
+    with ros_context(fresh_domain_id) as context:
+        recorder = make_recorder(context, bag_path=str(tmp_path / 'bag'))
+        try:
+            names = ['topics', 'bag_path', 'storage', 'queue_depth', 'flush_period']
+            for descriptor in recorder.describe_parameters(names):
+                assert descriptor.read_only
+                assert len(descriptor.description) > 20
+            assert 's]' in recorder.describe_parameter('flush_period').description
+            assert recorder.get_parameter('topics').value == list(recorder_node.DEFAULT_TOPICS)
+            assert recorder.get_parameter('storage').value == 'mcap'
+            (result,) = recorder.set_parameters([Parameter('storage', value='sqlite3')])
+            assert not result.successful
+            assert set(recorder.message_counts) == {
+                recorder.resolve_topic_name(t) for t in recorder_node.DEFAULT_TOPICS}
+        finally:
+            recorder.close()
+            recorder.destroy_node()
+    assert (tmp_path / 'bag' / 'bag.mcap').exists()
+
+
+def test_default_bag_path_is_timestamped() -> None:
+    path = recorder_node.default_bag_path()
+    assert path.startswith('bags/dsmc_')
+    assert time.strptime(path.removeprefix('bags/dsmc_'), '%Y%m%d_%H%M%S')
+
+
+def test_bag_qos_matches_the_profile() -> None:
+    converted = recorder_node.bag_qos(qos_profile_parameter_events)
+    assert converted.depth == 1000
+    assert converted.reliability.name == 'RELIABLE'
+    assert converted.durability.name == 'VOLATILE'
+    assert converted.deadline == (9223372036, 854775807)  # infinite, as rosbag2 writes it

@@ -1,0 +1,1 @@
+"""Tests without ROS: math, params, results, bags (rosbags), status lines, the supervisor."""

@@ -1,0 +1,186 @@
+"""dsmc_bringup: the run plan, the child commands, and main() with dummy nodes (no ROS)."""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import sys
+import time
+import types
+
+from dsmc_ros import interface
+from dsmc_ros.cli import bringup
+from harness.dummy_children import DUMMY
+from harness.paths import PAPER
+import pytest
+
+
+def test_child_environment() -> None:
+    env = bringup.child_environment({'PYTHONPATH': '/a', 'HOME': '/h'}, 47, '/src')
+    assert env['ROS_DOMAIN_ID'] == '47'
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert env['PYTHONUNBUFFERED'] == '1'
+    assert env['PYTHONPATH'] == f'/src{os.pathsep}/a'
+    assert env['HOME'] == '/h'
+    assert bringup.child_environment({}, 0)['ROS_DOMAIN_ID'] == '0'
+    assert 'PYTHONPATH' not in bringup.child_environment({}, 0)
+
+
+def test_new_run_directory_is_timestamped_and_unique(tmp_path: Path) -> None:
+    now = time.strptime('2024-05-06 07:08:09', '%Y-%m-%d %H:%M:%S')
+    assert bringup.new_run_directory(tmp_path, now) == tmp_path / '20240506_070809'
+    (tmp_path / '20240506_070809').mkdir()
+    assert bringup.new_run_directory(tmp_path, now) == tmp_path / '20240506_070809_1'
+
+
+def test_default_params_file_is_the_paper_config() -> None:
+    assert bringup.default_params_file() == PAPER
+    assert bringup.plant_sample_time(PAPER) == 0.0001
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    return bringup.build_parser().parse_args(argv)
+
+
+def test_plan_from_arguments(tmp_path: Path) -> None:
+    plan = bringup.plan_from_arguments(
+        parse(['--output', str(tmp_path / 'run'), '--duration', '0.5']),
+        environ={'ROS_DOMAIN_ID': '42'})
+    assert plan.domain_id == 42
+    assert plan.run_directory == tmp_path / 'run'
+    assert plan.bag == tmp_path / 'run' / 'bag'
+    assert plan.analyze and plan.storage == 'mcap' and plan.duration == 0.5
+    assert plan.params_file == PAPER
+
+    plan = bringup.plan_from_arguments(
+        parse(['--output', str(tmp_path), '--no-record', '--domain-id', '7']), environ={})
+    assert plan.bag is None and not plan.analyze and plan.domain_id == 7
+    assert bringup.plan_from_arguments(parse(['--output', str(tmp_path / 'x')]),
+                                       environ={}).domain_id == bringup.DEFAULT_DOMAIN_ID
+
+    (tmp_path / 'taken').mkdir()
+    with pytest.raises(ValueError, match='exists'):
+        bringup.plan_from_arguments(parse(['--bag', str(tmp_path / 'taken')]), environ={})
+    with pytest.raises(ValueError, match='not an integer'):
+        bringup.plan_from_arguments(parse(['--output', str(tmp_path / 'y')]),
+                                    environ={'ROS_DOMAIN_ID': 'abc'})
+    with pytest.raises(ValueError, match='does not exist'):
+        bringup.plan_from_arguments(parse(['--params', str(tmp_path / 'none.yaml')]), {})
+    with pytest.raises(SystemExit):
+        parse(['--bag', 'b', '--no-record'])
+
+
+def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> None:
+    plan = bringup.plan_from_arguments(
+        parse(['--output', str(tmp_path), '--duration', '2', '--storage', 'sqlite3']), {})
+    specs, _ = bringup.build_child_specs(plan)
+    assert [spec.name for spec in specs] == ['recorder', 'controller', 'plant']
+    recorder, controller, plant = (list(spec.command) for spec in specs)
+    params = ['--ros-args', '--params-file', str(plan.params_file)]
+    assert recorder[-7:] == params + [
+        '-p', f"bag_path:='{tmp_path / 'bag'}'", '-p', 'storage:=sqlite3']
+    assert specs[0].ready_line == interface.RECORDER_READY_PREFIX
+    # Overrides after the params file, where rcl lets them win; both wait for the recorder.
+    assert controller[-5:] == params + ['-p', 'start_subscribers:=2']
+    assert plant[-7:] == params + ['-p', 'start_subscribers:=2', '-p', 'duration:=2.0']
+
+    plan = bringup.plan_from_arguments(parse(['--output', str(tmp_path), '--no-record']), {})
+    specs, _ = bringup.build_child_specs(plan)
+    assert [spec.name for spec in specs] == ['controller', 'plant']
+    assert list(specs[1].command)[-2:] == ['-p', 'start_subscribers:=1']
+
+
+def test_resolve_node_command_falls_back_to_the_module() -> None:
+    command, fallback = bringup.resolve_node_command('no_such_executable_xyz', 'dsmc_ros.cli.sim')
+    assert fallback
+    assert command[:2] == [sys.executable, '-c']
+    assert 'from dsmc_ros.cli.sim import main' in command[2]
+
+
+@pytest.fixture
+def dummy_nodes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make bringup start dummies instead of the node executables."""
+    behaviours = {'recorder_node': ('recorder', 'serve'),
+                  'controller_node': ('controller', 'serve'),
+                  'plant_node': ('plant', 'finish:0.3:0')}
+
+    def resolve(executable: str, module: str) -> tuple[list[str], bool]:
+        return [sys.executable, '-c', DUMMY, *behaviours[executable]], False
+
+    monkeypatch.setattr(bringup, 'resolve_node_command', resolve)
+
+
+class FakeAnalysis:
+    """A stand-in for dsmc_ros.analyze: records its argv, writes analysis/metrics.json."""
+
+    def __init__(self, code: int) -> None:
+        self.code = code
+        self.calls: list[list[str]] = []
+
+    def main(self, argv: list[str]) -> int:
+        self.calls.append(list(argv))
+        output = Path(argv[argv.index('--output') + 1])
+        output.mkdir(parents=True)
+        (output / 'metrics.json').write_text('{}')
+        return self.code
+
+
+def install_analysis(monkeypatch: pytest.MonkeyPatch, analysis: FakeAnalysis | None) -> None:
+    module = None
+    if analysis is not None:
+        module = types.ModuleType('dsmc_ros.cli.analyze')
+        module.main = analysis.main
+    # None in sys.modules: importing it raises ModuleNotFoundError, like a missing module.
+    monkeypatch.setitem(sys.modules, 'dsmc_ros.cli.analyze', module)
+
+
+def test_main_runs_the_nodes_then_the_analysis(
+        tmp_path: Path, dummy_nodes: None, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    analysis = FakeAnalysis(0)
+    install_analysis(monkeypatch, analysis)
+    run_directory = tmp_path / 'run'
+
+    code = bringup.main(['--output', str(run_directory), '--domain-id', '53'])
+
+    out, err = capsys.readouterr()
+    assert code == 0, out + err
+    assert analysis.calls == [[str(run_directory / 'bag'), '--output',
+                               str(run_directory / 'analysis'), '--params',
+                               str(PAPER)]]
+    for name in ('recorder', 'controller', 'plant'):
+        assert f'[{name}] env ROS_DOMAIN_ID=53 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in out
+    assert '[bringup] summary:' in out
+    assert '[bringup]   samples     300 in 0.30 s plant wall time, 1000 samples/s' in out
+    assert '[bringup]   plant       exited 0\n' in out
+    assert '[bringup]   controller  exited 0 (after SIGINT)' in out
+    assert '[bringup]   recorder    exited 0 (after SIGINT)' in out
+    assert f'[bringup]   bag         {run_directory / "bag"}' in out
+    assert f'[bringup]   analysis    {run_directory / "analysis"}' in out
+
+
+@pytest.mark.parametrize('analysis, note', [
+    (FakeAnalysis(2), 'dsmc_analyze exited 2'),
+])
+def test_main_fails_when_the_analysis_fails(
+        tmp_path: Path, dummy_nodes: None, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str], analysis: FakeAnalysis | None, note: str) -> None:
+    install_analysis(monkeypatch, analysis)
+    code = bringup.main(['--output', str(tmp_path / 'run')])
+    out, err = capsys.readouterr()
+    assert code == 1, out + err
+    assert f'[bringup]   analysis    {note}' in out
+
+
+def test_main_without_recorder_or_analysis(
+        tmp_path: Path, dummy_nodes: None, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    analysis = FakeAnalysis(0)
+    install_analysis(monkeypatch, analysis)
+    codes = [bringup.main(['--output', str(tmp_path / 'a'), '--no-analyze']),
+             bringup.main(['--output', str(tmp_path / 'b'), '--no-record'])]
+    out, err = capsys.readouterr()
+    assert codes == [0, 0], out + err
+    assert analysis.calls == []
+    assert '[recorder]' in out.split('[bringup] summary:')[0]  # the first run records
+    assert '[bringup]   bag         (not recorded)' in out

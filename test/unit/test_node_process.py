@@ -1,0 +1,47 @@
+"""dsmc_ros.nodes.process: which Fast DDS profile the recorder process loads (no ROS)."""
+from pathlib import Path
+from xml.etree import ElementTree
+
+from dsmc_ros.nodes import process as node_process
+from harness.processes import MESSAGES_PER_TOPIC, USER_FASTDDS_PROFILE
+import pytest
+
+
+def test_fastdds_profile_is_used_by_default_and_parses() -> None:
+    profile, note = node_process.fastdds_profile_to_use({}, Path('/nonexistent'))
+    assert profile == node_process.FASTDDS_PROFILE and str(profile) in note
+    profile, _ = node_process.fastdds_profile_to_use(
+        {'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp', 'FASTRTPS_DEFAULT_PROFILES_FILE': ''},
+        Path('/nonexistent'))
+    assert profile == node_process.FASTDDS_PROFILE  # empty variables count as unset
+    root = ElementTree.parse(node_process.FASTDDS_PROFILE).getroot()
+    namespace = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    types = [element.text for element in root.iterfind('.//dds:transport_descriptor/dds:type',
+                                                       namespace)]
+    assert sorted(types) == ['SHM', 'UDPv4']  # Fast DDS's built-in set, deeper queues
+    capacity = root.find('.//dds:port_queue_capacity', namespace)
+    assert capacity is not None and int(capacity.text or '0') >= 2 * MESSAGES_PER_TOPIC
+
+
+@pytest.mark.parametrize('variable', node_process.FASTDDS_USER_VARIABLES)
+def test_fastdds_profile_yields_to_the_users_variables(variable: str) -> None:
+    profile, note = node_process.fastdds_profile_to_use({variable: 'x'}, Path('/nonexistent'))
+    assert profile is None and variable in note
+
+
+def test_fastdds_profile_yields_to_a_working_directory_profile(tmp_path: Path) -> None:
+    (tmp_path / node_process.FASTDDS_WORKING_DIRECTORY_PROFILE).write_text(USER_FASTDDS_PROFILE)
+    profile, note = node_process.fastdds_profile_to_use({}, tmp_path)
+    assert profile is None and node_process.FASTDDS_WORKING_DIRECTORY_PROFILE in note
+
+
+def test_fastdds_profile_only_for_fastdds_and_when_installed(tmp_path: Path) -> None:
+    profile, note = node_process.fastdds_profile_to_use(
+        {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, tmp_path)
+    assert profile is None and 'rmw_cyclonedds_cpp' in note
+    profile, note = node_process.fastdds_profile_to_use(
+        {'RMW_IMPLEMENTATION': 'rmw_fastrtps_dynamic_cpp'}, tmp_path)
+    assert profile == node_process.FASTDDS_PROFILE
+    missing = tmp_path / 'missing.xml'
+    profile, note = node_process.fastdds_profile_to_use({}, tmp_path, profile=missing)
+    assert profile is None and 'missing' in note
