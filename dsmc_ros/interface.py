@@ -144,24 +144,24 @@ RECORDER_READY_PREFIX: Final = f'{RECORDER_NODE}: ready'
 
 
 def format_progress_line(time: float, total: float, samples_per_second: float) -> str:
-    """The plant's progress line."""
+    """Return the plant's progress line."""
     return (f'{PLANT_NODE}: progress t={time:.4f}/{total:.4f} s '
             f'samples_per_s={samples_per_second:.1f}')
 
 
 def format_done_line(exit_code: int, samples: int, wall_time: float, overruns: int) -> str:
-    """The plant's final line."""
+    """Return the plant's final line."""
     return (f'{PLANT_NODE}: done exit={exit_code} samples={samples} wall_s={wall_time:.3f} '
             f'overruns={overruns}')
 
 
 def format_ready_line(pid: int) -> str:
-    """The recorder's ready line."""
+    """Return the recorder's ready line."""
     return f'{RECORDER_READY_PREFIX} pid={pid}'
 
 
 def format_matched_line(topic: str, publishers: int) -> str:
-    """The recorder's line when a subscription's matched publishers change."""
+    """Return the recorder's line when a subscription's matched publishers change."""
     return f'{RECORDER_NODE}: matched {topic} publishers={publishers}'
 
 

@@ -92,7 +92,7 @@ def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
 
 
 def declared_parameters(run: BagRun) -> dict[str, dict[str, Any]]:
-    """Initial parameter values of our nodes, from their declarations on /parameter_events."""
+    """Return the initial parameter values of our nodes, declared on /parameter_events."""
     declared: dict[str, dict[str, Any]] = {PLANT_NODE: {}, CONTROLLER_NODE: {}}
     for _, event in run.parameter_events:
         node = str(event.node).rsplit('/', 1)[-1]

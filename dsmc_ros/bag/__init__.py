@@ -7,12 +7,12 @@ from .layout import (
     BAG_VERSION, BagError, BagRecord, IncompleteBagError, METADATA_FILE, RawRecord,
     RepairReport, STORAGE_FILE_SUFFIXES, STORAGE_MCAP, STORAGE_PLUGINS, STORAGE_SQLITE3,
     TIMESTAMP_KEY, TIMESTAMP_MEANING)
+from .msgtypes import add_message_types, find_message_definition, make_typestore
+from .msgtypes import message_search_dirs
 from .reader import (
     header_stamp_ns, header_stamps_ns, iter_bag, iter_raw, message_counts, read_bag, read_raw,
     topic_types)
 from .repair import repair
-from .types import add_message_types, find_message_definition, make_typestore
-from .types import message_search_dirs
 from .writer import BagWriter
 
 __all__ = [

@@ -19,7 +19,7 @@ from .fast_append import make_appender
 from .layout import (
     BAG_VERSION, BagError, STORAGE_FILE_SUFFIXES, STORAGE_MCAP, STORAGE_PLUGINS,
     STORAGE_SQLITE3, TIMESTAMP_KEY, TIMESTAMP_MEANING)
-from .types import add_message_types
+from .msgtypes import add_message_types
 
 
 class BagWriter:
@@ -81,7 +81,7 @@ class BagWriter:
         """Return the path of the storage file inside the bag directory."""
         return self.path / f'{self.path.name}{STORAGE_FILE_SUFFIXES[self.storage]}'
 
-    def open(self) -> None:
+    def open(self) -> None:  # noqa: A003 (public API, as rosbags' Writer.open)
         """Create the bag directory and the storage file."""
         if self._writer is not None:
             raise BagError(f'{self.path} is open already.')

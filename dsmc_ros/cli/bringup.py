@@ -37,13 +37,13 @@ import sys
 import time
 from typing import Final
 
+from .supervisor import (
+    ChildSpec, DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT, OutputSink, RunResult, signal_name,
+    Supervisor)
 from ..interface import (
     CONTROLLER_EXECUTABLE, PACKAGE, parse_done_line, parse_progress_line, PLANT_EXECUTABLE,
     PLANT_NODE, PlantDone, Progress, RECORDER_EXECUTABLE, RECORDER_READY_PREFIX)
 from ..params import ConfigError, load_params_file
-from .supervisor import (
-    ChildSpec, DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT, OutputSink, RunResult, signal_name,
-    Supervisor)
 
 PACKAGE_NAME: Final = PACKAGE
 PROG: Final = 'dsmc_bringup'
@@ -263,7 +263,7 @@ def headline_metrics(analysis: Path) -> list[str]:
 
 def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
                   analysis: Path | None, analysis_note: str) -> list[str]:
-    """The summary printed at the end of a run."""
+    """Return the lines of the summary printed at the end of a run."""
     lines = ['summary:', f'  wall time   {result.wall_time:.2f} s']
     done = tracker.done
     if done is not None:
@@ -335,10 +335,10 @@ def build_parser() -> argparse.ArgumentParser:
         prog=PROG, description='Run the DSMC plant, controller and recorder nodes as '
         'processes, then analyze the bag.')
     parser.add_argument('--params', type=Path, default=None, metavar='FILE',
-                        help='ROS 2 params file for all nodes (default: the package\'s '
+                        help="ROS 2 params file for all nodes (default: the package's "
                         'config/paper.yaml)')
     parser.add_argument('--duration', type=float, default=None, metavar='SECONDS',
-                        help='simulated time (default: the plant\'s duration parameter)')
+                        help="simulated time (default: the plant's duration parameter)")
     parser.add_argument('--domain-id', type=int, default=None, metavar='N',
                         help='ROS_DOMAIN_ID of the nodes (default: $ROS_DOMAIN_ID, else 0)')
     record = parser.add_mutually_exclusive_group()
@@ -356,7 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar='SECONDS', help='time each stop signal (SIGINT, SIGTERM) is '
                         'given before the next (default %(default)s)')
     parser.add_argument('--ready-timeout', type=float, default=DEFAULT_READY_TIMEOUT,
-                        metavar='SECONDS', help='time to wait for the recorder\'s ready line '
+                        metavar='SECONDS', help="time to wait for the recorder's ready line "
                         '(default %(default)s)')
     return parser
 

@@ -27,6 +27,8 @@ import sys
 import time
 from typing import Any, Final
 
+from rcl_interfaces.msg import Parameter as ParameterMessage
+from rcl_interfaces.msg import ParameterValue
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -34,8 +36,6 @@ from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
-from rcl_interfaces.msg import Parameter as ParameterMessage
-from rcl_interfaces.msg import ParameterValue
 
 from ..params.values import format_get_output, parse_parameter_value, parsed_from_message
 from ..params.values import ParameterType, ParsedValue, TYPE_NAMES, VALUE_FIELDS
@@ -81,7 +81,7 @@ class ParameterSession:
         self._client: AsyncParameterClient | None = None
 
     @contextlib.contextmanager
-    def open(self) -> Iterator[ParameterSession]:
+    def open(self) -> Iterator[ParameterSession]:  # noqa: A003 (session.open(), as a file's)
         """Create the context, node and executor; destroy them on exit, whatever happens."""
         # A context of our own leaves any context of the caller (a test's node) alone; no
         # signal handlers, so that Ctrl-C is Python's KeyboardInterrupt.
@@ -220,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
                             help='print the value only')
     list_parser = verbs.add_parser('list', parents=[common], help='list the parameter names')
     list_parser.add_argument('--param-type', action='store_true',
-                             help='print each parameter\'s type too')
+                             help="print each parameter's type too")
     return parser
 
 

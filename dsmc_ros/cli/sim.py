@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='ROS 2 params YAML with dsmc_plant and dsmc_controller sections')
     parser.add_argument('--output', required=True, type=Path, help='output directory')
     parser.add_argument('--duration', type=float, default=None,
-                        help='simulated time [s] (default: the plant\'s duration parameter)')
+                        help="simulated time [s] (default: the plant's duration parameter)")
     parser.add_argument('--quiet', action='store_true', help='no progress output')
     return parser
 

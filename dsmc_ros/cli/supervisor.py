@@ -33,7 +33,7 @@ STOP_SIGNALS: Final = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 # Runs first in each child (Linux): ask the kernel to SIGTERM the child when bringup dies, then
 # exec the real command in the same process. The parent check closes the race of bringup dying
 # before prctl. Trampoline instead of Popen(preexec_fn=...): preexec_fn is unsafe with threads.
-_DIE_WITH_PARENT_CODE: Final = '''\
+_DIE_WITH_PARENT_CODE: Final = """\
 import ctypes, os, signal, sys
 try:
     ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PDEATHSIG
@@ -46,7 +46,7 @@ try:
 except OSError as error:
     sys.stderr.write(f'cannot start {sys.argv[2]}: {error}\\n')
     sys.exit(127)
-'''
+"""
 
 
 def signal_name(signal_number: int) -> str:
@@ -211,7 +211,7 @@ class ChildProcess:
 
     @property
     def returncode(self) -> int | None:
-        """Popen.returncode (None while running or before `start`)."""
+        """The exit status as Popen has it: None while running or before `start`."""
         return None if self.process is None else self.process.returncode
 
     def start(self) -> None:

@@ -60,7 +60,7 @@ def sliding_surface(
 
 
 def phi(sigma_norm: float) -> float:
-    """Eq. (10): phi(k) = 1 + ||sigma(k)|| + ||sigma(k)||^2 (dimensionless, sigma in rad)."""
+    """Return phi of eq. (10): 1 + ||sigma(k)|| + ||sigma(k)||^2 (dimensionless, sigma in rad)."""
     return 1.0 + sigma_norm + sigma_norm * sigma_norm
 
 
@@ -74,7 +74,8 @@ def switching_torque(
     the law is continuous. Eq. (17) uses gain = eta_sm, (27) eta_eq, (28) eta_eq + eta_sm.
 
     Args:
-        sigma1, sigma2: Sliding surface sigma(k) [rad].
+        sigma1: First component of the sliding surface sigma(k) [rad].
+        sigma2: Second component of sigma(k) [rad].
         gain: eta [N m], >= 0.
         epsilon: Boundary-layer width [rad], > 0.
 
@@ -98,8 +99,10 @@ def equivalent_control(
     velocity (see the module docstring for the equivalent form used).
 
     Args:
-        q, previous_q: q(k), q(k-1) [rad].
-        error, previous_error: e(k), e(k-1) [rad].
+        q: q(k) [rad].
+        previous_q: q(k-1) [rad].
+        error: e(k) [rad].
+        previous_error: e(k-1) [rad].
         next_reference: qd(k+1) [rad].
         lambdas: Diagonal of Lambda.
         nominal_terms: make_dynamics_terms(nominal model): M_hat, V_hat, G_hat.

@@ -104,7 +104,7 @@ class ArmCoefficients(NamedTuple):
 
 
 def arm_coefficients(params: ArmParameters) -> ArmCoefficients:
-    """The parameter products of eq. (29) for `params`."""
+    """Return the parameter products of eq. (29) for `params`."""
     return ArmCoefficients(
         inertia_distal=params.m2 * params.l2 ** 2,
         coupling=params.m2 * params.l1 * params.l2,

@@ -67,5 +67,5 @@ class Trajectory:
         return self.q - self.qd
 
     def as_columns(self) -> NDArray[np.float64]:
-        """The CSV table, shape (N, 11), in CSV_COLUMNS order."""
+        """Return the CSV table, shape (N, 11), in CSV_COLUMNS order."""
         return np.column_stack((self.t, self.q, self.dq, self.qd, self.tau, self.sigma))

@@ -80,7 +80,7 @@ class ArmPlant:
 
 
 def make_controller(config: ControllerConfig) -> DiscreteSlidingModeController:
-    """The paper's controller for a controller configuration."""
+    """Return the paper's controller for a controller configuration."""
     return DiscreteSlidingModeController(
         gains=config.gains, nominal=config.nominal, sample_time=config.sample_time)
 

@@ -26,24 +26,24 @@ import math
 import time
 from typing import Any
 
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
-from rcl_interfaces.msg import SetParametersResult
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from .glue import (
+    check_parameters, CountedParametersNode, plain_value, stamp_to_seconds, STATE_QOS,
+    STREAM_QOS)
+from .waitset import HotSubscription, ManualCallbackGroup, spin_hot
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
 from ..core.simulation import make_controller
 from ..interface import CONTROLLER_NODE, EFFORT_COMMANDS, JOINT_STATES, REFERENCE, SLIDING_SURFACE
 from ..params import (
-    CONTROLLER_PARAMETERS, controller_config, controller_gains, nominal_from, reference_from)
-from .glue import (
-    check_parameters, CountedParametersNode, plain_value, STATE_QOS, stamp_to_seconds,
-    STREAM_QOS)
-from .waitset import HotSubscription, ManualCallbackGroup, spin_hot
+    controller_config, controller_gains, CONTROLLER_PARAMETERS, nominal_from, reference_from)
 
 _GAIN_NAMES = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
 _REFERENCE_NAMES = {'reference_offset', 'reference_amplitude', 'reference_frequency',
@@ -165,7 +165,7 @@ class DsmcController(CountedParametersNode):
         return q, dq
 
     def _outputs_ready(self) -> bool:
-        """True once the plant (and a recorder, if awaited) have matched our outputs."""
+        """Return True once the plant (and a recorder, if awaited) have matched our outputs."""
         wanted = self._start_subscribers
         self._outputs_matched = (
             self._command_publisher.get_subscription_count() >= wanted
@@ -207,7 +207,7 @@ class DsmcController(CountedParametersNode):
             # after the plant re-published the state and got a second answer: the plant
             # would apply that one to its next sample. Unanswered, it re-publishes the state.
             self.get_logger().info(
-                f'joint_states restart at sample {sample}: waiting for the new plant\'s '
+                f"joint_states restart at sample {sample}: waiting for the new plant's "
                 'command subscription before answering', throttle_duration_sec=2.0)
             return
         table = self.reference_table

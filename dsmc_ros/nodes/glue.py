@@ -46,7 +46,7 @@ _TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETE
 
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
-    """ParameterDescriptor of a spec: description with unit and range, read_only, ranges."""
+    """Return the descriptor of a spec: description with unit and range, read_only, ranges."""
     text = spec.description
     if spec.kind != 'str_list':
         text = f'{text}; range: {spec.range_text()}'
@@ -114,7 +114,7 @@ def seconds_to_stamp(seconds: float) -> Time:
 
 
 def all_finite(values: Iterable[float]) -> bool:
-    """True if every value is a finite float."""
+    """Return True if every value is a finite float."""
     return all(math.isfinite(v) for v in values)
 
 

@@ -28,25 +28,25 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.task import Future
-from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from .glue import (
+    check_parameters, CountedParametersNode, Diagnostics, EVENT_QOS, plain_value,
+    seconds_to_stamp, STATE_QOS, STREAM_QOS)
+from .waitset import HotSubscription, ManualCallbackGroup, spin_hot
 from ..core.simulation import ArmPlant
 from ..interface import (
     APPLY_MASS_CHANGE_SERVICE, CLOCK, EFFORT_COMMANDS, EXIT_DIVERGED, EXIT_OK,
     format_done_line, format_progress_line, JOINT_STATES, MASS_CHANGE, PLANT_NODE)
 from ..params import plant_config, PLANT_PARAMETERS
-from .glue import (
-    check_parameters, CountedParametersNode, Diagnostics, EVENT_QOS, plain_value,
-    seconds_to_stamp, STATE_QOS, STREAM_QOS)
-from .waitset import HotSubscription, ManualCallbackGroup, spin_hot
 
 DIVERGENCE_VELOCITY = 1e4
 """|dq| [rad/s] beyond which the simulation is declared diverged and the plant stops."""
@@ -65,10 +65,10 @@ class DsmcPlant(CountedParametersNode):
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._clock_publisher = self.create_publisher(Clock, CLOCK.name, STREAM_QOS)
-        self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name,
-                                                       STREAM_QOS)
-        self._mass_publisher = self.create_publisher(DiagnosticArray,
-                                                      MASS_CHANGE.published_as, EVENT_QOS)
+        self._state_publisher = self.create_publisher(
+            JointState, JOINT_STATES.name, STREAM_QOS)
+        self._mass_publisher = self.create_publisher(
+            DiagnosticArray, MASS_CHANGE.published_as, EVENT_QOS)
         # In lockstep the command is the hot path, served by spin_hot's private wait set; in
         # realtime mode the executor serves it between timer ticks.
         lockstep = self.config.mode == 'lockstep'
@@ -284,7 +284,7 @@ class DsmcPlant(CountedParametersNode):
         return response
 
     def _change_masses(self, m1: float, m2: float, source: str) -> SetParametersResult:
-        """The one path of every payload change: parameters, then plant, event and log."""
+        """Change the payload (the one path of all changes): parameters, plant, event, log."""
         self._mass_source = source
         try:
             return self.set_parameters_atomically(

@@ -53,12 +53,12 @@ from rclpy.subscription import Subscription
 from rosbags.interfaces import (
     Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
 
+from .process import fastdds_profile_to_use, StopRequest
+from .waitset import ManualCallbackGroup, WaitSet
 from ..bag import BagError, BagWriter, STORAGE_PLUGINS
 from ..interface import (
     format_matched_line, format_ready_line, PARAMETER_EVENTS, RECORDER_NODE,
     TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS)
-from .process import fastdds_profile_to_use, StopRequest
-from .waitset import ManualCallbackGroup, WaitSet
 
 NODE_NAME: Final = RECORDER_NODE
 #: Message type of every topic the dsmc nodes use (dsmc_ros.interface). Relative names are
@@ -149,7 +149,7 @@ class Recorder(Node):
         super().__init__(NODE_NAME, **kwargs)
         self._topics = list(self._declare(
             'topics', list(DEFAULT_TOPICS),
-            'Topics to record (relative names resolve in this node\'s namespace). The types '
+            "Topics to record (relative names resolve in this node's namespace). The types "
             'of the dsmc topics are built in; other topics are subscribed once they appear in '
             'the graph, with the type and a QoS compatible with their publishers.'))
         bag_path = self._declare(

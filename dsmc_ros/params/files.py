@@ -13,12 +13,12 @@ from typing import Any
 
 import yaml
 
+from .table import SPECS
 from ..core.laws import ControllerGains, Law
 from ..core.model import ArmParameters
 from ..core.reference import SinusoidReference
 from ..core.scenario import ControllerConfig, PlantConfig
 from ..interface import CONTROLLER_NODE, PLANT_NODE
-from .table import SPECS
 
 
 class ConfigError(ValueError):
@@ -26,7 +26,7 @@ class ConfigError(ValueError):
 
 
 def defaults(node: str) -> dict[str, Any]:
-    """Default parameter values of a node."""
+    """Return the default parameter values of a node."""
     return {name: spec.default for name, spec in SPECS[node].items()}
 
 

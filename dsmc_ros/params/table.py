@@ -8,18 +8,18 @@ from __future__ import annotations
 
 import math
 
+from .spec import ParameterSpec
 from ..core.laws import Law, LAW_NAMES
 from ..core.model import STANDARD_GRAVITY
 from ..core.reference import PAPER_AMPLITUDE, PAPER_FREQUENCY, PAPER_OFFSET, PAPER_PHASE
 from ..interface import CONTROLLER_NODE, PLANT_NODE
-from .spec import ParameterSpec
 
 MODES = ('lockstep', 'realtime')
 DEFAULT_JOINTS = ('joint1', 'joint2')
 PAPER_INITIAL_VELOCITY = (0.2 * math.pi, 0.0)
 
-_MASS = dict(minimum=0.001, maximum=1000.0)
-_LENGTH = dict(minimum=0.001, maximum=100.0)
+_MASS = {'minimum': 0.001, 'maximum': 1000.0}
+_LENGTH = {'minimum': 0.001, 'maximum': 100.0}
 
 PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('joints', list(DEFAULT_JOINTS), 'Joint names, in the order of q1, q2',
@@ -73,7 +73,7 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('lambda', [0.5, 0.5], 'Diagonal of Lambda in sigma(k) = e(k) + Lambda '
                   'e(k-1), eq. (8), per joint (dimensionless)', minimum=-1.0, maximum=1.0,
                   exclusive_minimum=True, exclusive_maximum=True, length=2),
-    ParameterSpec('sample_time', 0.0001, 'Sample time Ts [s]; must equal the plant\'s',
+    ParameterSpec('sample_time', 0.0001, "Sample time Ts [s]; must equal the plant's",
                   minimum=1e-6, maximum=1.0, read_only=True),
     ParameterSpec('reference_offset', list(PAPER_OFFSET), 'Reference offset per joint [rad]',
                   minimum=-100.0, maximum=100.0, length=2),

@@ -92,7 +92,7 @@ TYPE_NAMES: Final = {
 class ParsedValue:
     """A parameter value with its type, ready for an rcl_interfaces ParameterValue."""
 
-    type: ParameterType
+    type: ParameterType  # noqa: A003 (the field of rcl_interfaces ParameterValue it fills)
     value: PythonValue
 
 

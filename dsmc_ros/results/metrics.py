@@ -64,5 +64,5 @@ def compute_metrics(
         'control_energy_total': float(np.sum(energy)),
         'finite': bool(np.all(np.isfinite(trajectory.as_columns()))),
         'events': [{'time': e.time, 'kind': e.kind, 'description': e.description,
-                    **{k: v for k, v in e.values.items()}} for e in trajectory.events],
+                    **e.values} for e in trajectory.events],
     }

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..core.record import Trajectory
 from .figures import plot_figure2
 from .files import write_metrics_json, write_trajectory_csv
 from .metrics import compute_metrics
+from ..core.record import Trajectory
 
 
 def write_outputs(trajectory: Trajectory, output: Path, title: str,
@@ -25,7 +25,7 @@ def write_outputs(trajectory: Trajectory, output: Path, title: str,
 
 
 def summary_lines(metrics: dict) -> list[str]:
-    """A few lines of the headline metrics, for the terminal."""
+    """Return a few lines of the headline metrics, for the terminal."""
     lines = []
     for name, joint in metrics['joints'].items():
         before = joint['rms_error_before_change']
