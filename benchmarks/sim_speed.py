@@ -18,21 +18,20 @@ from pathlib import Path
 import sys
 import time
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dsmc_ros.params import load_scenario  # noqa: E402
 from dsmc_ros.core.model import ArmParameters  # noqa: E402
 from dsmc_ros.core.simulation import simulate  # noqa: E402
+from dsmc_ros.params import load_scenario  # noqa: E402
+import numpy as np  # noqa: E402
 
 TARGET_SECONDS = 1.0
 """Wall time the paper's scenario should take at most (issue 2)."""
 
 
 def numpy_simulation(plant, controller, samples: int) -> np.ndarray:
-    """The same closed loop written per sample with NumPy arrays; returns q, shape (N, 2)."""
+    """Run the same closed loop written per sample with NumPy arrays; return q, shape (N, 2)."""
     params: ArmParameters = plant.arm
     ts = plant.sample_time
     gains = controller.gains

@@ -21,9 +21,16 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from dsmc_ros.core.integrator import make_plant_step
+from dsmc_ros.interface import EXIT_DIVERGED
+from dsmc_ros.nodes.controller import DsmcController
+from dsmc_ros.nodes.glue import seconds_to_stamp, stamp_to_seconds, STATE_QOS
+from dsmc_ros.nodes.plant import DIVERGENCE_VELOCITY, DsmcPlant
+from dsmc_ros.params import SPECS
+from harness.ros import Harness, LawTwin, overrides, params_file_args, ros_harness
 import pytest
-import rclpy
 from rcl_interfaces.msg import Log
+import rclpy
 from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -31,14 +38,6 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-
-from dsmc_ros.params import SPECS
-from dsmc_ros.nodes.controller import DsmcController
-from dsmc_ros.core.integrator import make_plant_step
-from dsmc_ros.interface import EXIT_DIVERGED
-from dsmc_ros.nodes.plant import DIVERGENCE_VELOCITY, DsmcPlant
-from dsmc_ros.nodes.glue import seconds_to_stamp, STATE_QOS, stamp_to_seconds
-from harness.ros import Harness, LawTwin, overrides, params_file_args, ros_harness
 
 NAN = float('nan')
 INF = float('inf')
@@ -501,8 +500,8 @@ class PlantRig:
     def __init__(self, harness: Harness, **parameters: Any) -> None:
         self.harness = harness
         # no watchdog re-publishes and no scheduled payload change unless a test asks
-        parameters = dict(dict(duration=100.0, command_timeout=600.0, mass_change_time=-1.0),
-                          **parameters)
+        parameters = {'duration': 100.0, 'command_timeout': 600.0, 'mass_change_time': -1.0,
+                      **parameters}
         self.node = harness.add(DsmcPlant(
             context=harness.context, cli_args=params_file_args(),
             parameter_overrides=overrides(**parameters)))

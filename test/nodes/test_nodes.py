@@ -5,6 +5,13 @@ from dataclasses import replace
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from dsmc_ros.core.laws import DiscreteSlidingModeController
+from dsmc_ros.core.simulation import simulate
+from dsmc_ros.nodes.controller import DsmcController
+from dsmc_ros.nodes.plant import DsmcPlant
+from dsmc_ros.params import load_scenario
+from harness.paths import PAPER
+from harness.ros import overrides, params_file_args, ros_harness
 import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterEvent
@@ -15,14 +22,6 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-
-from dsmc_ros.params import load_scenario
-from dsmc_ros.nodes.controller import DsmcController
-from dsmc_ros.core.laws import DiscreteSlidingModeController
-from dsmc_ros.nodes.plant import DsmcPlant
-from dsmc_ros.core.simulation import simulate
-from harness.paths import PAPER
-from harness.ros import overrides, params_file_args, ros_harness
 
 EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -147,8 +146,8 @@ def test_mass_change_service_and_schedule_share_one_path():
         events: list[ParameterEvent] = []
         watcher = harness.node('watcher')
         watcher.create_subscription(ParameterEvent, '/parameter_events', events.append, 100)
-        plant, controller, tap = start_loop(harness, 0.5, plant_extra=dict(
-            mass_change_time=0.3, mass_change_m1=1.5, mass_change_m2=1.25))
+        plant, controller, tap = start_loop(harness, 0.5, plant_extra={
+            'mass_change_time': 0.3, 'mass_change_m1': 1.5, 'mass_change_m2': 1.25})
         client = watcher.create_client(Trigger, 'dsmc_plant/apply_mass_change')
         assert client.wait_for_service(timeout_sec=10.0)
         assert harness.spin_until(lambda: len(tap.commands) > 100, timeout=30.0)
@@ -164,7 +163,7 @@ def test_mass_change_service_and_schedule_share_one_path():
         assert harness.spin_until(plant.finished.done, timeout=60.0)
         harness.spin_for(0.3)
         assert (plant.plant.arm.m1, plant.plant.arm.m2) == (1.5, 1.25)
-    sources = [dict((kv.key, kv.value) for kv in e.status[0].values)['source']
+    sources = [{kv.key: kv.value for kv in e.status[0].values}['source']
                for e in tap.mass_events]
     assert sources == ['initial', 'service', 'scheduled']
     stamps = [e.header.stamp.sec + 1e-9 * e.header.stamp.nanosec for e in tap.mass_events]

@@ -6,7 +6,7 @@ import threading
 
 from dsmc_ros.cli import param as param_cli
 from dsmc_ros.cli.param import to_parameter_value_message
-from dsmc_ros.params.values import parse_parameter_value, ParameterType, parsed_from_message
+from dsmc_ros.params.values import ParameterType, parse_parameter_value, parsed_from_message
 import pytest
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rcl_interfaces.msg import ParameterType as ParameterTypeMessage

@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import time
 
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-
 from dsmc_ros.nodes.plant import DsmcPlant
 from harness.paths import REALTIME
 from harness.ros import overrides, params_file_args, ros_harness
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 
 def test_realtime_watchdog_zero_torque_then_recovery():

@@ -303,7 +303,7 @@ def test_sigterm_to_bringup_stops_every_child_and_closes_the_bag(
     processes.append(bringup)
 
     def progressing() -> bool:
-        """True once bringup has shown the plant's progress beyond t = 0 (mid-run)."""
+        """Return True once bringup has shown the plant's progress beyond t = 0 (mid-run)."""
         bringup.children |= descendants(bringup.process.pid)
         return any(float(m[1]) > 0.0 for m in PROGRESS_LINE.finditer(bringup.output()))
 

@@ -16,7 +16,12 @@ from rosbags.typesys import get_typestore, Stores
 
 
 def write_foreign_bag(path: Path, storage: StoragePlugin, samples: int = 400) -> np.ndarray:
-    """A bag of joint_states only, written with rosbags directly (not by our recorder)."""
+    """Write a bag of joint_states only with rosbags directly (not with our recorder).
+
+    Returns:
+        The trajectory's CSV table that an analysis of the bag must give.
+
+    """
     plant, controller = load_scenario(PAPER)
     trajectory = simulate(plant, controller, duration=samples * 1e-4).trajectory
     typestore = get_typestore(Stores.ROS2_JAZZY)

@@ -1,14 +1,13 @@
 """The one params format: ROS 2 params YAML, read by the offline tools like rcl reads it."""
 import math
 
-import pytest
-
 from dsmc_ros.core.laws import Law
 from dsmc_ros.interface import CONTROLLER_NODE, PLANT_NODE
 from dsmc_ros.params import (
-    CONTROLLER_PARAMETERS, ConfigError, load_params_file, load_scenario, PLANT_PARAMETERS,
-    SPECS, validate)
+    ConfigError, CONTROLLER_PARAMETERS, load_params_file, load_scenario, PLANT_PARAMETERS, SPECS,
+    validate)
 from harness.paths import CONFIG
+import pytest
 
 
 def test_paper_yaml_is_the_papers_scenario():
@@ -76,4 +75,3 @@ def test_every_parameter_has_description_and_a_valid_default():
     assert SPECS[PLANT_NODE]['substeps'].check(1.5) is not None
     assert SPECS[PLANT_NODE]['joints'].check(['a', 'a']) is not None
     assert validate(CONTROLLER_NODE, {'eta_sm': 3})['eta_sm'] == 3.0
-

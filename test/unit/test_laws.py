@@ -1,13 +1,12 @@
 """Control laws (8), (10), (13), (14), (16), (17), (28) and the reading of eq. (15)."""
 import math
 
+from dsmc_ros.core.laws import (
+    characteristic_model_step, ControllerGains, DiscreteSlidingModeController, equivalent_control,
+    Law, phi, sliding_surface, switching_torque)
+from dsmc_ros.core.model import ArmParameters, make_dynamics_terms
 from hypothesis import given, strategies as st
 import pytest
-
-from dsmc_ros.core.laws import (
-    characteristic_model_step, ControllerGains, DiscreteSlidingModeController,
-    equivalent_control, Law, phi, sliding_surface, switching_torque)
-from dsmc_ros.core.model import ArmParameters, make_dynamics_terms
 
 small = st.floats(-0.3, 0.3)
 angle = st.floats(-2.0, 2.0)
@@ -141,9 +140,9 @@ def test_controller_history_and_torque_limit():
 
 
 @pytest.mark.parametrize('bad', [
-    dict(epsilon=0.0), dict(epsilon=-1.0), dict(eta_eq=-1.0), dict(eta_sm=math.nan),
-    dict(lambdas=(1.0, 0.0)), dict(lambdas=(0.0, -1.0)), dict(lambdas=(0.1,)),
-    dict(torque_limit=0.0), dict(law='pid'), dict(epsilon=math.inf)])
+    {'epsilon': 0.0}, {'epsilon': -1.0}, {'eta_eq': -1.0}, {'eta_sm': math.nan},
+    {'lambdas': (1.0, 0.0)}, {'lambdas': (0.0, -1.0)}, {'lambdas': (0.1,)},
+    {'torque_limit': 0.0}, {'law': 'pid'}, {'epsilon': math.inf}])
 def test_invalid_gains_raise(bad):
     with pytest.raises(ValueError):
         ControllerGains(**bad)

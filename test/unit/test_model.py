@@ -1,14 +1,13 @@
 """Arm model of eq. (29): structure, the paper's equation, energy, and the integrator."""
 import math
 
-from hypothesis import given, settings, strategies as st
-import numpy as np
-import pytest
-
 from dsmc_ros.core.integrator import make_plant_step
 from dsmc_ros.core.model import (
     ArmParameters, coriolis_matrix, forward_dynamics, gravity_vector, inverse_dynamics,
     make_joint_accelerations, mass_matrix, mechanical_energy, velocity_torques)
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
 
 angles = st.floats(-2 * math.pi, 2 * math.pi)
 rates = st.floats(-10.0, 10.0)
@@ -147,7 +146,7 @@ def test_rk4_is_fourth_order_with_substeps():
 
 
 @pytest.mark.parametrize('bad', [
-    dict(m1=0.0), dict(m2=-1.0), dict(l1=float('nan')), dict(l2=float('inf')), dict(g=-9.81)])
+    {'m1': 0.0}, {'m2': -1.0}, {'l1': float('nan')}, {'l2': float('inf')}, {'g': -9.81}])
 def test_invalid_parameters_raise(bad):
     with pytest.raises(ValueError):
         ArmParameters(**bad)

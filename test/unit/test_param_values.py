@@ -1,7 +1,7 @@
 """dsmc_ros.params.values: parameter values as text, parsed and printed as ros2 param does."""
 import math
 
-from dsmc_ros.params.values import format_get_output, parse_parameter_value, ParameterType
+from dsmc_ros.params.values import format_get_output, ParameterType, parse_parameter_value
 from dsmc_ros.params.values import ParsedValue
 import pytest
 

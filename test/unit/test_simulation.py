@@ -2,15 +2,14 @@
 from dataclasses import replace
 import json
 
+from dsmc_ros.cli.sim import main as sim_main
+from dsmc_ros.core.laws import Law
+from dsmc_ros.core.simulation import ArmPlant, simulate
+from dsmc_ros.params import load_scenario
+from dsmc_ros.results.files import CSV_COLUMNS, read_trajectory_csv
+from harness.paths import PAPER
 import numpy as np
 import pytest
-
-from dsmc_ros.params import load_scenario
-from dsmc_ros.core.laws import Law
-from dsmc_ros.results.files import CSV_COLUMNS, read_trajectory_csv
-from dsmc_ros.cli.sim import main as sim_main
-from dsmc_ros.core.simulation import ArmPlant, simulate
-from harness.paths import PAPER
 
 
 @pytest.fixture(scope='module')

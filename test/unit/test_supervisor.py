@@ -178,7 +178,7 @@ def test_child_ignoring_sigint_gets_sigterm_then_sigkill_after_the_timeouts(
 
 # --- Supervisor in a process of its own, stopped by signals ------------------------------
 
-SUPERVISOR_SCRIPT = textwrap.dedent('''\
+SUPERVISOR_SCRIPT = textwrap.dedent("""\
     import json, sys
     from dsmc_ros.cli.supervisor import ChildSpec, OutputSink, Supervisor
     specs = [ChildSpec(**spec) for spec in json.loads(sys.argv[1])]
@@ -188,7 +188,7 @@ SUPERVISOR_SCRIPT = textwrap.dedent('''\
     print('RESULT ' + json.dumps([[s.name, s.pid, s.returncode, list(s.signals_sent)]
                                   for s in result.statuses]), flush=True)
     sys.exit(result.exit_code)
-''')
+""")
 
 
 class SupervisorProcess:
@@ -200,8 +200,8 @@ class SupervisorProcess:
              'ready_timeout': s.ready_timeout, 'stop_timeout': s.stop_timeout}
             for s in specs])
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            [str(ROOT)] + ([os.environ['PYTHONPATH']] if 'PYTHONPATH' in os.environ
-                                else [])), PYTHONUNBUFFERED='1')
+            [str(ROOT)] + ([os.environ['PYTHONPATH']] if 'PYTHONPATH' in os.environ else [])),
+            PYTHONUNBUFFERED='1')
         self.process = subprocess.Popen(
             [sys.executable, '-c', SUPERVISOR_SCRIPT, spec_json, main_child],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, start_new_session=True)
