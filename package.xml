@@ -27,9 +27,15 @@
        pip key python3-rosbags-pip (added to rosdistro's rosdep/python.yaml in ros/rosdistro
        pull request 37795). Without rosdep: `pip install rosbags`. -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- Imported by the bag repair code (dsmc_ros/bag/repair.py). lz4 and backports.zstd (for
+       compressed MCAP chunks) have no rosdep key; they are dependencies of rosbags and come
+       with it. Without rosdep: requirements.txt pins all three. -->
+  <exec_depend>python3-ruamel.yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
