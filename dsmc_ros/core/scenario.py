@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .delay import DelayModel
 from .laws import ControllerGains
 from .model import ArmParameters
 from .reference import SinusoidReference
@@ -30,6 +31,8 @@ class PlantConfig:
     mass_change_m2: float
     torque_limit: float
     start_subscribers: int = 1
+    delay: DelayModel = DelayModel()
+    """Which answer the plant applies at each sample (command_delay, misses)."""
 
     @property
     def sample_count(self) -> int:

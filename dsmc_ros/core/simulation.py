@@ -3,7 +3,9 @@
 `ArmPlant` is the plant the plant node runs too: state, sample counter and the one-sample RK4
 step, rebuilt when the masses change. `simulate` runs plant and controller sample by sample,
 exactly in the order of the lockstep ROS loop (state k -> tau(k) -> integrate), so a lockstep run
-through ROS reproduces it to the last bit.
+through ROS reproduces it to the last bit. With a delay model (`PlantConfig.delay`: a command
+delay or modelled misses, dsmc_ros.core.delay) the torque held over [t_k, t_k+1) is the one the
+`CommandPipeline` gives, as in the plant node.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import math
 
 import numpy as np
 
+from .delay import CommandPipeline
 from .integrator import ArmState, make_plant_step, PlantStep
 from .laws import DiscreteSlidingModeController
 from .model import ArmParameters
@@ -102,7 +105,8 @@ def simulate(
     """Run the closed loop for `duration` [s] (default: the plant's) and record every sample.
 
     Row k of the trajectory holds the state and reference at t_k, the torque held over
-    [t_k, t_k+1) and sigma(k); N = round(duration / Ts) rows.
+    [t_k, t_k+1) and sigma(k); N = round(duration / Ts) rows. Without a delay model the torque
+    held is tau(k), the answer to state k; with one it is u(k) of dsmc_ros.core.delay.
     """
     if duration is not None:
         if not (math.isfinite(duration) and duration > 0.0):
@@ -127,6 +131,7 @@ def simulate(
     recorded = array('d')
     record = recorded.extend
     update = controller.update
+    pipeline = None if plant_config.delay.ideal else CommandPipeline(plant_config.delay)
     change_sample = plant_config.mass_change_sample
     done = 0
     while done < total:
@@ -142,12 +147,22 @@ def simulate(
         # [done, end) are entries k + 1 and k + 2 of the table, which starts at k = -1.
         step = plant.step
         q1, q2, dq1, dq2 = plant.state
-        for qd1, qd2, next_qd1, next_qd2 in zip(
-                qd1_all[done + 1:end + 1], qd2_all[done + 1:end + 1],
-                qd1_all[done + 2:end + 2], qd2_all[done + 2:end + 2]):
-            tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
-            record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
-            q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
+        references = zip(qd1_all[done + 1:end + 1], qd2_all[done + 1:end + 1],
+                         qd1_all[done + 2:end + 2], qd2_all[done + 2:end + 2])
+        if pipeline is None:
+            for qd1, qd2, next_qd1, next_qd2 in references:
+                tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
+                record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
+                q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
+        else:
+            offer = pipeline.offer
+            apply = pipeline.apply
+            for sample, (qd1, qd2, next_qd1, next_qd2) in enumerate(references, done):
+                tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
+                offer(sample, (tau1, tau2))
+                (tau1, tau2), _ = apply(sample)
+                record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
+                q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
         plant.set_state((q1, q2, dq1, dq2), end)
         done = end
         if progress is not None:

@@ -39,8 +39,8 @@ EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 """Mass-change events: late joiners (a recorder started later) still get them."""
 
-_TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETER_INTEGER,
-          'str': ParameterType.PARAMETER_STRING,
+_TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'float': ParameterType.PARAMETER_DOUBLE,
+          'int': ParameterType.PARAMETER_INTEGER, 'str': ParameterType.PARAMETER_STRING,
           'float_list': ParameterType.PARAMETER_DOUBLE_ARRAY,
           'str_list': ParameterType.PARAMETER_STRING_ARRAY}
 

@@ -14,6 +14,7 @@ from typing import Any
 import yaml
 
 from .table import SPECS
+from ..core.delay import DelayModel
 from ..core.laws import ControllerGains, Law
 from ..core.model import ArmParameters
 from ..core.reference import SinusoidReference
@@ -111,6 +112,9 @@ def plant_config(values: Mapping[str, Any]) -> PlantConfig:
         mass_change_m2=merged['mass_change_m2'],
         torque_limit=merged['torque_limit'],
         start_subscribers=merged['start_subscribers'],
+        delay=DelayModel(delay=merged['command_delay'],
+                         miss_probability=merged['command_miss_probability'],
+                         seed=merged['command_miss_seed']),
     )
 
 

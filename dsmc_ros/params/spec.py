@@ -41,7 +41,7 @@ class ParameterSpec:
 
     @property
     def kind(self) -> str:
-        """'float', 'int', 'str', 'float_list' or 'str_list'."""
+        """'bool', 'float', 'int', 'str', 'float_list' or 'str_list'."""
         if isinstance(self.default, bool):
             return 'bool'
         if isinstance(self.default, float):
@@ -67,6 +67,10 @@ class ParameterSpec:
     def check(self, value: Any) -> str | None:
         """Return why `value` is not acceptable for this parameter, or None if it is."""
         kind = self.kind
+        if kind == 'bool':
+            if not isinstance(value, bool):
+                return f'{self.name} must be true or false, got {value!r}'
+            return None
         if kind in ('float', 'int'):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 return f'{self.name} must be a number, got {type(value).__name__}'

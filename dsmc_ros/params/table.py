@@ -9,12 +9,14 @@ from __future__ import annotations
 import math
 
 from .spec import ParameterSpec
+from ..core.delay import MAX_COMMAND_DELAY
 from ..core.laws import Law, LAW_NAMES
 from ..core.model import STANDARD_GRAVITY
 from ..core.reference import PAPER_AMPLITUDE, PAPER_FREQUENCY, PAPER_OFFSET, PAPER_PHASE
 from ..interface import CONTROLLER_NODE, PLANT_NODE
 
 MODES = ('lockstep', 'realtime')
+COMMAND_INTERFACES = ('joint_commands', 'effort_commands')
 DEFAULT_JOINTS = ('joint1', 'joint2')
 PAPER_INITIAL_VELOCITY = (0.2 * math.pi, 0.0)
 
@@ -42,8 +44,34 @@ PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('duration', 12.0, 'Simulation time after which the plant exits [s]',
                   minimum=0.0, maximum=1e6, exclusive_minimum=True, read_only=True),
     ParameterSpec('mode', 'lockstep', 'lockstep: wait for the command answering each state; '
-                  'realtime: wall-clock timer at 1/Ts applying the latest command',
+                  'realtime: a tick every Ts of wall time, with a deadline for each answer',
                   read_only=True, choices=MODES),
+    ParameterSpec('command_interface', 'joint_commands', 'joint_commands: '
+                  'sensor_msgs/JointState on joint_commands, stamped with the state it answers '
+                  '(applied to that state only); effort_commands: std_msgs/Float64MultiArray on '
+                  'effort_controller/commands (ros2_control convention, unstamped: paired with '
+                  'the state before it)', read_only=True, choices=COMMAND_INTERFACES),
+    ParameterSpec('controller_name', CONTROLLER_NODE, 'Node whose commands are applied: the '
+                  'plant binds to its publisher and rejects every other; empty: the first '
+                  'publisher of a valid command', read_only=True),
+    ParameterSpec('command_delay', 0, 'd: the answer to state k - d is held over [t_k, t_k+1) '
+                  "(0: the paper's loop) [samples]", minimum=0, maximum=MAX_COMMAND_DELAY,
+                  read_only=True),
+    ParameterSpec('command_miss_probability', 0.0, 'Probability that the answer due at a sample '
+                  'counts as missed (the torque is held): a model of late answers',
+                  minimum=0.0, maximum=1.0, read_only=True),
+    ParameterSpec('command_miss_seed', 0, 'Seed of the modelled misses (PCG64)', minimum=0,
+                  maximum=2**31 - 1, read_only=True),
+    ParameterSpec('start_timeout', 10.0, 'realtime: wall time to wait for the answer to '
+                  'sample 0 once the controller is found, else exit 4 [s]', minimum=0.1,
+                  maximum=3600.0, read_only=True),
+    ParameterSpec('velocity_warn_bound', 50.0, 'Joint speed |dq| beyond which the status '
+                  'turns WARN [rad/s]', minimum=0.0, maximum=1e4, exclusive_minimum=True),
+    ParameterSpec('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: normal '
+                  'scheduling); the log says whether the OS granted it', minimum=0, maximum=99,
+                  read_only=True),
+    ParameterSpec('lock_memory', False, 'Lock the process memory (mlockall) so the loop never '
+                  'waits for a page; the log says whether the OS granted it', read_only=True),
     ParameterSpec('command_timeout', 0.5, 'Wall time without a valid command before the '
                   'watchdog applies zero torque (realtime) or re-publishes the state and '
                   'holds simulation time (lockstep) [s]', minimum=0.001, maximum=3600.0),
@@ -99,6 +127,21 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'for before answering the first state (the plant; 2 with a recorder, which '
                   'must then also match reference and sliding_surface)', minimum=1,
                   maximum=100, read_only=True),
+    ParameterSpec('plant_name', PLANT_NODE, 'Node whose joint_states are answered: the '
+                  'controller binds to its publisher and rejects every other; empty: the first '
+                  'publisher of a valid state', read_only=True),
+    ParameterSpec('max_sample_gap', 10, 'Largest forward jump of the stamp from one answered '
+                  'state to the next; a larger jump is rejected [samples]', minimum=1,
+                  maximum=100000),
+    ParameterSpec('error_warn_bound', 0.1, 'Tracking error |e| beyond which the status turns '
+                  'WARN [rad]', minimum=0.0, maximum=1000.0, exclusive_minimum=True),
+    ParameterSpec('sigma_warn_bound', 0.1, 'Sliding surface ||sigma|| beyond which the status '
+                  'turns WARN [rad]', minimum=0.0, maximum=1000.0, exclusive_minimum=True),
+    ParameterSpec('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: normal '
+                  'scheduling); the log says whether the OS granted it', minimum=0, maximum=99,
+                  read_only=True),
+    ParameterSpec('lock_memory', False, 'Lock the process memory (mlockall) so the loop never '
+                  'waits for a page; the log says whether the OS granted it', read_only=True),
 )
 
 SPECS: dict[str, dict[str, ParameterSpec]] = {
