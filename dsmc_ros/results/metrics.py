@@ -1,4 +1,10 @@
-"""Tracking, sliding and effort metrics of a closed-loop run (the figures of metrics.json)."""
+"""Tracking, sliding and effort metrics of a closed-loop run (the figures of metrics.json).
+
+`study_metrics` are the per-scenario metrics of a study (docs/studies.md). They are computed
+by the batch simulator's own accumulator (`dsmc_ros.core.batch.StudyMetricsAccumulator`), fed
+the whole trajectory, so a scenario of `dsmc_study` and the metrics.json of the same run by
+`dsmc_sim` carry the same numbers under the same names.
+"""
 from __future__ import annotations
 
 from typing import Any
@@ -6,6 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..core.batch import (
+    DEFAULT_DIVERGENCE_BOUND, NO_CHANGE, STUDY_METRICS, StudyMetricsAccumulator)
 from ..core.record import Trajectory
 
 DEFAULT_TRANSIENT_TIME = 1.0
@@ -20,6 +28,33 @@ def _max_abs(values: NDArray[np.float64]) -> float | None:
     return float(np.max(np.abs(values))) if values.size else None
 
 
+def study_metrics(
+    trajectory: Trajectory, divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
+) -> dict[str, float | bool]:
+    """Return the study metrics of a run (STUDY_METRICS of dsmc_ros.core.batch).
+
+    The payload change counts from sample k_c = round(mass_change_time / Ts), as the plant
+    applies it; without a change every sample counts as before it. Undefined values are nan
+    (null in metrics.json); `reaching_time` is inf (null) if sigma never enters the layer.
+
+    Args:
+        trajectory: The run, N samples.
+        divergence_bound: |e_i| beyond which the run counts as diverged [rad].
+
+    """
+    count = len(trajectory.t)
+    change = trajectory.mass_change_time
+    change_sample = NO_CHANGE if change is None else round(change / trajectory.sample_time)
+    accumulator = StudyMetricsAccumulator(
+        trajectory.sample_time, [trajectory.epsilon], [count], [change_sample],
+        divergence_bound)
+    accumulator.add_runs(trajectory.error.T[:, np.newaxis], trajectory.sigma.T[:, np.newaxis],
+                         trajectory.tau.T[:, np.newaxis], np.asarray(trajectory.t))
+    values = accumulator.result()
+    return {name: bool(column[0]) if column.dtype == bool else float(column[0])
+            for name, column in values.items()}
+
+
 def compute_metrics(
     trajectory: Trajectory, transient_time: float = DEFAULT_TRANSIENT_TIME,
 ) -> dict[str, Any]:
@@ -30,7 +65,9 @@ def compute_metrics(
     - max ||sigma|| [rad] after `transient_time` [s]; fraction of all samples with
       ||sigma|| <= epsilon;
     - per joint: total variation sum_k |tau(k+1) - tau(k)| [N m] (a chattering measure), max
-      |tau| [N m], control energy sum_k tau(k)^2 Ts [N^2 m^2 s]; and the total energy.
+      |tau| [N m], control energy sum_k tau(k)^2 Ts [N^2 m^2 s]; and the total energy;
+    - `study_metrics`: the per-scenario metrics of a study, over both joints (`study_metrics`
+      above; their units in `study_metric_units`).
     """
     error = trajectory.error
     change = trajectory.mass_change_time
@@ -65,4 +102,6 @@ def compute_metrics(
         'finite': bool(np.all(np.isfinite(trajectory.as_columns()))),
         'events': [{'time': e.time, 'kind': e.kind, 'description': e.description,
                     **e.values} for e in trajectory.events],
+        'study_metrics': study_metrics(trajectory),
+        'study_metric_units': {metric.name: metric.unit for metric in STUDY_METRICS},
     }
