@@ -31,6 +31,13 @@
        compressed MCAP chunks) have no rosdep key; they are dependencies of rosbags and come
        with it. Without rosdep: requirements.txt pins all three. -->
   <exec_depend>python3-ruamel.yaml</exec_depend>
+  <!-- dsmc_study runs studies on a Dask distributed cluster with dask and distributed. The
+       keys are the Debian/Ubuntu package names (Debian 12 has 2022.12; not checked against
+       rosdistro's rosdep/python.yaml). Where rosdep does not resolve them, install the
+       versions pinned in requirements.txt (2026.8.0) with pip; the cluster's workers need
+       the same versions as the machine that runs dsmc_study. -->
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

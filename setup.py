@@ -21,6 +21,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
         ('share/' + PACKAGE_NAME + '/config', sorted(glob('config/*.yaml'))),
+        # The study files name their base params file as ../<name>.yaml, which holds here too.
+        ('share/' + PACKAGE_NAME + '/config/studies', sorted(glob('config/studies/*.yaml'))),
     ],
     python_requires='>=3.10',
     install_requires=['numpy', 'matplotlib', 'pyyaml', 'rosbags'],
@@ -40,6 +42,7 @@ setup(
             'dsmc_bringup = dsmc_ros.cli.bringup:main',
             'dsmc_param = dsmc_ros.cli.param:main',
             'dsmc_analyze = dsmc_ros.cli.analyze:main',
+            'dsmc_study = dsmc_ros.cli.study:main',
         ],
     },
 )
