@@ -1,19 +1,23 @@
 """Node parameters: the one table, params-file loading, and parameter values as text (no rclpy).
 
 The names most callers need are re-exported here: `load_scenario`, `load_params_file`,
-`ConfigError`, the builders of the scenario objects and the tables.
+`check_node_arguments` (the nodes' check of their command line), `ConfigError`, the builders
+of the scenario objects and the tables.
 """
+from .arguments import check_node_arguments
 from .files import (
-    ConfigError, controller_config, controller_gains, defaults, load_params_file,
-    load_scenario, nominal_from, plant_config, reference_from, validate)
+    controller_config, controller_gains, defaults, load_params_file, load_scenario,
+    node_values, NODES, nominal_from, plant_config, reference_from, validate)
+from .rcl_params import ConfigError
 from .spec import ParameterSpec
 from .table import (
     CONTROLLER_PARAMETERS, DEFAULT_JOINTS, MODES, PAPER_INITIAL_VELOCITY, PLANT_PARAMETERS,
-    SPECS)
+    RCLPY_PARAMETERS, RECORDER_PARAMETERS, SPECS)
 
 __all__ = [
-    'CONTROLLER_PARAMETERS', 'ConfigError', 'DEFAULT_JOINTS', 'MODES', 'PAPER_INITIAL_VELOCITY',
-    'PLANT_PARAMETERS', 'ParameterSpec', 'SPECS', 'controller_config', 'controller_gains',
-    'defaults', 'load_params_file', 'load_scenario', 'nominal_from', 'plant_config',
-    'reference_from', 'validate',
+    'CONTROLLER_PARAMETERS', 'ConfigError', 'DEFAULT_JOINTS', 'MODES', 'NODES',
+    'PAPER_INITIAL_VELOCITY', 'PLANT_PARAMETERS', 'ParameterSpec', 'RCLPY_PARAMETERS',
+    'RECORDER_PARAMETERS', 'SPECS', 'check_node_arguments', 'controller_config',
+    'controller_gains', 'defaults', 'load_params_file', 'load_scenario', 'node_values',
+    'nominal_from', 'plant_config', 'reference_from', 'validate',
 ]

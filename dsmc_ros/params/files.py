@@ -1,34 +1,59 @@
 """ROS 2 params YAML files, validated against the parameter table, and the scenario they hold.
 
 The offline simulator, the sweep, the analysis and dsmc_bringup read a params file with
-`load_params_file` / `load_scenario`; the nodes validate their values with the same table, so
-every entry point runs the same scenario from one file and refuses the same bad values.
+`load_params_file` / `load_scenario`; the nodes check their command line with the same code
+(`dsmc_ros.params.arguments.check_node_arguments`), so every entry point runs the same
+scenario from one file and refuses the same bad values with the same one-line message.
+
+A file is read as rcl reads it (`dsmc_ros.params.rcl_params`), and each node gets the values
+rclpy would give it. Every value is checked against the node's table (`node_values`):
+
+- a name in the node's own section must be one of its parameters or one rclpy declares
+  itself (``use_sim_time``, ``start_type_description_service``, ``qos_overrides.*``); a name
+  in a wildcard section (``/**``) must be a parameter of some dsmc node (the others ignore
+  it) or rclpy's;
+- an integer where a double is expected is that double (``m1: 1`` is 1.0, ``lambda: [0, 0]``
+  is [0.0, 0.0]); a list that mixes integers and doubles is refused, as rcl refuses it;
+- a double where an integer is expected, a value out of range, a string for a number: refused.
+
 No rclpy here.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping
+import difflib
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
-import yaml
-
-from .table import SPECS
+from .rcl_params import (
+    ConfigError, is_wildcard, ParameterSet, read_params_file, section_matches)
+from .table import RCLPY_PARAMETER_PREFIXES, RCLPY_SPECS, SPECS
 from ..core.delay import DelayModel
 from ..core.laws import ControllerGains, Law
 from ..core.model import ArmParameters
 from ..core.reference import SinusoidReference
 from ..core.scenario import ControllerConfig, PlantConfig
-from ..interface import CONTROLLER_NODE, PLANT_NODE
+from ..interface import CONTROLLER_NODE, PLANT_NODE, RECORDER_NODE
 
-
-class ConfigError(ValueError):
-    """A params file or parameter value that cannot be used."""
+NODES: Final = (PLANT_NODE, CONTROLLER_NODE, RECORDER_NODE)
+"""The dsmc nodes, in the order their parameters are checked."""
 
 
 def defaults(node: str) -> dict[str, Any]:
     """Return the default parameter values of a node."""
     return {name: spec.default for name, spec in SPECS[node].items()}
+
+
+def widened(node: str, name: str, value: Any) -> Any:
+    """Return a checked value as the node holds it: ints widened to floats where floats are due."""
+    kind = SPECS[node][name].kind
+    if kind == 'float':
+        return float(value)
+    if kind == 'float_list':
+        return [float(v) for v in value]
+    if kind == 'str_list':
+        return list(value)
+    return value
 
 
 def validate(node: str, values: Mapping[str, Any]) -> dict[str, Any]:
@@ -43,53 +68,107 @@ def validate(node: str, values: Mapping[str, Any]) -> dict[str, Any]:
     for name, value in values.items():
         spec = specs.get(name)
         if spec is None:
-            raise ConfigError(f'{node} has no parameter {name!r}')
+            raise ConfigError(f'{node} has no parameter {name!r}{_did_you_mean(name, specs)}')
         reason = spec.check(value)
         if reason:
             raise ConfigError(reason)
-        if spec.kind == 'float':
-            value = float(value)
-        elif spec.kind == 'float_list':
-            value = [float(v) for v in value]
-        else:
-            value = list(value) if spec.kind == 'str_list' else value
-        clean[name] = value
+        clean[name] = widened(node, name, value)
     return clean
 
 
-def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
-    """Read a ROS 2 params YAML file into {node name: {parameter: value}}.
+def _did_you_mean(name: str, names: Any) -> str:
+    close = difflib.get_close_matches(name, list(names), n=1)
+    return f' (did you mean {close[0]!r}?)' if close else ''
 
-    Supports the forms rcl accepts for our nodes: `node:`, `/node:`, `/namespace/node:` and the
-    wildcard `/**:` (applied to every node, then overridden by the node's own section), each with
-    a `ros__parameters:` mapping.
+
+def is_rclpy_parameter(name: str) -> bool:
+    """Return True for a parameter rclpy declares on every node (or for QoS overrides)."""
+    return name in RCLPY_SPECS or name.startswith(RCLPY_PARAMETER_PREFIXES)
+
+
+def _known_to_some_node(name: str) -> bool:
+    return is_rclpy_parameter(name) or any(name in specs for specs in SPECS.values())
+
+
+def node_values(parameters: ParameterSet, node: str,
+                fully_qualified_name: str | None = None) -> dict[str, Any]:
+    """Check the values rclpy would give `node`; return its table's values, ints widened.
+
+    Args:
+        parameters: The sections of the params files and overrides, in rcl's order.
+        node: A dsmc node name (a key of SPECS).
+        fully_qualified_name: The node's name as rclpy matches sections against it
+            (default ``/<node>``: the root namespace, where dsmc_sim and dsmc_bringup run it).
 
     Raises:
-        ConfigError: If the file cannot be read or is not a params file.
+        ConfigError: One line: where the bad value is, the node, and why.
+    """
+    specs = SPECS[node]
+    fully_qualified_name = fully_qualified_name or '/' + node
+    for section, assignments in parameters.matching(fully_qualified_name):
+        for name, assignment in assignments.items():
+            if name in specs or is_rclpy_parameter(name):
+                continue
+            if not is_wildcard(section):
+                raise ConfigError(f'{assignment.origin}: {node} has no parameter {name!r}'
+                                  f'{_did_you_mean(name, [*specs, *RCLPY_SPECS])}')
+            if not _known_to_some_node(name):
+                every = [n for table in SPECS.values() for n in table] + list(RCLPY_SPECS)
+                raise ConfigError(
+                    f'{assignment.origin}: no dsmc node has a parameter {name!r} (section '
+                    f'{section!r}){_did_you_mean(name, every)}')
+    values: dict[str, Any] = {}
+    for name, (assignment, _) in parameters.effective(fully_qualified_name).items():
+        spec = specs.get(name) or RCLPY_SPECS.get(name)
+        if spec is None:
+            continue  # qos_overrides.*, or another dsmc node's parameter in a wildcard section
+        reason = spec.check(assignment.value)
+        if reason:
+            raise ConfigError(f'{assignment.origin}: {node}: {reason}')
+        if name in specs:
+            values[name] = widened(node, name, assignment.value)
+    return values
+
+
+def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Read a ROS 2 params YAML file into {node name: {parameter: value}} (values unchecked).
+
+    Each dsmc node gets the values rclpy gives it in the root namespace: of every section that
+    matches it (``node:``, ``/node:``, ``/**:``, ``/**/node:``, ``*:``), later sections over
+    earlier ones; names of a wildcard section that are not the node's are left out.
+
+    Raises:
+        ConfigError: If the file cannot be read or is not a params file rcl accepts.
 
     """
-    try:
-        document = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError) as error:
-        raise ConfigError(f'cannot read params file {path}: {error}') from error
-    if not isinstance(document, dict):
-        raise ConfigError(f'{path}: a params file is a mapping of node names')
-    wildcard: dict[str, Any] = {}
+    parameters = read_params_file(path)
     nodes: dict[str, dict[str, Any]] = {}
-    for key, section in document.items():
-        if not isinstance(section, dict) or not isinstance(
-                section.get('ros__parameters'), dict):
-            raise ConfigError(f'{path}: section {key!r} needs a ros__parameters mapping')
-        parameters = section['ros__parameters']
-        if key in ('/**', '**'):
-            wildcard.update(parameters)
-        else:
-            nodes.setdefault(str(key).rstrip('/').rsplit('/', 1)[-1], {}).update(parameters)
-    for node in SPECS:
-        merged = {name: value for name, value in wildcard.items() if name in SPECS[node]}
-        merged.update(nodes.get(node, {}))
-        nodes[node] = merged
+    for node in NODES:
+        nodes[node] = {
+            name: assignment.value
+            for name, (assignment, section) in parameters.effective('/' + node).items()
+            if name in SPECS[node] or not is_wildcard(section)}
     return nodes
+
+
+def check_sections(parameters: ParameterSet, nodes: tuple[str, ...] = NODES) -> None:
+    """Refuse a section that applies to none of `nodes` in the root namespace.
+
+    dsmc_sim and dsmc_bringup run exactly these nodes, there; a section for any other name
+    (a typo, another namespace) would be silently ignored.
+
+    Raises:
+        ConfigError: Naming the section and where it starts.
+    """
+    names = ['/' + node for node in nodes]
+    for section in parameters.sections:
+        if not any(section_matches(section, name) for name in names):
+            origin = parameters.first_origin[section]
+            close = difflib.get_close_matches(section.rsplit('/', 1)[-1], list(nodes), n=1)
+            hint = f' (did you mean {close[0]!r}?)' if close else ''
+            raise ConfigError(
+                f'{origin}: section {section!r} applies to none of the nodes '
+                f'{", ".join(names)}{hint}')
 
 
 def plant_config(values: Mapping[str, Any]) -> PlantConfig:
@@ -156,19 +235,28 @@ def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
 
 
 def load_scenario(path: str | Path) -> tuple[PlantConfig, ControllerConfig]:
-    """Read a params file into the plant and controller configurations.
+    """Read and check a params file; return the plant and controller configurations.
+
+    Every section must apply to a dsmc node (`check_sections`) and every value of the three
+    nodes must pass `node_values`, so what this accepts, dsmc_bringup's nodes accept.
 
     Raises:
-        ConfigError: If a value is invalid or the two nodes disagree on the sample time.
+        ConfigError: One line naming the file (and line) and the reason: a bad or unknown
+            value, a section for no dsmc node, or plant and controller disagreeing on the
+            sample time or the joints.
 
     """
-    nodes = load_params_file(path)
-    plant = plant_config(nodes[PLANT_NODE])
-    controller = controller_config(nodes[CONTROLLER_NODE])
+    parameters = read_params_file(path)
+    check_sections(parameters)
+    values = {node: node_values(parameters, node) for node in NODES}
+    plant = plant_config(values[PLANT_NODE])
+    controller = controller_config(values[CONTROLLER_NODE])
     if plant.sample_time != controller.sample_time:
         raise ConfigError(
             f'{path}: sample_time differs between {PLANT_NODE} ({plant.sample_time}) and '
             f'{CONTROLLER_NODE} ({controller.sample_time})')
     if plant.joints != controller.joints:
-        raise ConfigError(f'{path}: joints differ between {PLANT_NODE} and {CONTROLLER_NODE}')
+        raise ConfigError(
+            f'{path}: joints differ between {PLANT_NODE} ({", ".join(plant.joints)}) and '
+            f'{CONTROLLER_NODE} ({", ".join(controller.joints)})')
     return plant, controller

@@ -73,18 +73,18 @@ class ParameterSpec:
             return None
         if kind in ('float', 'int'):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                return f'{self.name} must be a number, got {type(value).__name__}'
+                return f'{self.name} must be a number, got {value!r}'
             if kind == 'int' and not isinstance(value, int):
                 return f'{self.name} must be an integer, got {value!r}'
             return self._check_number(float(value))
         if kind == 'str':
             if not isinstance(value, str):
-                return f'{self.name} must be a string, got {type(value).__name__}'
+                return f'{self.name} must be a string, got {value!r}'
             if self.choices and value not in self.choices:
                 return f'{self.name} must be one of {", ".join(self.choices)}, got {value!r}'
             return None
         if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-            return f'{self.name} must be a list, got {type(value).__name__}'
+            return f'{self.name} must be a list, got {value!r}'
         if self.length is not None and len(value) != self.length:
             return f'{self.name} needs {self.length} values, got {len(value)}'
         if kind == 'str_list':
@@ -95,7 +95,7 @@ class ParameterSpec:
             return None
         for element in value:
             if isinstance(element, bool) or not isinstance(element, (int, float)):
-                return f'{self.name} must be a list of numbers'
+                return f'{self.name} must be a list of numbers, got {list(value)!r}'
             reason = self._check_number(float(element))
             if reason:
                 return reason

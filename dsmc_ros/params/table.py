@@ -1,8 +1,11 @@
-"""The parameter table of the plant and controller nodes.
+"""The parameter table of the dsmc nodes, and the parameters rclpy declares itself.
 
-One table (`PLANT_PARAMETERS`, `CONTROLLER_PARAMETERS`) names every node parameter with its
-default, unit, range and whether it can change live. The nodes declare their ROS parameters from
-it, the params-file loader validates against it, and docs/ros-interface.md is generated from it.
+One table (`PLANT_PARAMETERS`, `CONTROLLER_PARAMETERS`, `RECORDER_PARAMETERS`) names every node
+parameter with its default, unit, range and whether it can change live. The plant and the
+controller declare their ROS parameters from it, the params-file loader validates against it,
+and docs/ros-interface.md is generated from it (the recorder's table there is written by
+hand). `RCLPY_PARAMETERS` are the ones rclpy declares on every node, which a params file may
+set too.
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ from ..core.delay import MAX_COMMAND_DELAY
 from ..core.laws import Law, LAW_NAMES
 from ..core.model import STANDARD_GRAVITY
 from ..core.reference import PAPER_AMPLITUDE, PAPER_FREQUENCY, PAPER_OFFSET, PAPER_PHASE
-from ..interface import CONTROLLER_NODE, PLANT_NODE
+from ..interface import CONTROLLER_NODE, PLANT_NODE, RECORDER_NODE, TOPIC_TYPES
 
 MODES = ('lockstep', 'realtime')
 COMMAND_INTERFACES = ('joint_commands', 'effort_commands')
@@ -144,7 +147,44 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'waits for a page; the log says whether the OS granted it', read_only=True),
 )
 
+STORAGES = ('mcap', 'sqlite3')
+
+RECORDER_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('topics', list(TOPIC_TYPES), 'Topics to record (relative names resolve in '
+                  "the recorder's namespace); the types of the dsmc topics are built in, other "
+                  'topics are subscribed once they appear in the graph', read_only=True),
+    ParameterSpec('bag_path', '', 'Bag directory to create (must not exist), relative to the '
+                  'working directory; empty: bags/dsmc_<YYYYmmdd_HHMMSS> (local time at start)',
+                  read_only=True),
+    ParameterSpec('storage', 'mcap', 'Storage plugin of the bag', read_only=True,
+                  choices=STORAGES),
+    ParameterSpec('queue_depth', 10000, 'History depth of every subscription [messages]',
+                  minimum=1, maximum=100000, read_only=True),
+    ParameterSpec('flush_period', 0.2, 'Period of writing pending data to disk [s]: at most '
+                  'this much recording is lost when the recorder is killed', minimum=0.01,
+                  maximum=10.0, read_only=True),
+)
+"""The recorder's parameters (docs/ros-interface.md documents them by hand)."""
+
+RCLPY_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('use_sim_time', False, 'rclpy: the node clock follows /clock'),
+    ParameterSpec('start_type_description_service', True,
+                  'rclpy: start the ~/get_type_description service', read_only=True),
+)
+"""The parameters rclpy 7.1.6 declares on every node itself (TimeSource, TypeDescriptionService).
+
+A params file may set them for any node; rclpy refuses a value of another type.
+"""
+RCLPY_PARAMETER_PREFIXES = ('qos_overrides.',)
+"""Names rclpy declares for publishers and subscriptions created with QoS overriding options.
+
+The dsmc nodes create none, so rclpy ignores such values; a params file may carry them.
+"""
+
 SPECS: dict[str, dict[str, ParameterSpec]] = {
     PLANT_NODE: {spec.name: spec for spec in PLANT_PARAMETERS},
     CONTROLLER_NODE: {spec.name: spec for spec in CONTROLLER_PARAMETERS},
+    RECORDER_NODE: {spec.name: spec for spec in RECORDER_PARAMETERS},
 }
+"""The parameter table of every dsmc node, by node name."""
+RCLPY_SPECS: dict[str, ParameterSpec] = {spec.name: spec for spec in RCLPY_PARAMETERS}

@@ -38,12 +38,20 @@ def test_realtime_yaml_has_its_own_sample_time_and_lambda():
 def test_wildcard_and_namespaced_sections(tmp_path):
     params = tmp_path / 'p.yaml'
     params.write_text('/**:\n  ros__parameters:\n    sample_time: 0.001\n    joints: [a, b]\n'
-                      '/arm/dsmc_controller:\n  ros__parameters:\n    epsilon: 0.05\n')
+                      '/**/dsmc_controller:\n  ros__parameters:\n    epsilon: 0.05\n')
     nodes = load_params_file(params)
     assert nodes[PLANT_NODE] == {'sample_time': 0.001, 'joints': ['a', 'b']}
     assert nodes[CONTROLLER_NODE]['epsilon'] == 0.05
     plant, controller = load_scenario(params)
     assert controller.gains.epsilon == 0.05 and plant.joints == ('a', 'b')
+
+    # rclpy applies /arm/dsmc_controller only to a node in namespace /arm; dsmc_sim and
+    # dsmc_bringup run the nodes in the root namespace, so that section would be ignored.
+    params.write_text('/arm/dsmc_controller:\n  ros__parameters:\n    epsilon: 0.05\n')
+    assert load_params_file(params)[CONTROLLER_NODE] == {}
+    with pytest.raises(ConfigError, match=r"p.yaml:2: section '/arm/dsmc_controller' applies "
+                       'to none of the nodes /dsmc_plant, /dsmc_controller, /dsmc_recorder'):
+        load_scenario(params)
 
 
 @pytest.mark.parametrize('text, reason', [
@@ -55,7 +63,9 @@ def test_wildcard_and_namespaced_sections(tmp_path):
     ('dsmc_plant:\n  ros__parameters:\n    m1: -1.0\n', 'm1'),
     ('dsmc_plant:\n  ros__parameters:\n    no_such: 1\n', 'no_such'),
     ('dsmc_plant: 3\n', 'ros__parameters'),
-    ('[1, 2', 'cannot read'),
+    ('[1, 2', 'malformed YAML'),
+    ('dsmc_plnt:\n  ros__parameters:\n    m1: 1.0\n', "did you mean 'dsmc_plant'"),
+    ('dsmc_recorder:\n  ros__parameters:\n    storage: zip\n', 'storage must be one of'),
 ])
 def test_bad_params_files_give_clear_errors(tmp_path, text, reason):
     params = tmp_path / 'bad.yaml'
