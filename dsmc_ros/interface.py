@@ -13,7 +13,8 @@ event, ``<node>: <word> key=value ...``. `format_*` writes them, `parse_*` reads
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 import re
 from typing import Final
 
@@ -57,8 +58,16 @@ class Topic:
 
 JOINT_STATES: Final = Topic('joint_states', 'sensor_msgs/msg/JointState')
 """Plant -> controller: q(k), dq(k), the torque held over [t_k-1, t_k); stamp t_k."""
+JOINT_COMMANDS: Final = Topic('joint_commands', 'sensor_msgs/msg/JointState')
+"""Controller -> plant: tau(k) as effort, by joint name, stamped with state k's stamp.
+
+The plant's default command input: the stamp names the state the command answers, so the plant
+applies it to that state only."""
 EFFORT_COMMANDS: Final = Topic('effort_controller/commands', 'std_msgs/msg/Float64MultiArray')
-"""Controller -> plant: tau(k) in joint order (ros2_control forward_command_controller)."""
+"""Controller -> plant: tau(k) in joint order (ros2_control forward_command_controller).
+
+Unstamped: a plant that uses it (command_interface effort_commands) pairs a command with the
+last state it published."""
 REFERENCE: Final = Topic('dsmc_controller/reference', 'sensor_msgs/msg/JointState',
                          '~/reference')
 """Controller: qd(k), dqd(k), ddqd(k), stamped with the answered state's stamp."""
@@ -75,9 +84,17 @@ DIAGNOSTICS: Final = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'
 PARAMETER_EVENTS: Final = Topic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent')
 """Every node: parameter declarations and changes."""
 
-LOOP_TOPICS: Final = (JOINT_STATES, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
+LOOP_TOPICS: Final = (JOINT_STATES, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
                       PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS)
 """What the recorder records by default, in this order."""
+STAMPED_TOPICS: Final = frozenset({JOINT_STATES.name, JOINT_COMMANDS.name, REFERENCE.name,
+                                   SLIDING_SURFACE.name, CLOCK.name})
+"""Per-sample topics whose messages begin with the sample's stamp (a header, or /clock's time):
+the recorder counts their distinct stamps, so a bag's completeness can be checked."""
+PLANT_SAMPLE_TOPICS: Final = (JOINT_STATES.name, CLOCK.name)
+"""Per-sample topics of the plant: one distinct stamp per state it published."""
+CONTROLLER_SAMPLE_TOPICS: Final = (JOINT_COMMANDS.name, REFERENCE.name, SLIDING_SURFACE.name)
+"""Per-sample topics of the controller: one distinct stamp per state it answered."""
 TRANSIENT_LOCAL_TOPICS: Final = frozenset({MASS_CHANGE.name})
 """Topics whose publishers are transient local (a late subscriber still gets their history)."""
 TOPIC_TYPES: Final = {topic.name: topic.msgtype for topic in LOOP_TOPICS}
@@ -85,9 +102,19 @@ TOPIC_TYPES: Final = {topic.name: topic.msgtype for topic in LOOP_TOPICS}
 APPLY_MASS_CHANGE_SERVICE: Final = '~/apply_mass_change'
 """Plant service (std_srvs/srv/Trigger): apply mass_change_m1, mass_change_m2 now."""
 
-# Exit codes of the plant (the node whose exit ends a run).
+# Exit codes of the nodes (docs/exit-codes.md).
 EXIT_OK: Final = 0
+"""Done, or stopped by SIGINT / SIGTERM."""
+EXIT_FAILURE: Final = 1
+"""An unexpected error (the recorder: a bag error, e.g. a full disk)."""
+EXIT_CONFIG: Final = 2
+"""Bad parameters or params file."""
 EXIT_DIVERGED: Final = 3
+"""The plant's state diverged."""
+EXIT_START_TIMEOUT: Final = 4
+"""realtime plant: sample 0 was not answered within start_timeout."""
+EXIT_DUPLICATE_NODE: Final = 5
+"""Another live node has this node's name."""
 
 
 # --- status lines --------------------------------------------------------------------------
@@ -108,12 +135,49 @@ class Progress:
 
 @dataclass(frozen=True)
 class PlantDone:
-    """The plant's final report."""
+    """The plant's final report; `fields` holds every key=value of the line as text."""
 
     exit_code: int
     samples: int
     wall_time: float
     overruns: int = 0
+    fields: Mapping[str, str] = field(default_factory=dict, compare=False)
+
+    def count(self, name: str, default: int = 0) -> int:
+        """Return the integer field `name` (e.g. 'states', 'deadline_misses')."""
+        try:
+            return int(self.fields.get(name, default))
+        except ValueError:
+            return default
+
+
+@dataclass(frozen=True)
+class ControllerDone:
+    """The controller's final report."""
+
+    answered: int
+    """Distinct states answered: one stamp on each of its per-sample topics."""
+    resent: int
+    """Answers sent again for a re-published state."""
+    fields: Mapping[str, str] = field(default_factory=dict, compare=False)
+
+
+@dataclass(frozen=True)
+class RecordedTopic:
+    """What the recorder wrote for one topic, printed when it closes the bag."""
+
+    topic: str
+    messages: int
+    stamps: int | None
+    """Distinct stamps of a stamped topic (None for the others)."""
+
+
+@dataclass(frozen=True)
+class NodeError:
+    """A node's one-line account of why it is about to exit with an error."""
+
+    node: str
+    message: str
 
 
 @dataclass(frozen=True)
@@ -137,6 +201,12 @@ _DONE: Final = re.compile(
     rf'{PLANT_NODE}: done exit=(?P<exit>-?\d+) samples=(?P<samples>\d+) wall_s=(?P<wall>\S+)'
     r'(?: overruns=(?P<overruns>\d+))?')
 _READY: Final = re.compile(rf'{RECORDER_NODE}: ready pid=(?P<pid>\d+)')
+_FIELD: Final = re.compile(r'(?P<key>[a-z_0-9]+)=(?P<value>\S*)')
+_CONTROLLER_DONE: Final = re.compile(rf'{CONTROLLER_NODE}: done (?P<fields>.*)$')
+_RECORDED: Final = re.compile(
+    rf'{RECORDER_NODE}: recorded (?P<topic>\S+) messages=(?P<messages>\d+)'
+    r'(?: stamps=(?P<stamps>\d+))?')
+_ERROR: Final = re.compile(r'(?P<node>dsmc_[a-z_]+): error (?P<message>.+)$')
 _MATCHED: Final = re.compile(rf'{RECORDER_NODE}: matched (?P<topic>\S+) publishers=(?P<count>\d+)')
 
 RECORDER_READY_PREFIX: Final = f'{RECORDER_NODE}: ready'
@@ -149,10 +219,34 @@ def format_progress_line(time: float, total: float, samples_per_second: float) -
             f'samples_per_s={samples_per_second:.1f}')
 
 
-def format_done_line(exit_code: int, samples: int, wall_time: float, overruns: int) -> str:
-    """Return the plant's final line."""
-    return (f'{PLANT_NODE}: done exit={exit_code} samples={samples} wall_s={wall_time:.3f} '
+def _fields_text(fields: Mapping[str, object]) -> str:
+    return ' '.join(f'{key}={value}' for key, value in fields.items())
+
+
+def format_done_line(exit_code: int, samples: int, wall_time: float, overruns: int,
+                     fields: Mapping[str, object] | None = None) -> str:
+    """Return the plant's final line; `fields` adds key=value pairs (values without spaces)."""
+    line = (f'{PLANT_NODE}: done exit={exit_code} samples={samples} wall_s={wall_time:.3f} '
             f'overruns={overruns}')
+    return f'{line} {_fields_text(fields)}' if fields else line
+
+
+def format_controller_done_line(answered: int, resent: int,
+                                fields: Mapping[str, object] | None = None) -> str:
+    """Return the controller's final line."""
+    line = f'{CONTROLLER_NODE}: done answered={answered} resent={resent}'
+    return f'{line} {_fields_text(fields)}' if fields else line
+
+
+def format_recorded_line(topic: str, messages: int, stamps: int | None) -> str:
+    """Return the recorder's line about one topic of the closed bag."""
+    line = f'{RECORDER_NODE}: recorded {topic} messages={messages}'
+    return line if stamps is None else f'{line} stamps={stamps}'
+
+
+def format_error_line(node: str, message: str) -> str:
+    """Return a node's one-line error (the message on one line)."""
+    return f'{node}: error ' + ' '.join(message.split())
 
 
 def format_ready_line(pid: int) -> str:
@@ -183,9 +277,38 @@ def parse_done_line(line: str) -> PlantDone | None:
         return None
     try:
         return PlantDone(int(match['exit']), int(match['samples']), float(match['wall']),
-                         int(match['overruns'] or 0))
+                         int(match['overruns'] or 0),
+                         {m['key']: m['value'] for m in _FIELD.finditer(line[match.start():])})
     except ValueError:
         return None
+
+
+def parse_controller_done_line(line: str) -> ControllerDone | None:
+    """Return the controller's final report in `line`, or None."""
+    match = _CONTROLLER_DONE.search(line)
+    if match is None:
+        return None
+    fields = {m['key']: m['value'] for m in _FIELD.finditer(match['fields'])}
+    try:
+        return ControllerDone(int(fields['answered']), int(fields['resent']), fields)
+    except (KeyError, ValueError):
+        return None
+
+
+def parse_recorded_line(line: str) -> RecordedTopic | None:
+    """Return the recorder's report about one topic in `line`, or None."""
+    match = _RECORDED.search(line)
+    if match is None:
+        return None
+    stamps = match['stamps']
+    return RecordedTopic(match['topic'], int(match['messages']),
+                         None if stamps is None else int(stamps))
+
+
+def parse_error_line(line: str) -> NodeError | None:
+    """Return a node's error report in `line`, or None."""
+    match = _ERROR.search(line)
+    return None if match is None else NodeError(match['node'], match['message'].strip())
 
 
 def parse_ready_line(line: str) -> RecorderReady | None:

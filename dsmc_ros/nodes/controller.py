@@ -2,62 +2,89 @@
 
 Subscribes `joint_states` (sensor_msgs/JointState, matched by joint name), computes tau(k) with
 the law of the `law` parameter (eq. (28) by default, or (16), (13)) through
-dsmc_ros.laws.DiscreteSlidingModeController, and publishes per answered state:
+dsmc_ros.core.laws.DiscreteSlidingModeController, and publishes per answered state k, each
+stamped with state k's stamp:
 
-- `effort_controller/commands` (std_msgs/Float64MultiArray): tau(k) [N m], in `joints` order;
-- `~/reference` (sensor_msgs/JointState): qd(k) [rad], dqd(k) [rad/s], ddqd(k) [rad/s^2];
-- `~/sliding_surface` (sensor_msgs/JointState): position = sigma(k) [rad] per joint;
+- `joint_commands` (sensor_msgs/JointState): effort = tau(k) [N m] by joint name; the stamp
+  names the state it answers, and the plant applies it to that state only;
+- `effort_controller/commands` (std_msgs/Float64MultiArray): tau(k) in `joints` order, the
+  ros2_control convention (unstamped; published only while something subscribes);
+- `~/reference` (JointState): qd(k) [rad], dqd(k) [rad/s], ddqd(k) [rad/s^2];
+- `~/sliding_surface` (JointState): position = sigma(k) [rad] per joint.
 
-both stamped with the stamp of the state they answer. Gains are ROS parameters, validated on
-set and applied from the next sample on. Bad states are rejected (counted on /diagnostics)
-and never reach the law; a non-finite torque is never published (counted as
-`non_finite_output`; the law's state stays that of the last answered sample).
+Which states it answers (docs/fault-tolerance.md):
 
-Stale input: with no valid joint_states for `state_timeout` (wall time) the controller stops
-commanding (WARN on /diagnostics, `state_timeouts` counted) and forgets e(k-1); the next valid
-state starts it afresh. A stream that comes back at an earlier sample than the last answered
-one is a restarted plant: it is answered once a new subscription of the command topic has
-matched (until then its states go unanswered and the lockstep plant re-publishes them), so no
-answer gets lost, or arrives late and is applied by the plant to a later sample.
+- Only those of one plant: the first publisher of a valid state whose node is `plant_name`;
+  states from any other publisher are rejected (`joint_states_publisher`) before they are
+  deserialized (dsmc_ros.nodes.binding).
+- Only plausible samples, k = round(stamp / Ts) on the Ts grid: the next one after the last
+  answered sample, or one at most `max_sample_gap` ahead (a realtime loop may drop a state;
+  the law's history is then taken from the measured state, as at a start). The last answered
+  sample again is a re-publication (the lockstep plant re-publishes when an answer is late): it
+  gets the same answer again, not a new one. Anything else (backwards, or a jump ahead such as
+  a forged stamp) is rejected (`joint_states_stamp`) and changes nothing.
+- After `state_timeout` without a valid state the controller is stale (WARN, `state_timeouts`)
+  and releases the plant. A stream that then continues at the next sample continues the law;
+  one that starts elsewhere (a restarted plant) starts the law afresh from its first state,
+  once a new subscriber of its commands has matched (until then the lockstep plant re-publishes
+  the state), so no answer is lost.
+
+Bad states are rejected (counted on /diagnostics) and never reach the law; a non-finite torque
+is never published (`non_finite_output`; the law's state stays that of the last answer). The
+status turns WARN while |e| exceeds `error_warn_bound` or ||sigma|| exceeds `sigma_warn_bound`.
+Gains are ROS parameters, validated on set and applied from the next sample on.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 import math
 import time
-from typing import Any
+from typing import Any, Final
 
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
+from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
-from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from .binding import PeerBinding
 from .glue import (
-    check_parameters, CountedParametersNode, plain_value, stamp_to_seconds, STATE_QOS,
-    STREAM_QOS)
-from .waitset import HotSubscription, ManualCallbackGroup, spin_hot
+    check_parameters, CountedParametersNode, Diagnostics, JointMatcher, plain_value, sample_of,
+    STATE_QOS, STREAM_QOS)
+from .presence import Presence
+from .process import apply_realtime
+from .publisher_take import PublisherTake
+from .runner import run_node
+from .waitset import ManualCallbackGroup, WaitSet
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
 from ..core.simulation import make_controller
-from ..interface import CONTROLLER_NODE, EFFORT_COMMANDS, JOINT_STATES, REFERENCE, SLIDING_SURFACE
+from ..interface import (
+    CONTROLLER_NODE, EFFORT_COMMANDS, format_controller_done_line, JOINT_COMMANDS, JOINT_STATES,
+    REFERENCE, SLIDING_SURFACE)
 from ..params import (
     controller_config, controller_gains, CONTROLLER_PARAMETERS, nominal_from, reference_from)
 
-_GAIN_NAMES = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
-_REFERENCE_NAMES = {'reference_offset', 'reference_amplitude', 'reference_frequency',
-                    'reference_phase'}
-_NOMINAL_NAMES = {'nominal_m1', 'nominal_m2', 'nominal_l1', 'nominal_l2', 'nominal_g'}
-_GRID_TOLERANCE = 1e-3
-"""A stamp must lie within 0.1 % of a sample of the Ts grid (else sample_time mismatches)."""
+_GAIN_NAMES: Final = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
+_REFERENCE_NAMES: Final = {'reference_offset', 'reference_amplitude', 'reference_frequency',
+                           'reference_phase'}
+_NOMINAL_NAMES: Final = {'nominal_m1', 'nominal_m2', 'nominal_l1', 'nominal_l2', 'nominal_g'}
+COUNTERS: Final = (
+    'joint_states_empty', 'joint_states_length', 'joint_states_names',
+    'joint_states_non_finite', 'joint_states_stamp', 'joint_states_publisher',
+    'non_finite_output', 'state_timeouts', 'republished_states', 'sample_gaps')
+"""Every counter of the controller's /diagnostics status, zeros included."""
+ACK_TIMEOUT: Final = 5.0
+"""Longest wait at the end for subscribers to acknowledge the last answers [s]."""
 
 
 class DsmcController(CountedParametersNode):
     """The controller node: one answer (command, reference, sigma) per accepted state."""
 
     def __init__(self, **node_options: Any) -> None:
-        super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, **node_options)
+        super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, COUNTERS, **node_options)
         config = controller_config(self._values)
         self.joints = config.joints
         self.sample_time = config.sample_time
@@ -65,39 +92,124 @@ class DsmcController(CountedParametersNode):
         self.reference = config.reference
         self.reference_table = ReferenceTable(config.reference, config.sample_time)
         self.controller: DiscreteSlidingModeController = make_controller(config)
+        self.realtime = apply_realtime(self._values['realtime_priority'],
+                                       self._values['lock_memory'])
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._command_matches = 0  # command subscriptions matched so far (DDS total count)
         self._matches_answered = 0  # ... when the last state was answered
-        self._command_publisher = self.create_publisher(
-            Float64MultiArray, EFFORT_COMMANDS.name, STREAM_QOS,
+        self._joint_command_publisher = self.create_publisher(
+            JointState, JOINT_COMMANDS.name, STREAM_QOS,
             event_callbacks=PublisherEventCallbacks(matched=self._on_command_matched))
+        self._effort_publisher = self.create_publisher(
+            Float64MultiArray, EFFORT_COMMANDS.name, STREAM_QOS)
         self._reference_publisher = self.create_publisher(
             JointState, REFERENCE.published_as, STREAM_QOS)
         self._sigma_publisher = self.create_publisher(
             JointState, SLIDING_SURFACE.published_as, STREAM_QOS)
-        # joint_states is the hot path: served by spin_hot's private wait set, not the executor
         self._subscription = self.create_subscription(
-            JointState, JOINT_STATES.name, self._on_joint_state, STATE_QOS,
+            JointState, JOINT_STATES.name, lambda message: None, STATE_QOS,
             callback_group=ManualCallbackGroup())
-        self.hot = HotSubscription(self._subscription, self)
-        self._command = Float64MultiArray()
+        self._take = PublisherTake.create(self._subscription)
+        self._binding = PeerBinding(self, self._subscription.topic_name,
+                                    self._values['plant_name'], self.diagnostics.reject,
+                                    'joint_states_publisher')
+        if self._take is None:
+            self._binding.enabled = False
+            self.get_logger().warning('publisher identities are not available here: '
+                                      'joint_states of any publisher are answered')
+        self._matcher = JointMatcher(self.joints)
+        self._command = JointState(name=list(self.joints), effort=[0.0, 0.0])
+        self._effort = Float64MultiArray()
         self._reference_message = JointState(name=list(self.joints))
         self._sigma_message = JointState(name=list(self.joints))
         self._last_sample: int | None = None
-        self._known_names: list[str] = []
-        self._known_indices: list[int] = []
         self._last_valid_wall = time.monotonic()
-        self._stale = True  # nothing received yet: the first state starts the controller
+        self._stale = True  # nothing received yet: the first state starts the law
         self.answered = 0
+        self.resent = 0
+        self._window_error = 0.0
+        self._window_sigma = 0.0
         self._start_subscribers = config.start_subscribers
         self._outputs_matched = False
+        self.presence = Presence(self)
         self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
-        self.diagnostics.set_status(self.diagnostics.level, 'waiting for joint_states')
+        self.diagnostics.before_publish = self._update_status
+        self.diagnostics.state['realtime'] = self.realtime.describe(
+            self._values['realtime_priority'])
+        self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'waiting for joint_states')
+        # Every entity exists now: the wait set holds the subscription, services and timers.
+        self._wait_set = WaitSet(self.context, [self._subscription.handle], self)
         self.get_logger().info(
             f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
-            f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}')
+            f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}; '
+            f'{self.realtime.describe(self._values["realtime_priority"])}')
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    @property
+    def finished(self) -> bool:
+        """The controller runs until it is stopped."""
+        return False
+
+    @property
+    def exit_code(self) -> int:
+        """Exit code when finished: 0."""
+        return 0
+
+    def serve(self, timeout_ns: int) -> tuple[bool, bool]:
+        """Answer every queued state (waiting up to timeout_ns for one).
+
+        Returns:
+            (a message was handled, a service or timer is ready for the executor)
+
+        """
+        handled = self._take_all()
+        busy = False
+        if not handled and timeout_ns > 0:
+            busy = self._wait_set.wait(timeout_ns)
+            handled = self._take_all()
+        return handled > 0, busy
+
+    def _take_all(self) -> int:
+        """Take and handle every queued joint_states message; return how many."""
+        count = 0
+        take = self._take
+        if take is None:
+            while (taken := self._subscription.handle.take_message(JointState, False)):
+                self._on_state(taken[0], None)
+                count += 1
+            return count
+        while (taken := take.take()) is not None:
+            data, gid = taken
+            count += 1
+            # A stranger's message is refused before it costs a deserialization.
+            if self._binding.admit(gid):
+                self._on_state(deserialize_message(data, JointState), gid)
+        return count
+
+    def wrap_up(self, reason: str) -> None:
+        """Publish the final status, wait for the last answers to be acknowledged, report."""
+        self.diagnostics.publish()
+        deadline = time.monotonic() + ACK_TIMEOUT
+        for publisher in (self._joint_command_publisher, self._reference_publisher,
+                          self._sigma_publisher, self._effort_publisher):
+            remaining = max(deadline - time.monotonic(), 0.0)
+            if not publisher.wait_for_all_acked(Duration(seconds=remaining)):
+                self.get_logger().warning(
+                    f'{publisher.topic_name}: not every subscriber acknowledged the last '
+                    f'messages within {ACK_TIMEOUT:g} s')
+        if self._take is not None:
+            self._take.close()
+        rejected = sum(self.diagnostics.counts[name] for name in COUNTERS
+                       if name.startswith(('joint_states', 'non_finite')))
+        print(format_controller_done_line(self.answered, self.resent,
+                                          {'rejected': rejected, 'reason': reason.split()[0]}),
+              flush=True)
+        self.get_logger().info(f'{reason}: answered {self.answered} states '
+                               f'({self.resent} answers resent), counters '
+                               f'{dict(self.diagnostics.counts)}')
 
     # -- parameters -------------------------------------------------------------------------
 
@@ -145,17 +257,10 @@ class DsmcController(CountedParametersNode):
         if len(message.effort) not in (0, count):
             return ('joint_states_length',
                     f'joint_states has {len(message.effort)} efforts for {count} names')
-        if names != self._known_names:  # the plant sends the same names every sample
-            try:
-                indices = [names.index(joint) for joint in self.joints]
-            except ValueError:
-                missing = [joint for joint in self.joints if joint not in names]
-                return ('joint_states_names',
-                        f'joint_states lacks joint(s) {", ".join(missing)} (got {names})')
-            if len(set(names)) != count:
-                return 'joint_states_names', f'joint_states repeats a joint name: {names}'
-            self._known_names, self._known_indices = list(names), indices
-        first, second = self._known_indices
+        indices = self._matcher.indices(names)
+        if isinstance(indices, str):
+            return 'joint_states_names', f'joint_states {indices}'
+        first, second = indices
         position, velocity = message.position, message.velocity
         q = [position[first], position[second]]
         dq = [velocity[first], velocity[second]]
@@ -168,16 +273,37 @@ class DsmcController(CountedParametersNode):
         """Return True once the plant (and a recorder, if awaited) have matched our outputs."""
         wanted = self._start_subscribers
         self._outputs_matched = (
-            self._command_publisher.get_subscription_count() >= wanted
+            self._joint_command_publisher.get_subscription_count()
+            + self._effort_publisher.get_subscription_count() >= wanted
             and self._reference_publisher.get_subscription_count() >= wanted - 1
             and self._sigma_publisher.get_subscription_count() >= wanted - 1)
         if not self._outputs_matched:
             self.get_logger().info(
-                f'waiting for {wanted} subscriber(s) of the command topic before answering',
+                f'waiting for {wanted} subscriber(s) of the command topics before answering',
                 throttle_duration_sec=2.0)
         return self._outputs_matched
 
-    def _on_joint_state(self, message: JointState) -> None:
+    def _classify(self, sample: int) -> tuple[str, str]:
+        """Return how to treat state `sample`: ('answer' | 'start' | 'resend' | reject, why)."""
+        last = self._last_sample
+        if last is None or not self.controller.started:
+            return 'start', 'first state'
+        if sample == last + 1:
+            return 'answer', ''
+        if sample == last:
+            return 'resend', ''
+        if self._stale:
+            return 'start', f'stream restarted at sample {sample} after {last}'
+        if sample < last:
+            return ('reject', f'stamp of sample {sample} is older than the last answered '
+                    f'sample {last}')
+        if sample - last > self._values['max_sample_gap']:
+            return ('reject', f'stamp of sample {sample} jumps {sample - last} samples ahead '
+                    f'of the last answered sample {last} (max_sample_gap '
+                    f'{self._values["max_sample_gap"]})')
+        return 'gap', f'{sample - last - 1} sample(s) missing before sample {sample}'
+
+    def _on_state(self, message: JointState, gid: bytes | None) -> None:
         if not self._outputs_matched and not self._outputs_ready():
             return  # unanswered: the lockstep plant re-publishes this state after its timeout
         state = self._read_state(message)
@@ -185,104 +311,150 @@ class DsmcController(CountedParametersNode):
             self.diagnostics.reject(*state)
             return
         q, dq = state
-        t = stamp_to_seconds(message.header.stamp)
-        sample = round(t / self.sample_time)
-        if abs(t / self.sample_time - sample) > _GRID_TOLERANCE:
+        sample = sample_of(message.header.stamp, self.sample_time)
+        if sample is None:
             self.diagnostics.reject(
-                'joint_states_stamp', f'stamp {t:.9f} s is not on the Ts = '
+                'joint_states_stamp', f'stamp {message.header.stamp.sec}.'
+                f'{message.header.stamp.nanosec:09d} s is not on the Ts = '
                 f'{self.sample_time:g} s grid (does sample_time match the plant?)')
             return
-        if not self._stale and self._last_sample is not None and sample <= self._last_sample:
-            self.diagnostics.reject(
-                'joint_states_stamp', f'stamp of sample {sample} is not newer than the last '
-                f'answered sample {self._last_sample} (repeated or backwards)')
+        kind, why = self._classify(sample)
+        if kind == 'reject':
+            self.diagnostics.reject('joint_states_stamp', why)
             return
-        controller = self.controller
-        kept = (controller.previous_q, controller.previous_error)
-        starting = self._stale or not controller.started
-        if (starting and self._last_sample is not None and sample <= self._last_sample
+        if kind == 'resend':
+            self._resend(message)
+            return
+        if (kind == 'start' and self._last_sample is not None and sample <= self._last_sample
                 and self._command_matches == self._matches_answered):
-            # A stream from an earlier sample after state_timeout: a restarted plant. Until
-            # its command subscription has matched, an answer could be lost or come late,
-            # after the plant re-published the state and got a second answer: the plant
-            # would apply that one to its next sample. Unanswered, it re-publishes the state.
+            # A restarted plant: until its command subscription has matched, an answer could
+            # be lost or come late; unanswered, the lockstep plant re-publishes the state.
             self.get_logger().info(
                 f"joint_states restart at sample {sample}: waiting for the new plant's "
                 'command subscription before answering', throttle_duration_sec=2.0)
             return
+        if kind == 'gap':
+            self.diagnostics.counts['sample_gaps'] += 1
+            self.get_logger().warning(why, throttle_duration_sec=1.0)
+        self._answer(message, sample, q, dq, restart=kind in ('start', 'gap'), gid=gid)
+
+    def _answer(self, message: JointState, sample: int, q: Sequence[float],
+                dq: Sequence[float], restart: bool, gid: bytes | None) -> None:
+        controller = self.controller
+        kept = (controller.previous_q, controller.previous_error)
         table = self.reference_table
-        if starting:
+        if restart:
             controller.start(q, dq, table.at(sample - 1)[:2])
         qd1, qd2, dqd1, dqd2, ddqd1, ddqd2 = table.at(sample)
         next_qd1, next_qd2 = table.at(sample + 1)[:2]
         tau1, tau2, sigma1, sigma2 = controller.update(q[0], q[1], qd1, qd2,
                                                        next_qd1, next_qd2)
         if not all(math.isfinite(v) for v in (tau1, tau2, sigma1, sigma2)):
-            # as for every rejection, the state is unchanged: q(k-1), e(k-1) of the last
-            # answered sample (or none yet), as if this message had never come
+            # as for every rejection, the law's state stays that of the last answer
             controller.previous_q, controller.previous_error = kept
             self.diagnostics.reject('non_finite_output', f'law gave tau = ({tau1}, {tau2}): '
                                     'not published; state kept')
             return
-        if starting:
+        if self._binding.confirm(gid):
+            self.diagnostics.state['bound_plant'] = self._binding.bound_name
+        if self._stale:
             if self.answered:
-                self.get_logger().info(f'joint_states back: restarting at sample {sample}')
+                how = 'restarting' if restart else 'continuing'
+                self.get_logger().info(f'joint_states back: {how} at sample {sample}')
             self._stale = False
-            self.diagnostics.set_status(self.diagnostics.OK_LEVEL, 'running')
+            self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
         self._last_sample = sample
         self._last_valid_wall = time.monotonic()
         self._matches_answered = self._command_matches
-        self._command.data = [tau1, tau2]
-        self._command_publisher.publish(self._command)
+        stamp = message.header.stamp
+        command = self._command
+        command.header.stamp = stamp
+        command.effort[0], command.effort[1] = tau1, tau2
+        self._joint_command_publisher.publish(command)
+        if self._effort_publisher.get_subscription_count():
+            self._effort.data = [tau1, tau2]
+            self._effort_publisher.publish(self._effort)
         # Nobody listening (no recorder, no plot): skip the serialisation of the two topics
         # analysis uses; a volatile late subscriber would not get old samples anyway.
         if self._reference_publisher.get_subscription_count():
             reference = self._reference_message
-            reference.header.stamp = message.header.stamp
+            reference.header.stamp = stamp
             reference.position = [qd1, qd2]
             reference.velocity = [dqd1, dqd2]
             reference.effort = [ddqd1, ddqd2]
             self._reference_publisher.publish(reference)
         if self._sigma_publisher.get_subscription_count():
             sigma = self._sigma_message
-            sigma.header.stamp = message.header.stamp
+            sigma.header.stamp = stamp
             sigma.position = [sigma1, sigma2]
             self._sigma_publisher.publish(sigma)
         self.answered += 1
+        error = max(abs(q[0] - qd1), abs(q[1] - qd2))
+        if error > self._window_error:
+            self._window_error = error
+        sigma_norm = math.hypot(sigma1, sigma2)
+        if sigma_norm > self._window_sigma:
+            self._window_sigma = sigma_norm
+
+    def _resend(self, message: JointState) -> None:
+        """Send the answer to the last answered state again (it was re-published)."""
+        self.diagnostics.counts['republished_states'] += 1
+        self._last_valid_wall = time.monotonic()
+        self._joint_command_publisher.publish(self._command)
+        if self._effort_publisher.get_subscription_count():
+            self._effort_publisher.publish(self._effort)
+        self.resent += 1
 
     def _on_command_matched(self, info: QoSPublisherMatchedInfo) -> None:
         self._command_matches = info.total_count
 
+    # -- watchdog and status ----------------------------------------------------------------
+
     def _watch(self) -> None:
-        """Stop commanding (and forget e(k-1)) when joint_states have gone stale."""
+        """Go stale (and release the plant) when joint_states have stopped coming."""
+        self._binding.check_graph()
         if self._stale:
             return
         silent = time.monotonic() - self._last_valid_wall
         if silent > self.state_timeout:
             self._stale = True
-            self.controller.previous_error = None
+            self._binding.release(f'no valid joint_states for {silent:.2f} s')
+            self.diagnostics.state['bound_plant'] = ''
             self.diagnostics.counts['state_timeouts'] += 1
             self.diagnostics.set_status(
-                self.diagnostics.WARN_LEVEL, f'no valid joint_states for {silent:.2f} s')
+                Diagnostics.WARN_LEVEL, f'no valid joint_states for {silent:.2f} s')
             self.get_logger().warning(
                 f'no valid joint_states for {silent:.2f} s (state_timeout '
-                f'{self.state_timeout:g} s): stopped commanding until the plant is back')
+                f'{self.state_timeout:g} s): waiting for the plant')
+
+    def _update_status(self) -> None:
+        """Set the status for /diagnostics from the last period's error and sigma."""
+        state = self.diagnostics.state
+        state['answered'] = str(self.answered)
+        state['answers_resent'] = str(self.resent)
+        state['max_abs_error_last_period'] = f'{self._window_error:.6g}'
+        state['max_sigma_norm_last_period'] = f'{self._window_sigma:.6g}'
+        if not self._stale:
+            error_bound = self._values['error_warn_bound']
+            sigma_bound = self._values['sigma_warn_bound']
+            if self._window_error > error_bound:
+                self.diagnostics.set_status(
+                    Diagnostics.WARN_LEVEL, f'tracking error {self._window_error:.3g} rad '
+                    f'beyond error_warn_bound {error_bound:g} rad')
+            elif self._window_sigma > sigma_bound:
+                self.diagnostics.set_status(
+                    Diagnostics.WARN_LEVEL, f'||sigma|| {self._window_sigma:.3g} rad beyond '
+                    f'sigma_warn_bound {sigma_bound:g} rad')
+            elif self.answered:
+                self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
+        self._window_error = 0.0
+        self._window_sigma = 0.0
 
 
-def main(args: list[str] | None = None) -> None:
-    """Run the controller node until shutdown."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = DsmcController()
-        spin_hot(node, node.hot, done=lambda: False)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Run the controller node until it is stopped; return the exit code."""
+    return run_node(DsmcController, CONTROLLER_NODE, args)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

@@ -5,7 +5,7 @@ The hot-path wait sets are in dsmc_ros.nodes.waitset.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 import math
 import time
 from typing import Any
@@ -113,6 +113,24 @@ def seconds_to_stamp(seconds: float) -> Time:
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
+def coerce_integer(specs: Mapping[str, ParameterSpec], parameter: Parameter) -> Parameter:
+    """Return an integer (array) for a float (array) parameter as that float (array).
+
+    The decision of docs/ros-interface.md: `m1: 1` in a params file, `-p m1:=1` and
+    `ros2 param set /dsmc_controller lambda "[0, 0]"` mean 1.0 and [0.0, 0.0], as they do
+    for dsmc_sim. Anything else is returned as it is (and validated as usual).
+    """
+    spec = specs.get(parameter.name)
+    if spec is None:
+        return parameter
+    if spec.kind == 'float' and parameter.type_ == Parameter.Type.INTEGER:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
+    if spec.kind == 'float_list' and parameter.type_ == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE_ARRAY,
+                         [float(value) for value in parameter.value])
+    return parameter
+
+
 def all_finite(values: Iterable[float]) -> bool:
     """Return True if every value is a finite float."""
     return all(math.isfinite(v) for v in values)
@@ -134,16 +152,21 @@ class CountedParametersNode(Node):
     """
 
     def __init__(self, node_name: str, specs: Iterable[ParameterSpec],
-                 **node_options: Any) -> None:
+                 counters: Iterable[str] = (), **node_options: Any) -> None:
         super().__init__(node_name, **node_options)
-        self.diagnostics = Diagnostics(self, node_name)
+        self.diagnostics = Diagnostics(self, node_name, ('parameters', *counters))
         specs = tuple(specs)
         self._specs = {spec.name: spec for spec in specs}
+        # Overrides (params files, -p) are read by rclpy before we can look at them.
+        self._parameter_overrides = {
+            name: coerce_integer(self._specs, parameter)
+            for name, parameter in self._parameter_overrides.items()}
         self._values = {name: plain_value(value)
                         for name, value in declare_parameters(self, specs).items()}
 
     def set_parameters(self, parameter_list: list[Parameter]) -> list[SetParametersResult]:
         """Set each parameter; count and log the refused ones."""
+        parameter_list = [coerce_integer(self._specs, p) for p in parameter_list]
         try:
             results = super().set_parameters(parameter_list)
         except Exception as error:
@@ -158,6 +181,7 @@ class CountedParametersNode(Node):
         self, parameter_list: list[Parameter],
     ) -> SetParametersResult:
         """Set all or none; count and log a refusal."""
+        parameter_list = [coerce_integer(self._specs, p) for p in parameter_list]
         try:
             result = super().set_parameters_atomically(parameter_list)
         except Exception as error:
@@ -173,7 +197,8 @@ class Diagnostics:
     """Counts rejections and faults of a node and publishes them on /diagnostics.
 
     Counters are observable from outside (a DiagnosticArray with one status per node whose
-    values are the counters), not only logged.
+    values are the counters), not only logged. `state` holds further key/value text (timing
+    figures, the bound peer, real-time settings).
     """
 
     OK_LEVEL = DiagnosticStatus.OK
@@ -183,16 +208,20 @@ class Diagnostics:
     LOG_PERIOD = 1.0
     """Shortest wall time between two logged reasons of one counter [s]."""
 
-    def __init__(self, node: Node, name: str, period: float = 1.0) -> None:
+    def __init__(self, node: Node, name: str, counters: Iterable[str] = (),
+                 period: float = 1.0) -> None:
         self.node = node
         self.name = name
-        self.counts: Counter[str] = Counter()
+        # Every counter is on /diagnostics from the first message on, zeros included.
+        self.counts: Counter[str] = Counter(dict.fromkeys(counters, 0))
         self.state: dict[str, str] = {}
         self.level = DiagnosticStatus.OK
         self.message = 'ok'
         self._publisher = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._timer = node.create_timer(period, self.publish)
         self._logged: dict[str, float] = {}
+        self.before_publish: Callable[[], None] | None = None
+        """Called first by every `publish`: the node sets its level and state there."""
 
     def reject(self, counter: str, reason: str) -> None:
         """Count a rejected input and log its reason, throttled per counter."""
@@ -213,6 +242,8 @@ class Diagnostics:
 
     def publish(self) -> None:
         """Publish the counters now."""
+        if self.before_publish is not None:
+            self.before_publish()
         values = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())]
         values += [KeyValue(key=k, value=v) for k, v in sorted(self.state.items())]
         status = DiagnosticStatus(level=self.level, name=self.name, message=self.message,
@@ -220,3 +251,47 @@ class Diagnostics:
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self._publisher.publish(array)
+
+
+class JointMatcher:
+    """Find the node's joints, by name, in the `name` array of a JointState message.
+
+    The publisher may order its joints differently and carry extra ones; names must not
+    repeat. The last successful match is remembered: a peer sends the same names every time.
+
+    Args:
+        joints: The node's joint names, in the order of its math.
+
+    """
+
+    def __init__(self, joints: Sequence[str]) -> None:
+        self.joints = tuple(joints)
+        self._names: list[str] = []
+        self._indices: list[int] = []
+
+    def indices(self, names: Sequence[str]) -> list[int] | str:
+        """Return where each joint is in `names`, or the reason why they cannot be found."""
+        if names == self._names:
+            return self._indices
+        if not names:
+            return 'has no joint names'
+        missing = [joint for joint in self.joints if joint not in names]
+        if missing:
+            return f'lacks joint(s) {", ".join(missing)} (got {list(names)})'
+        if len(set(names)) != len(names):
+            return f'repeats a joint name: {list(names)}'
+        self._names = list(names)
+        self._indices = [self._names.index(joint) for joint in self.joints]
+        return self._indices
+
+
+def stamp_nanoseconds(stamp: Time) -> int:
+    """Return builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def sample_of(stamp: Time, sample_time: float, tolerance: float = 1e-3) -> int | None:
+    """Return k for a stamp t_k = k Ts, or None if the stamp is off the grid by > tolerance Ts."""
+    ratio = stamp_to_seconds(stamp) / sample_time
+    sample = round(ratio)
+    return sample if abs(ratio - sample) <= tolerance else None

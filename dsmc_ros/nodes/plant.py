@@ -1,19 +1,33 @@
 """`plant_node` (node `dsmc_plant`): the simulated two-link arm of eq. (29) as a ROS 2 node.
 
 Publishes `/clock` (rosgraph_msgs/Clock) and `joint_states` (sensor_msgs/JointState, stamp =
-simulation time t_k, effort = the torque held over [t_k-1, t_k)) for each sample k, takes
-`effort_controller/commands` (std_msgs/Float64MultiArray, `joints` order) and advances with
-dsmc_ros.simulation.ArmPlant, the same RK4 step `dsmc_sim` uses.
+simulation time t_k, effort = the torque held over [t_k-1, t_k)) for each sample k, takes the
+controller's answers (dsmc_ros.nodes.commands: stamped `joint_commands` by default) and advances
+with dsmc_ros.core.simulation.ArmPlant, the RK4 step `dsmc_sim` uses. Which answer is held over
+[t_k, t_k+1) is decided by the delay model of dsmc_ros.core.delay, as in `dsmc_sim`: the answer
+to state k - `command_delay`, or the last torque when that answer is missing (a modelled miss,
+or a real one in realtime mode).
 
 Modes (parameter `mode`):
 
-- `lockstep` (default): publish state k, wait for the command that answers it, integrate one
-  sample, repeat. Deterministic and as fast as the loop allows. With no valid command within
-  `command_timeout` (wall time) the state is re-published and simulation time is held: a
-  frozen simulation is the safe state, and a restarted controller resumes at the same sample.
-- `realtime`: a wall-clock timer at 1/Ts applies the latest valid command, as a ros2_control
-  hardware loop does; with none newer than `command_timeout` it applies zero torque (the
-  documented safe torque) until commands return. Late ticks are counted as overruns.
+- `lockstep` (default): publish state k, wait for the answer to it, integrate one sample,
+  repeat. Deterministic: equal to `dsmc_sim` to the last bit, delay model included. With no
+  answer within `command_timeout` (wall time) the state is re-published and simulation time is
+  held (a restarted controller resumes at the same sample). A slow subscriber (a recorder)
+  slows the loop and loses nothing: every `ACK_CHECK_PERIOD` samples the plant waits until its
+  subscribers have acknowledged what it published.
+- `realtime`: the clock starts once sample 0 is published and answered (within
+  `start_timeout`, else exit 4). Then a tick every Ts of wall time on absolute deadlines
+  (T_k = T_1 + (k - 1) Ts, no drift): at T_k+1 the plant integrates [t_k, t_k+1) with the
+  answer that is due (state k - d), or holds the last torque and counts a deadline miss when
+  it has not come, and publishes state k+1. With no valid answer for `command_timeout` it
+  applies zero torque (WARN) until answers return. A tick that starts more than one period late
+  is an overrun: the schedule is moved on (the slip is reported) instead of bursting.
+  `realtime_priority` and `lock_memory` ask the OS for SCHED_FIFO and mlockall.
+
+Timing on /diagnostics (1 Hz, every counter from the start) and in the final line: tick jitter
+(how late each state was published) and answer latency (state published to its answer taken),
+p50 / p99 / max, deadline misses, late answers, overruns.
 
 Payload: m1, m2 are live parameters; `~/apply_mass_change` (std_srvs/Trigger) applies
 `mass_change_m1`, `mass_change_m2` now, and the scheduled change at `mass_change_time` goes
@@ -23,140 +37,345 @@ on `~/mass_change` (diagnostic_msgs/DiagnosticArray, stamp = simulation time).
 from __future__ import annotations
 
 import math
-import sys
 import time
-from typing import Any
+from typing import Any, Final
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.duration import Duration
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, EVENT_QOS, plain_value,
-    seconds_to_stamp, STATE_QOS, STREAM_QOS)
-from .waitset import HotSubscription, ManualCallbackGroup, spin_hot
+    seconds_to_stamp, STREAM_QOS)
+from .presence import Presence
+from .process import apply_realtime
+from .runner import run_node
+from .waitset import WaitSet
+from ..core.delay import Applied, CommandPipeline
 from ..core.simulation import ArmPlant
 from ..interface import (
-    APPLY_MASS_CHANGE_SERVICE, CLOCK, EFFORT_COMMANDS, EXIT_DIVERGED, EXIT_OK,
+    APPLY_MASS_CHANGE_SERVICE, CLOCK, EXIT_DIVERGED, EXIT_OK, EXIT_START_TIMEOUT,
     format_done_line, format_progress_line, JOINT_STATES, MASS_CHANGE, PLANT_NODE)
 from ..params import plant_config, PLANT_PARAMETERS
+from ..results.timing import DurationHistogram
 
-DIVERGENCE_VELOCITY = 1e4
+DIVERGENCE_VELOCITY: Final = 1e4
 """|dq| [rad/s] beyond which the simulation is declared diverged and the plant stops."""
+COUNTERS: Final = COMMAND_COUNTERS + (
+    'late_answers', 'deadline_misses', 'injected_misses', 'overruns', 'command_timeouts',
+    'republished_states', 'diverged')
+"""Every counter of the plant's /diagnostics status, zeros included."""
+ACK_CHECK_PERIOD: Final = 2000
+"""lockstep: samples between two waits for the subscribers' acknowledgements (< depth)."""
+ACK_WAIT: Final = Duration(seconds=0.02)
+"""One slice of that wait; the loop stays responsive in between."""
+ACK_TIMEOUT: Final = 5.0
+"""Longest wait at the end for subscribers to acknowledge the last states [s]."""
+START_REPUBLISH_PERIOD: Final = 0.5
+"""realtime: re-publish state 0 this often [s] until it is answered."""
+EXECUTOR_SLACK: Final = 0.4
+"""realtime: run the executor only with this much of a period left before the next tick."""
 
 
 class DsmcPlant(CountedParametersNode):
-    """The plant node. `finished` completes with the process exit code."""
+    """The plant node; `finished` and `exit_code` tell how its run ended."""
 
     def __init__(self, **node_options: Any) -> None:
-        super().__init__(PLANT_NODE, PLANT_PARAMETERS, **node_options)
+        super().__init__(PLANT_NODE, PLANT_PARAMETERS, COUNTERS, **node_options)
         self.config = plant_config(self._values)
         self.plant = ArmPlant(self.config)
-        self.finished: Future = Future()
+        self.pipeline = CommandPipeline(self.config.delay)
+        self.realtime = apply_realtime(self._values['realtime_priority'],
+                                       self._values['lock_memory'])
+        self.lockstep = self.config.mode == 'lockstep'
         self._mass_source = 'parameter'
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._clock_publisher = self.create_publisher(Clock, CLOCK.name, STREAM_QOS)
-        self._state_publisher = self.create_publisher(
-            JointState, JOINT_STATES.name, STREAM_QOS)
-        self._mass_publisher = self.create_publisher(
-            DiagnosticArray, MASS_CHANGE.published_as, EVENT_QOS)
-        # In lockstep the command is the hot path, served by spin_hot's private wait set; in
-        # realtime mode the executor serves it between timer ticks.
-        lockstep = self.config.mode == 'lockstep'
-        self._command_subscription = self.create_subscription(
-            Float64MultiArray, EFFORT_COMMANDS.name, self._on_command, STATE_QOS,
-            callback_group=ManualCallbackGroup() if lockstep else None)
-        self.hot = HotSubscription(self._command_subscription, self) if lockstep \
-            else None
+        self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name,
+                                                      STREAM_QOS)
+        self._mass_publisher = self.create_publisher(DiagnosticArray,
+                                                     MASS_CHANGE.published_as, EVENT_QOS)
+        self.commands = CommandInput(
+            self, self._values['command_interface'], self.config.joints,
+            self._values['controller_name'], self.config.sample_time, self.diagnostics,
+            lambda: self._values['torque_limit'])
         self._service = self.create_service(Trigger, APPLY_MASS_CHANGE_SERVICE,
                                             self._on_apply_mass_change)
 
         self._state_message = JointState(name=list(self.config.joints), position=[0.0, 0.0],
                                          velocity=[0.0, 0.0], effort=[0.0, 0.0])
         self._clock_message = Clock()
-        self._applied_torque = (0.0, 0.0)
-        self._latest_command: tuple[float, float] | None = None
-        self._latest_command_wall = 0.0
-        self._waiting = False
-        self._started = False
-        self._published_wall = 0.0
-        self._start_wall = 0.0
-        self._progress_wall = 0.0
-        self._progress_sample = 0
+        self._phase = 'waiting'  # waiting -> (starting ->) running -> finished
+        self._exit_code = EXIT_OK
+        self._finish_message = ''
+        self._answered = -1  # the last sample an answer was received for
+        self._published_wall: dict[int, float] = {}
+        self._awaiting_since = 0.0  # wall time state k was last (re)published
+        self._last_answer_wall = 0.0
         self._watchdog_tripped = False
-        self.overruns = 0
+        self._held_for_acks = False
+        self._start_wall = self._progress_wall = time.monotonic()
+        self._progress_sample = 0
+        self._next_tick = math.inf
+        self._start_deadline = math.inf
+        self._slip = 0.0
+        self.states_published = 0
+        self.jitter = DurationHistogram()
+        self.latency = DurationHistogram()
         self._publish_mass_event('initial')
 
+        self.presence = Presence(self)
         self._start_timer = self.create_timer(0.02, self._try_start)
-        # Every timer exists before the loop starts: the hot wait set includes them all.
         self._watchdog_timer = self.create_timer(
-            min(0.05, self.config.command_timeout / 2.0), self._watch_lockstep) \
-            if lockstep else None
-        self._tick_timer = None
+            min(0.05, self.config.command_timeout / 2.0), self._watch)
+        self.diagnostics.before_publish = self._update_status
+        self.diagnostics.state['realtime'] = self.realtime.describe(
+            self._values['realtime_priority'])
+        # Every entity exists now: the wait set holds the commands, services and timers.
+        self._wait_set = WaitSet(self.context, [self.commands.handle], self)
         self.get_logger().info(
             f'{self.config.mode} mode, Ts = {self.config.sample_time:g} s, duration '
-            f'{self.config.duration:g} s ({self.config.sample_count} samples), waiting for '
+            f'{self.config.duration:g} s ({self.config.sample_count} samples), command delay '
+            f'{self.config.delay.delay} samples, miss probability '
+            f'{self.config.delay.miss_probability:g}; '
+            f'{self.realtime.describe(self._values["realtime_priority"])}; waiting for '
             f'{self.config.start_subscribers} joint_states subscriber(s) and a controller')
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    @property
+    def finished(self) -> bool:
+        """True once the run has ended (duration reached, diverged, start timeout)."""
+        return self._phase == 'finished'
+
+    @property
+    def exit_code(self) -> int:
+        """The process exit code of the ended run."""
+        return self._exit_code
+
+    def serve(self, timeout_ns: int) -> tuple[bool, bool]:
+        """Take commands, run the loop's next step, or wait up to timeout_ns for either.
+
+        Returns:
+            (something was handled, a service or timer is ready for the executor)
+
+        """
+        handled = self._take_commands()
+        if self._phase == 'running' and not self.lockstep:
+            now = time.monotonic()
+            if now >= self._next_tick:
+                self._tick(now)
+                return True, False
+            left = self._next_tick - now
+            timeout_ns = min(timeout_ns, int(left * 1e9))
+        elif self._held_for_acks:
+            self._release_held_state()
+            return True, False
+        busy = False
+        if not handled and timeout_ns > 0:
+            busy = self._wait_set.wait(timeout_ns)
+            handled = self._take_commands()
+        if busy and self._phase == 'running' and not self.lockstep:
+            # The executor round takes a few hundred us: only with time to spare.
+            busy = self._next_tick - time.monotonic() > EXECUTOR_SLACK * self.config.sample_time
+        return handled or busy, busy
+
+    def _take_commands(self) -> bool:
+        if self._phase == 'finished':
+            return False
+        answers = self.commands.take(self.plant.sample if self.states_published else -1,
+                                     self._answered)
+        for answer in answers:
+            self._on_answer(answer)
+        return bool(answers)
+
+    def _on_answer(self, answer: Answer) -> None:
+        if self.commands.binding.confirm(answer.gid):
+            self.diagnostics.state['bound_controller'] = self.commands.binding.bound_name
+        self._answered = answer.sample
+        self._last_answer_wall = answer.received
+        published = self._published_wall.get(answer.sample)
+        if published is not None:
+            self.latency.add(answer.received - published)
+        if self._watchdog_tripped:
+            self._watchdog_tripped = False
+            self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
+            self.get_logger().info('answers are back: resuming')
+        if not self.pipeline.offer(answer.sample, answer.torque):
+            self.diagnostics.counts['late_answers'] += 1
+            return
+        if self._phase == 'starting' and answer.sample == 0:
+            self._phase = 'running'
+            # Some threads of the process start with the first samples: switch them too.
+            self.realtime = apply_realtime(self._values['realtime_priority'],
+                                           self._values['lock_memory'])
+            self._next_tick = answer.received  # T_1: state 1 is due at once
+            self._start_wall = self._progress_wall = time.monotonic()
+            self.get_logger().info('sample 0 answered: realtime clock started')
+        elif self.lockstep and self._phase == 'running' and answer.sample == self.plant.sample:
+            self._step()
+
+    def _step(self) -> None:
+        """lockstep: integrate the current sample and publish the next state."""
+        torque, source = self.pipeline.apply(self.plant.sample)
+        if source is Applied.HOLD_INJECTED:
+            self.diagnostics.counts['injected_misses'] += 1
+        if not self._advance(torque):
+            return
+        if self.plant.sample % ACK_CHECK_PERIOD == 0 and not self._acknowledged():
+            self._held_for_acks = True  # a slow subscriber: publish once it has caught up
+            return
+        self._publish_state()
+
+    def _acknowledged(self) -> bool:
+        """Return True if every subscriber has acknowledged the states published so far."""
+        return (self._state_publisher.wait_for_all_acked(ACK_WAIT)
+                and self._clock_publisher.wait_for_all_acked(ACK_WAIT))
+
+    def _release_held_state(self) -> None:
+        if self._acknowledged():
+            self._held_for_acks = False
+            self._publish_state()
+
+    def _tick(self, now: float) -> None:
+        """realtime: integrate [t_k, t_k+1) with the due answer, publish state k+1."""
+        sample_time = self.config.sample_time
+        late = now - self._next_tick
+        if late > sample_time:
+            missed_periods = int(late / sample_time)
+            self.diagnostics.counts['overruns'] += missed_periods
+            self._slip += missed_periods * sample_time
+            self._next_tick += missed_periods * sample_time
+        self._next_tick += sample_time
+        torque, source = self.pipeline.apply(self.plant.sample)
+        if source is Applied.HOLD_MISSED:
+            self.diagnostics.counts['deadline_misses'] += 1
+        elif source is Applied.HOLD_INJECTED:
+            self.diagnostics.counts['injected_misses'] += 1
+        if now - self._last_answer_wall > self._values['command_timeout']:
+            torque = (0.0, 0.0)
+            if not self._watchdog_tripped:
+                self._watchdog_tripped = True
+                self.diagnostics.counts['command_timeouts'] += 1
+                self.diagnostics.set_status(Diagnostics.WARN_LEVEL, 'no command: zero torque')
+                self.commands.binding.release('no valid command within command_timeout')
+                self.get_logger().warning('no valid command within command_timeout: applying '
+                                          'zero torque until answers return')
+        if self._advance(torque):
+            self.jitter.add(time.monotonic() - (self._next_tick - sample_time))
+            self._publish_state()
+
+    def _advance(self, torque: tuple[float, float]) -> bool:
+        """Integrate one sample with `torque`; False (and finished) once the run has ended."""
+        if self.plant.mass_change_due:
+            self._change_masses(self.config.mass_change_m1, self.config.mass_change_m2,
+                                'scheduled')
+        q1, q2, dq1, dq2 = self.plant.advance(*torque)
+        self._state_message.effort[0], self._state_message.effort[1] = torque
+        if not (math.isfinite(q1) and math.isfinite(q2) and abs(dq1) < DIVERGENCE_VELOCITY
+                and abs(dq2) < DIVERGENCE_VELOCITY):
+            self.diagnostics.counts['diverged'] += 1
+            self.diagnostics.set_status(Diagnostics.ERROR_LEVEL, 'state diverged')
+            self._finish(EXIT_DIVERGED, f'state diverged at sample {self.plant.sample} '
+                         f'(q = ({q1}, {q2}), dq = ({dq1}, {dq2})); stopped, nothing published')
+            return False
+        if self.plant.finished:
+            self._publish_state()
+            self._finish(EXIT_OK, 'duration reached')
+            return False
+        self._report_progress()
+        return True
 
     # -- start, progress, finish ------------------------------------------------------------
 
     def _try_start(self) -> None:
+        """Start once the controller (and a recorder, if awaited) have matched."""
         wanted = self.config.start_subscribers
         others = wanted - 1
         if (self._state_publisher.get_subscription_count() < wanted
-                or self._command_subscription.get_publisher_count() < 1
+                or self.commands.subscription.get_publisher_count() < 1
                 or self._clock_publisher.get_subscription_count() < others
                 or self._mass_publisher.get_subscription_count() < others):
             return
         self._start_timer.cancel()
-        self._started = True
         self._start_wall = self._progress_wall = time.monotonic()
+        self._last_answer_wall = time.monotonic()
         self.get_logger().info('controller found: starting')
-        if self.config.mode == 'lockstep':
-            self._publish_state()
+        if self.lockstep:
+            self._phase = 'running'
         else:
-            self._next_tick = time.monotonic()
-            self._tick_timer = self.create_timer(self.config.sample_time, self._tick)
+            self._phase = 'starting'
+            self._start_deadline = time.monotonic() + self._values['start_timeout']
+        self._publish_state()
 
-    def _report_progress(self, force: bool = False) -> None:
+    def _report_progress(self) -> None:
         now = time.monotonic()
-        if not force and now - self._progress_wall < 1.0:
+        if now - self._progress_wall < 1.0:
             return
-        elapsed = max(now - self._progress_wall, 1e-9)
-        rate = (self.plant.sample - self._progress_sample) / elapsed
+        rate = (self.plant.sample - self._progress_sample) / (now - self._progress_wall)
         print(format_progress_line(self.plant.time, self.config.duration, rate), flush=True)
         self._progress_wall = now
         self._progress_sample = self.plant.sample
 
     def _finish(self, code: int, message: str) -> None:
-        if self.finished.done():
+        if self._phase == 'finished':
             return
-        for timer in (self._watchdog_timer, self._tick_timer):
-            if timer is not None:
-                timer.cancel()
-        self._waiting = False
-        wall = time.monotonic() - self._start_wall
-        summary = (f'{message}: {self.plant.sample} samples, t = {self.plant.time:.4f} s, '
-                   f'{wall:.2f} s wall, {self.plant.sample / max(wall, 1e-9):.1f} samples/s, '
-                   f'{self.overruns} overruns, rejected {dict(self.diagnostics.counts)}')
-        if code == EXIT_OK:
-            self.get_logger().info(summary)
-        else:
-            self.get_logger().error(summary)
-        print(format_done_line(code, self.plant.sample, wall, self.overruns), flush=True)
-        self.diagnostics.publish()
-        self.finished.set_result(code)
+        self._phase = 'finished'
+        self._exit_code = code
+        self._finish_message = message
+        self._watchdog_timer.cancel()
+        self._start_timer.cancel()
+        log = self.get_logger().info if code == EXIT_OK else self.get_logger().error
+        log(message)
 
-    # -- state output -----------------------------------------------------------------------
+    def timing_fields(self) -> dict[str, str]:
+        """Return the timing figures (also of the final line and /diagnostics) as text."""
+        counts = self.diagnostics.counts
+        fields = {'states': str(self.states_published)}
+        for name in ('deadline_misses', 'late_answers', 'injected_misses', 'command_timeouts',
+                     'republished_states'):
+            fields[name] = str(counts[name])
+        for prefix, histogram in (('jitter', self.jitter), ('latency', self.latency)):
+            summary = histogram.summary()
+            for key in ('p50_us', 'p99_us', 'max_us'):
+                fields[f'{prefix}_{key}'] = f'{summary[key]:.1f}'
+        fields['slip_s'] = f'{self._slip:.6f}'
+        fields['realtime'] = self.realtime.scheduling.split(':')[0]
+        fields['memory'] = self.realtime.memory.split(':')[0]
+        return fields
+
+    def wrap_up(self, reason: str) -> None:
+        """Publish the final status, wait for the last states to be acknowledged, report."""
+        if self._phase != 'finished':
+            self._finish(EXIT_OK, f'{reason} at sample {self.plant.sample}')
+        self.diagnostics.publish()
+        deadline = time.monotonic() + ACK_TIMEOUT
+        for publisher in (self._state_publisher, self._clock_publisher, self._mass_publisher):
+            remaining = max(deadline - time.monotonic(), 0.0)
+            if not publisher.wait_for_all_acked(Duration(seconds=remaining)):
+                self.get_logger().warning(
+                    f'{publisher.topic_name}: not every subscriber acknowledged the last '
+                    f'messages within {ACK_TIMEOUT:g} s')
+        self.commands.close()
+        wall = time.monotonic() - self._start_wall
+        fields = self.timing_fields()
+        summary = (f'{self._finish_message}: {self.plant.sample} samples, t = '
+                   f'{self.plant.time:.4f} s, {wall:.2f} s wall, '
+                   f'{self.plant.sample / max(wall, 1e-9):.1f} samples/s, counters '
+                   f'{dict(self.diagnostics.counts)}')
+        (self.get_logger().info if self._exit_code == EXIT_OK else
+         self.get_logger().error)(summary)
+        print(format_done_line(self._exit_code, self.plant.sample, wall,
+                               self.diagnostics.counts['overruns'], fields), flush=True)
+
+    # -- state output and watchdog ----------------------------------------------------------
 
     def _publish_state(self) -> None:
         """Publish /clock and joint_states for the current sample k."""
@@ -168,107 +387,65 @@ class DsmcPlant(CountedParametersNode):
         message = self._state_message
         message.header.stamp = stamp
         # in place: the arrays exist (set in __init__), writing items skips a conversion
-        position, velocity, effort = message.position, message.velocity, message.effort
+        position, velocity = message.position, message.velocity
         position[0], position[1] = q1, q2
         velocity[0], velocity[1] = dq1, dq2
-        effort[0], effort[1] = self._applied_torque
-        self._published_wall = time.monotonic()
-        self._waiting = True
+        sample = self.plant.sample
+        now = time.monotonic()
+        self._awaiting_since = now
+        if sample not in self._published_wall:
+            self.states_published += 1
+            self._published_wall[sample] = now
+            self._published_wall.pop(sample - ACK_CHECK_PERIOD, None)
         self._state_publisher.publish(message)
 
-    def _advance(self, tau1: float, tau2: float) -> bool:
-        """Integrate one sample; publish the next state. False once the run has ended."""
-        if self.plant.mass_change_due:
-            self._change_masses(self.config.mass_change_m1, self.config.mass_change_m2,
-                                'scheduled')
-        q1, q2, dq1, dq2 = self.plant.advance(tau1, tau2)
-        self._applied_torque = (tau1, tau2)
-        if not (math.isfinite(q1) and math.isfinite(q2) and abs(dq1) < DIVERGENCE_VELOCITY
-                and abs(dq2) < DIVERGENCE_VELOCITY):
-            self.diagnostics.counts['diverged'] += 1
-            self.diagnostics.set_status(Diagnostics.ERROR_LEVEL, 'state diverged')
-            self._finish(EXIT_DIVERGED, f'state diverged at sample {self.plant.sample} '
-                         f'(q = ({q1}, {q2}), dq = ({dq1}, {dq2})); stopped, nothing published')
-            return False
-        self._publish_state()
-        if self.plant.finished:
-            self._finish(EXIT_OK, 'duration reached')
-            return False
-        self._report_progress()
-        return True
-
-    # -- command input ----------------------------------------------------------------------
-
-    def _read_command(self, message: Float64MultiArray) -> tuple[float, float] | None:
-        data = message.data
-        if len(data) != 2:
-            self.diagnostics.reject('command_length', f'effort command has {len(data)} values, '
-                                    f'expected 2 ({", ".join(self.config.joints)})')
-            return None
-        tau1, tau2 = float(data[0]), float(data[1])
-        if not (math.isfinite(tau1) and math.isfinite(tau2)):
-            self.diagnostics.reject('command_non_finite', f'non-finite effort ({tau1}, {tau2})')
-            return None
-        limit = self._values['torque_limit']
-        if abs(tau1) > limit or abs(tau2) > limit:
-            self.diagnostics.reject('command_limit', f'effort ({tau1}, {tau2}) beyond '
-                                    f'torque_limit {limit:g} N m')
-            return None
-        return tau1, tau2
-
-    def _on_command(self, message: Float64MultiArray) -> None:
-        command = self._read_command(message)
-        if command is None or self.finished.done():
+    def _watch(self) -> None:
+        """Watchdog: the lockstep answer that does not come, the realtime start that does not."""
+        now = time.monotonic()
+        self.commands.binding.check_graph()
+        if self._phase == 'starting':
+            if now >= self._start_deadline:
+                self._finish(EXIT_START_TIMEOUT, 'sample 0 was not answered within '
+                             f'start_timeout ({self._values["start_timeout"]:g} s): is the '
+                             'controller running with the same sample_time?')
+            elif now - self._awaiting_since >= START_REPUBLISH_PERIOD:
+                self.diagnostics.counts['republished_states'] += 1
+                self._publish_state()
             return
-        self._latest_command = command
-        self._latest_command_wall = time.monotonic()
-        if self._watchdog_tripped:
-            self._watchdog_tripped = False
-            self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
-            self.get_logger().info('commands are back: resuming')
-        if self.config.mode != 'lockstep':
+        if not self.lockstep or self._phase != 'running' or self._held_for_acks:
             return
-        if not self._waiting:
-            self.diagnostics.counts['unexpected_commands'] += 1
+        if self._answered >= self.plant.sample:
             return
-        self._waiting = False
-        self._advance(*command)
-
-    def _watch_lockstep(self) -> None:
-        """Watchdog: no command for command_timeout -> hold time, warn, re-publish state k."""
-        if not self._waiting or self.finished.done():
-            return
-        silent = time.monotonic() - self._published_wall
+        silent = now - self._awaiting_since
         if silent < self._values['command_timeout']:
             return
         self.diagnostics.counts['command_timeouts'] += 1
+        self.diagnostics.counts['republished_states'] += 1
         if not self._watchdog_tripped:
             self._watchdog_tripped = True
             self.diagnostics.set_status(Diagnostics.WARN_LEVEL, 'no command: time held')
+            self.commands.binding.release('no valid command within command_timeout')
         self.get_logger().warning(
             f'no valid command for {silent:.2f} s at sample {self.plant.sample}: holding '
             'simulation time and re-publishing the state', throttle_duration_sec=2.0)
         self._publish_state()
 
-    def _tick(self) -> None:
-        """Realtime mode: one sample per wall-clock period with the latest valid command."""
-        now = time.monotonic()
-        late = now - self._next_tick
-        if late > self.config.sample_time:
-            self.overruns += int(late / self.config.sample_time)
-            self._next_tick = now
-        self._next_tick += self.config.sample_time
-        command = self._latest_command
-        if command is None or now - self._latest_command_wall > self._values['command_timeout']:
-            if not self._watchdog_tripped and command is not None:
-                self.get_logger().warning('no valid command within command_timeout: applying '
-                                          'zero torque until commands return')
-                self.diagnostics.set_status(Diagnostics.WARN_LEVEL, 'no command: zero torque')
-            if command is not None:
-                self._watchdog_tripped = True
-                self.diagnostics.counts['command_timeouts'] += 1
-            command = (0.0, 0.0)
-        self._advance(*command)
+    def _update_status(self) -> None:
+        """Put the timing figures and the arm's speed on /diagnostics."""
+        state = self.diagnostics.state
+        state.update(self.timing_fields())
+        state['latency_histogram'] = self.latency.to_text()
+        state['jitter_histogram'] = self.jitter.to_text()
+        state['sample'] = str(self.plant.sample)
+        speed = max(abs(self.plant.state[2]), abs(self.plant.state[3]))
+        bound = self._values['velocity_warn_bound']
+        if self._phase == 'running' and not self._watchdog_tripped:
+            if speed > bound:
+                self.diagnostics.set_status(
+                    Diagnostics.WARN_LEVEL, f'joint speed {speed:.3g} rad/s beyond '
+                    f'velocity_warn_bound {bound:g} rad/s')
+            else:
+                self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
 
     # -- payload ----------------------------------------------------------------------------
 
@@ -324,27 +501,10 @@ class DsmcPlant(CountedParametersNode):
                 f'(t = {self.plant.time:.4f} s)')
 
 
-def main(args: list[str] | None = None) -> None:
-    """Run the plant until the duration is reached; exit 0, or non-zero on divergence."""
-    rclpy.init(args=args)
-    node = None
-    code = EXIT_OK
-    try:
-        node = DsmcPlant()
-        if node.hot is not None:
-            spin_hot(node, node.hot, done=node.finished.done)
-        else:
-            rclpy.spin_until_future_complete(node, node.finished)
-        if node.finished.done():
-            code = node.finished.result()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    sys.exit(code)
+def main(args: list[str] | None = None) -> int:
+    """Run the plant until its duration is reached or it is stopped; return the exit code."""
+    return run_node(DsmcPlant, PLANT_NODE, args)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

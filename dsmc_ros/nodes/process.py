@@ -1,4 +1,4 @@
-"""Process-level set-up of a node process: stop signals and the Fast DDS profile.
+"""Process-level set-up of a node process: stop signals, the Fast DDS profile, real-time.
 
 rclpy 7.1.6 with its default `SignalHandlerOptions.ALL` handles SIGINT and SIGTERM by shutting
 the context down and, for SIGINT, raising KeyboardInterrupt at any bytecode. A node process that
@@ -8,6 +8,9 @@ must stop cleanly (close a bag, finish a sample) initializes rclpy with
 from __future__ import annotations
 
 from collections.abc import Mapping
+import ctypes
+from dataclasses import dataclass
+import os
 from pathlib import Path
 import signal
 from types import FrameType
@@ -66,6 +69,13 @@ class StopRequest:
         return self.signal_count > 0
 
     @property
+    def signal_name(self) -> str:
+        """Return the name of the first stop signal ('' before one came)."""
+        if self.signal_number is None:
+            return ''
+        return signal.Signals(self.signal_number).name
+
+    @property
     def hurried(self) -> bool:
         """Return True after a second stop signal (skip draining)."""
         return self.signal_count > 1
@@ -77,4 +87,65 @@ class StopRequest:
 
     def _handle(self, signal_number: int, frame: FrameType | None) -> None:
         self.signal_count += 1
-        self.signal_number = signal_number
+        if self.signal_number is None:
+            self.signal_number = signal_number
+
+
+@dataclass(frozen=True)
+class RealtimeReport:
+    """What the OS granted of the real-time settings a node asked for."""
+
+    scheduling: str
+    """'off' (not asked for), 'granted' (SCHED_FIFO) or 'denied: <reason>'."""
+    memory: str
+    """'off', 'locked' or 'denied: <reason>'."""
+
+    @property
+    def granted(self) -> bool:
+        """True if everything that was asked for was granted."""
+        return not (self.scheduling.startswith('denied') or self.memory.startswith('denied'))
+
+    def describe(self, priority: int) -> str:
+        """Return one log line."""
+        scheduling = (f'SCHED_FIFO priority {priority} {self.scheduling}'
+                      if self.scheduling != 'off' else 'normal scheduling')
+        memory = {'off': 'memory not locked', 'locked': 'memory locked'}.get(
+            self.memory, f'memory lock {self.memory}')
+        return f'real-time settings: {scheduling}, {memory}'
+
+
+_MCL_CURRENT: Final = 1
+_MCL_FUTURE: Final = 2
+
+
+def apply_realtime(priority: int, lock_memory: bool) -> RealtimeReport:
+    """Ask for SCHED_FIFO at `priority` (0: leave the scheduling) for every thread, and mlockall.
+
+    Every thread of the process is switched, not only the caller: the DDS receive threads that
+    deliver the loop's messages exist by the time a node has read its parameters. Threads
+    started later inherit the policy of the thread that starts them. Call it again later to
+    catch threads started meanwhile; it is idempotent.
+    """
+    scheduling = 'off'
+    if priority > 0:
+        scheduling = 'granted'
+        try:
+            parameters = os.sched_param(priority)
+            for task in os.listdir('/proc/self/task'):
+                try:
+                    os.sched_setscheduler(int(task), os.SCHED_FIFO, parameters)
+                except ProcessLookupError:  # the thread ended meanwhile
+                    continue
+        except (OSError, AttributeError, ValueError) as error:
+            scheduling = f'denied: {error}'
+    memory = 'off'
+    if lock_memory:
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+                memory = f'denied: {os.strerror(ctypes.get_errno())}'
+            else:
+                memory = 'locked'
+        except (OSError, AttributeError) as error:
+            memory = f'denied: {error}'
+    return RealtimeReport(scheduling, memory)

@@ -4,17 +4,16 @@ A SingleThreadedExecutor rebuilds a wait set of every entity and runs a coroutin
 190-300 us per round on the 2-core machine, which caps a ping-pong at about 1,500 round
 trips/s. The nodes' hot subscriptions (and the benchmarks' bare ping-pong) live in a
 `ManualCallbackGroup` that no executor runs and are served by `HotSubscription` from a private
-wait set that also holds the node's services and timers; `spin_hot` lets the executor run only
-what is ready. See docs/performance.md.
+wait set that also holds the node's services and timers; the node's loop lets the executor run only
+what is ready (dsmc_ros.nodes.runner.spin). See docs/performance.md.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 import time
 from typing import Any
 
 from rclpy.callback_groups import CallbackGroup
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
@@ -145,40 +144,3 @@ class HotSubscription:
             return False, busy
         self._callback(message)
         return True, busy
-
-
-_INTERRUPTED_CONVERSION = 'Unable to convert call argument'
-"""pybind11's message when a Python exception (a signal's) interrupts an argument conversion."""
-
-
-def spin_hot(
-    node: Node, hot: HotSubscription, done: Callable[[], bool], idle_ns: int = 20_000_000,
-    serve_every: int = 1000,
-) -> None:
-    """Run a node whose hot subscription is served by hand until done() or shutdown.
-
-    The executor runs the node's services (parameter changes, `ros2 service call`) and timers
-    (watchdogs, diagnostics) as soon as one is ready, and otherwise every `serve_every` hot
-    messages and whenever the hot topic is idle for `idle_ns` (for everything else, e.g. QoS
-    events), so the loop runs at full speed and retuning still takes effect within a sample.
-    """
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    served = 0
-    try:
-        while not done() and node.context.ok():
-            handled, busy = hot.serve(idle_ns)
-            if handled:
-                served += 1
-                if not busy and served % serve_every:
-                    continue
-            executor.spin_once(timeout_sec=0)
-    except (ExternalShutdownException, RuntimeError) as error:  # RCLError is a RuntimeError
-        # SIGINT/SIGTERM shut the context down between our check and the next wait, or
-        # SIGINT's KeyboardInterrupt came while a take converted a message to Python, which
-        # pybind11 reports as a RuntimeError: both are a normal stop, anything else is not.
-        if node.context.ok() and _INTERRUPTED_CONVERSION not in str(error):
-            raise
-    finally:
-        executor.remove_node(node)
-        executor.shutdown(timeout_sec=1.0)

@@ -33,13 +33,13 @@ class Harness:
     context: Context
     executor: SingleThreadedExecutor
     nodes: list[Node] = field(default_factory=list)
-    hots: list[HotSubscription] = field(default_factory=list)
+    servers: list[Callable[[int], tuple[bool, bool]]] = field(default_factory=list)
 
     def add(self, node: Node) -> Node:
         self.nodes.append(node)
         self.executor.add_node(node)
-        if getattr(node, 'hot', None) is not None:
-            self.hots.append(node.hot)
+        if hasattr(node, 'serve'):  # the dsmc nodes: their hot input is served by hand
+            self.servers.append(node.serve)
         return node
 
     def subscribe(self, node: Node, message_type: Any, topic: str,
@@ -47,7 +47,7 @@ class Harness:
         """Subscribe a test callback, served like the nodes' hot subscriptions (never behind)."""
         subscription = node.create_subscription(message_type, topic, callback, qos,
                                                 callback_group=ManualCallbackGroup())
-        self.hots.append(HotSubscription(subscription, node))
+        self.servers.append(HotSubscription(subscription, node).serve)
         return subscription
 
     def node(self, name: str) -> Node:
@@ -58,9 +58,9 @@ class Harness:
 
         The loop advances at most one sample per message, so test taps served alike keep up.
         """
-        for hot in self.hots:
+        for serve in self.servers:
             for _ in range(16):
-                if not hot.serve(0)[0]:
+                if not serve(0)[0]:
                     break
         self.executor.spin_once(timeout_sec=0.0005)
 

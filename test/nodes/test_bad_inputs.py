@@ -100,17 +100,25 @@ def counter_changes(before: Counter, after: Counter) -> dict[str, int]:
             if after[key] != before[key]}
 
 
+def nonzero(counts: Counter) -> dict[str, int]:
+    """Return the counters that are not zero (every counter is shown, zeros included)."""
+    return {key: value for key, value in counts.items() if value}
+
+
 def check_counted(observer: Observer, node: Any, expected: dict[str, int]) -> dict[str, str]:
     """Check the node counted exactly `expected`, shows it on /diagnostics, logged each."""
-    assert dict(node.diagnostics.counts) == expected
+    assert nonzero(node.diagnostics.counts) == expected
     name = node.get_name()
     for counter in expected:
-        if counter in ('state_timeouts', 'command_timeouts', 'diverged'):
+        if counter in ('state_timeouts', 'command_timeouts', 'diverged', 'republished_states',
+                       'sample_gaps'):
             continue  # faults, not rejections: logged in their own words
         assert observer.harness.spin_until(
             lambda: observer.rejection_logs(name, counter), timeout=TIMEOUT), (
             f'no logged reason for {counter}')
-    return observer.wait_for_counts(name, expected)
+    everything = dict.fromkeys(node.diagnostics.counts, 0)
+    everything.update(expected)
+    return observer.wait_for_counts(name, everything)
 
 
 # --- the controller -----------------------------------------------------------------------
@@ -140,7 +148,8 @@ class ControllerRig:
             context=harness.context, namespace=namespace, cli_args=params_file_args(),
             parameter_overrides=overrides(**parameters)))
         self.twin = LawTwin()
-        self.feeder = harness.add(rclpy.create_node('feeder', namespace=namespace,
+        # the feeder is named like the plant: the controller answers the dsmc_plant only
+        self.feeder = harness.add(rclpy.create_node('dsmc_plant', namespace=namespace,
                                                     context=harness.context))
         self.publisher = self.feeder.create_publisher(JointState, 'joint_states', STATE_QOS)
         self.commands: list[list[float]] = []
@@ -155,7 +164,7 @@ class ControllerRig:
         assert harness.spin_until(
             lambda: node._subscription.get_publisher_count() >= 1
             and self.publisher.get_subscription_count() >= 1
-            and node._command_publisher.get_subscription_count() >= 1
+            and node._effort_publisher.get_subscription_count() >= 1
             and node._reference_publisher.get_subscription_count() >= 1, timeout=TIMEOUT)
         self.next_sample = 0
         self.good_count = 0
@@ -290,27 +299,54 @@ def test_controller_matches_joint_states_by_name_reordered_and_with_extra_joints
         assert ordered.commands == reordered.commands
         for rig in (ordered, reordered):
             assert len(rig.commands) == len(rig.answered) == 12
-            assert dict(rig.node.diagnostics.counts) == {}
+            assert nonzero(rig.node.diagnostics.counts) == {}
 
 
-def test_controller_rejects_stamps_that_repeat_go_backwards_or_are_off_the_grid():
+def test_controller_rejects_stamps_that_go_backwards_jump_ahead_or_are_off_the_grid():
     with ros_harness() as harness:
         rig = ControllerRig(harness)
         for _ in range(20):
             rig.send_good()
         q, dq = (1.0, 0.8), (0.6, 0.0)
-        # relative to the next sample k: k - 1 is the sample just answered
-        offsets = [-1, -2, -11, -0.5, 0.3]
+        # relative to the next sample k: k - 1 is the sample just answered; max_sample_gap
+        # is 10, so k + 10 is the first jump too far (k + 9 would be a gap of 9 samples);
+        # 10^6 samples ahead is a forged stamp.sec = 100 at Ts = 0.1 ms
+        offsets = [-2, -11, -0.5, 0.3, 10, 11, 1_000_000]
         for offset in offsets:
             rig.send_bad(state_message(rig.next_sample + offset, rig.JOINTS, q, dq),
                          'joint_states_stamp')
         rig.send_bad(state_message(0, rig.JOINTS, q, dq), 'joint_states_stamp')
-        # a repeat with the very content of the message just answered
-        sample = rig.next_sample
-        rig.send_good()
+        rig.finish({'joint_states_stamp': len(offsets) + 1})
+
+
+def test_controller_answers_a_republished_state_with_the_same_answer_once_more():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        for _ in range(5):
+            rig.send_good()
+        sample = rig.next_sample - 1
         q, dq = rig.good_state(sample)
-        rig.send_bad(state_message(sample, rig.JOINTS, q, dq), 'joint_states_stamp')
-        rig.finish({'joint_states_stamp': len(offsets) + 2})
+        answered, commands = len(rig.answered), list(rig.commands)
+        rig.publisher.publish(state_message(sample, rig.JOINTS, q, dq))
+        assert harness.spin_until(lambda: len(rig.commands) == len(commands) + 1,
+                                  timeout=TIMEOUT)
+        # the answer it had, not a second step of the law; no new reference sample
+        assert rig.commands[-1] == commands[-1] and len(rig.answered) == answered
+        rig.commands.pop()
+        rig.send_good()  # the law goes on as if the repeat had not come
+        rig.finish({'republished_states': 1})
+
+
+def test_controller_goes_on_across_a_gap_of_lost_states_within_max_sample_gap():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness)
+        for _ in range(5):
+            rig.send_good()
+        rig.next_sample += 3  # three states lost on the way: the law restarts at the next
+        rig.twin.controller.previous_error = None
+        rig.send_good()
+        rig.send_good()
+        rig.finish({'sample_gaps': 1})
 
 
 def test_controller_stale_input_stops_it_then_a_new_stream_from_sample_zero_is_accepted():
@@ -320,7 +356,6 @@ def test_controller_stale_input_stops_it_then_a_new_stream_from_sample_zero_is_a
             rig.send_good()
         # nothing for state_timeout: WARN on /diagnostics, a state_timeouts count
         assert harness.spin_until(lambda: rig.counts['state_timeouts'] == 1, timeout=TIMEOUT)
-        assert rig.node.controller.previous_error is None  # e(k-1) forgotten
         rig.observer.wait_for_counts('dsmc_controller', {'state_timeouts': 1})
         assert rig.observer.latest('dsmc_controller').level == DiagnosticStatus.WARN
         assert (len(rig.answered), len(rig.commands)) == (5, 5)
@@ -335,8 +370,7 @@ def test_controller_stale_input_stops_it_then_a_new_stream_from_sample_zero_is_a
         assert rig.counts == before
         matches = rig.node._command_matches
         new_plant = harness.node('new_plant')
-        harness.subscribe(new_plant, Float64MultiArray, 'effort_controller/commands',
-                          lambda message: None)
+        harness.subscribe(new_plant, JointState, 'joint_commands', lambda message: None)
         assert harness.spin_until(lambda: rig.node._command_matches > matches,
                                   timeout=TIMEOUT)
         # then its (re-published) sample 0 is answered, as by a fresh controller
@@ -350,6 +384,19 @@ def test_controller_stale_input_stops_it_then_a_new_stream_from_sample_zero_is_a
         # live again: a backwards stamp is a rejection again
         rig.send_bad(state_message(0, rig.JOINTS, (1.0, 0.8), (0.6, 0.0)), 'joint_states_stamp')
         rig.finish({'state_timeouts': 1, 'joint_states_stamp': 1})
+
+
+def test_controller_continues_the_law_when_a_stalled_stream_resumes_at_the_next_sample():
+    with ros_harness() as harness:
+        rig = ControllerRig(harness, state_timeout=1.0)
+        for _ in range(5):
+            rig.send_good()
+        assert harness.spin_until(lambda: rig.counts['state_timeouts'] == 1, timeout=TIMEOUT)
+        # the lockstep plant held by a slow subscriber: the same stream, the next sample; the
+        # twin goes on with its history, so equal answers show the law did too
+        for _ in range(3):
+            rig.send_good()
+        rig.finish({'state_timeouts': 1})
 
 
 def test_controller_torque_limit_saturates_a_huge_error_exactly():
@@ -440,9 +487,10 @@ CONTROLLER_BAD_PARAMETERS = [
     ('lambda', [0.5, NAN]), ('lambda', [0.5]), ('lambda', [0.5, 0.5, 0.5]),
     ('torque_limit', 0.0), ('torque_limit', -10.0), ('state_timeout', 0.0),
     ('nominal_m1', 0.0), ('reference_frequency', [-1.0, 0.5]),
-    ('epsilon', 1), ('eta_eq', True), ('lambda', ['a', 'b']), ('law', 3),  # wrong types
+    ('eta_eq', True), ('lambda', ['a', 'b']), ('law', 3), ('lambda', [True, False]),  # types
     ('epsilon', '0.05'), ('law', 'pid'),                                  # strings
     ('sample_time', 0.001), ('joints', ['a', 'b']), ('start_subscribers', 2),  # read-only
+    ('plant_name', 'stranger'), ('realtime_priority', 50),
 ]
 
 
@@ -468,7 +516,8 @@ def test_controller_refuses_bad_parameters_in_process_and_through_the_service():
             attempts += 2
             for refusal in (result, response.results[0]):
                 assert not refusal.successful and refusal.reason, (name, value)
-                if name in ('sample_time', 'joints', 'start_subscribers'):
+                if name in ('sample_time', 'joints', 'start_subscribers', 'plant_name',
+                            'realtime_priority'):
                     assert 'read-only' in refusal.reason
             assert node.diagnostics.counts['parameters'] == attempts
             assert parameter_values(node) == values, (name, value)
@@ -495,19 +544,27 @@ def test_controller_refuses_bad_parameters_in_process_and_through_the_service():
 # --- the plant ----------------------------------------------------------------------------
 
 class PlantRig:
-    """A running lockstep dsmc_plant driven by a test node, and an offline twin of its step."""
+    """A running lockstep dsmc_plant driven by a test controller, and an offline twin of its step.
+
+    The driver node is named like the controller (the plant applies dsmc_controller's commands
+    only). With `command_interface` joint_commands (the default) it answers with stamped
+    JointState commands, with effort_commands with Float64MultiArray ones.
+    """
 
     def __init__(self, harness: Harness, **parameters: Any) -> None:
         self.harness = harness
         # no watchdog re-publishes and no scheduled payload change unless a test asks
         parameters = {'duration': 100.0, 'command_timeout': 600.0, 'mass_change_time': -1.0,
                       **parameters}
+        self.stamped = parameters.get('command_interface', 'joint_commands') == 'joint_commands'
         self.node = harness.add(DsmcPlant(
             context=harness.context, cli_args=params_file_args(),
             parameter_overrides=overrides(**parameters)))
-        self.driver = harness.node('driver')
-        self.publisher = self.driver.create_publisher(Float64MultiArray,
-                                                      'effort_controller/commands', STATE_QOS)
+        self.driver = harness.node('dsmc_controller')
+        self.publisher = (
+            self.driver.create_publisher(JointState, 'joint_commands', STATE_QOS) if self.stamped
+            else self.driver.create_publisher(Float64MultiArray, 'effort_controller/commands',
+                                              STATE_QOS))
         self.states: list[JointState] = []
         self.mass_events: list[DiagnosticArray] = []
         harness.subscribe(self.driver, JointState, 'joint_states', self.states.append)
@@ -529,6 +586,16 @@ class PlantRig:
     def last_sample(self) -> int:
         return max(self.sample_of(state) for state in self.states)
 
+    def command(self, tau: Sequence[float], sample: float | None = None,
+                names: Sequence[str] = ('joint1', 'joint2')) -> Any:
+        """Return the command `tau` answering state `sample` (default: the held state)."""
+        if not self.stamped:
+            return Float64MultiArray(data=[float(v) for v in tau])
+        message = JointState(name=list(names), effort=[float(v) for v in tau])
+        held = self.node.plant.sample if sample is None else sample
+        message.header.stamp = seconds_to_stamp(held * TS)
+        return message
+
     def send_good(self, tau: Sequence[float] = (1.0, -2.0)) -> JointState:
         """Command the held state; the next state must be exactly one RK4 step of it."""
         plant = self.node.plant
@@ -536,7 +603,7 @@ class PlantRig:
         assert self.last_sample() == sample
         config = self.node.config
         step = make_plant_step(plant.arm, config.sample_time, config.substeps)
-        self.publisher.publish(Float64MultiArray(data=[float(v) for v in tau]))
+        self.publisher.publish(self.command(tau))
         assert self.harness.spin_until(lambda: self.last_sample() == sample + 1,
                                        timeout=TIMEOUT), 'the plant did not advance'
         state = self.states[-1]
@@ -546,11 +613,11 @@ class PlantRig:
         self.applied += 1
         return state
 
-    def send_bad(self, data: Sequence[float], counter: str) -> None:
+    def send_bad(self, message: Any, counter: str) -> None:
         """Send a bad command: one rejection under `counter`; the plant holds sample, state."""
         plant = self.node.plant
         before, held, sample = self.counts, plant.state, plant.sample
-        self.publisher.publish(Float64MultiArray(data=list(data)))
+        self.publisher.publish(message)
         assert self.harness.spin_until(lambda: self.counts[counter] > before[counter],
                                        timeout=TIMEOUT), f'no {counter} rejection'
         assert counter_changes(before, self.counts) == {counter: 1}
@@ -559,19 +626,33 @@ class PlantRig:
         self.send_good()
 
 
-def test_plant_rejects_non_finite_wrong_length_empty_and_too_large_commands():
+@pytest.mark.parametrize('interface', ['joint_commands', 'effort_commands'])
+def test_plant_rejects_non_finite_wrong_length_empty_and_too_large_commands(interface):
     with ros_harness() as harness:
-        rig = PlantRig(harness)
+        rig = PlantRig(harness, command_interface=interface)
         rig.send_good()
         non_finite = [[NAN, 0.0], [0.0, INF], [-INF, 0.0], [NAN, NAN], [INF, 1e9]]
-        length = [[1.0], [1.0, 2.0, 3.0], [], [0.0] * 10]
         limit = [[200.5, 0.0], [0.0, -1e9], [-200.000001, 199.0], [1e300, 1e300]]
         for data in non_finite:
-            rig.send_bad(data, 'command_non_finite')
-        for data in length:
-            rig.send_bad(data, 'command_length')
+            rig.send_bad(rig.command(data), 'command_non_finite')
+        if rig.stamped:
+            length = [JointState(name=['joint1', 'joint2'], effort=[1.0]),
+                      JointState(name=['joint1', 'joint2'], effort=[1.0, 2.0, 3.0]),
+                      JointState(name=['joint1', 'joint2'])]
+            for message in length:
+                message.header.stamp = seconds_to_stamp(rig.node.plant.sample * TS)
+            names = [rig.command([1.0, 2.0], names=('a', 'b')),
+                     rig.command([1.0, 2.0], names=('joint1',)),
+                     rig.command([1.0, 2.0], names=('joint1', 'joint1'))]
+            for message in names:
+                rig.send_bad(message, 'command_names')
+        else:
+            length = [rig.command(data) for data in ([1.0], [1.0, 2.0, 3.0], [], [0.0] * 10)]
+            names = []
+        for message in length:
+            rig.send_bad(message, 'command_length')
         for data in limit:
-            rig.send_bad(data, 'command_limit')
+            rig.send_bad(rig.command(data), 'command_limit')
         # the limit itself is allowed
         rig.send_good((200.0, -200.0))
         # the limit is a live parameter; bad values of it are refused
@@ -580,10 +661,12 @@ def test_plant_rejects_non_finite_wrong_length_empty_and_too_large_commands():
             assert not node.set_parameters([Parameter('torque_limit', value=value)])[0]\
                 .successful
         assert node.set_parameters([Parameter('torque_limit', value=50.0)])[0].successful
-        rig.send_bad([60.0, 0.0], 'command_limit')
+        rig.send_bad(rig.command([60.0, 0.0]), 'command_limit')
         rig.send_good((50.0, -50.0))
         expected = {'command_non_finite': len(non_finite), 'command_length': len(length),
                     'command_limit': len(limit) + 1, 'parameters': 5}
+        if names:
+            expected['command_names'] = len(names)
         check_counted(rig.observer, node, expected)
         assert rig.observer.latest('dsmc_plant').level == DiagnosticStatus.OK
         # every published state is finite and each sample appears once
@@ -592,13 +675,28 @@ def test_plant_rejects_non_finite_wrong_length_empty_and_too_large_commands():
         assert all(math.isfinite(v) for s in rig.states for v in (*s.position, *s.velocity))
 
 
+def test_plant_applies_a_stamped_command_to_the_state_it_answers_only():
+    with ros_harness() as harness:
+        rig = PlantRig(harness)
+        for _ in range(3):
+            rig.send_good()
+        sample = rig.node.plant.sample
+        # an answer to a state not published yet, one off the Ts grid, and a second answer to
+        # the state before: none moves the plant
+        rig.send_bad(rig.command([5.0, 5.0], sample=sample + 1), 'command_stamp')
+        rig.send_bad(rig.command([5.0, 5.0], sample=sample + 0.5), 'command_stamp')
+        rig.send_bad(rig.command([5.0, 5.0], sample=sample + 1000), 'command_stamp')
+        rig.send_bad(rig.command([5.0, 5.0], sample=sample), 'command_stamp')  # answered
+        check_counted(rig.observer, rig.node, {'command_stamp': 4})
+
+
 PLANT_BAD_PARAMETERS = [
     ('command_timeout', 0.0), ('command_timeout', NAN), ('command_timeout', 'soon'),
     ('sample_time', 0.001), ('mode', 'realtime'), ('l1', 2.0), ('joints', ['a', 'b']),
     ('duration', 1.0), ('substeps', 4),
 ]
 
-BAD_MASSES = [0.0, -1.0, NAN, INF, -INF, 1e9, 1e300, 1e-9, 'heavy', 2]
+BAD_MASSES = [0.0, -1.0, NAN, INF, -INF, 1e9, 1e300, 1e-9, 'heavy', True]
 
 
 def test_plant_refuses_bad_masses_by_parameter_and_service_and_bad_parameters():
@@ -656,29 +754,34 @@ def test_plant_realtime_watchdog_applies_zero_torque_without_valid_commands_and_
             context=harness.context, cli_args=params_file_args(),
             parameter_overrides=overrides(mode='realtime', sample_time=0.01, duration=1000.0,
                                           command_timeout=0.3, mass_change_time=-1.0)))
-        driver = harness.node('driver')
-        publisher = driver.create_publisher(Float64MultiArray, 'effort_controller/commands',
-                                            STATE_QOS)
+        # a stand-in controller: answers every state with the torque of the moment
+        driver = harness.node('dsmc_controller')
+        publisher = driver.create_publisher(JointState, 'joint_commands', STATE_QOS)
+        answer = {'torque': (1.0, -2.0)}
+
+        def on_state(state: JointState) -> None:
+            command = JointState(name=['joint1', 'joint2'], effort=list(answer['torque']))
+            command.header.stamp = state.header.stamp
+            publisher.publish(command)
+            efforts.append(tuple(state.effort))
+
         efforts: list[tuple[float, float]] = []
-        harness.subscribe(driver, JointState, 'joint_states',
-                          lambda m: efforts.append(tuple(m.effort)))
+        harness.subscribe(driver, JointState, 'joint_states', on_state)
         observer = Observer(harness, driver)
 
-        def drive(data: Sequence[float], condition: Callable[[], bool]) -> None:
-            """Publish `data` every 20 ms (a controller's rate) until condition()."""
-            deadline = time.monotonic() + TIMEOUT
-            while not condition() and time.monotonic() < deadline:
-                publisher.publish(Float64MultiArray(data=list(data)))
-                harness.spin_for(0.02)
-            assert condition()
+        def drive(torque: Sequence[float], condition: Callable[[], bool]) -> None:
+            answer['torque'] = tuple(torque)
+            assert harness.spin_until(condition, timeout=TIMEOUT)
 
         drive((1.0, -2.0), lambda: efforts.count((1.0, -2.0)) >= 5)
-        # only bad commands (non-finite) from now on: none is valid, so after command_timeout
-        # the documented safe torque, zero, is applied, with a warning on /diagnostics
+        # only bad answers (non-finite) from now on: each due answer is missing, so the plant
+        # holds the last torque (deadline misses), and after command_timeout applies the
+        # documented safe torque, zero, with a warning on /diagnostics
         good = len(efforts)
         drive((NAN, 0.0), lambda: efforts[good:].count((0.0, 0.0)) >= 5)
-        assert node.diagnostics.counts['command_non_finite'] >= 5
-        assert node.diagnostics.counts['command_timeouts'] >= 5
+        counts = node.diagnostics.counts
+        assert counts['command_non_finite'] >= 5 and counts['deadline_misses'] >= 5
+        assert counts['command_timeouts'] == 1  # one trip
         assert harness.spin_until(
             lambda: observer.latest('dsmc_plant') is not None
             and observer.latest('dsmc_plant').level == DiagnosticStatus.WARN, timeout=TIMEOUT), (
@@ -686,15 +789,15 @@ def test_plant_realtime_watchdog_applies_zero_torque_without_valid_commands_and_
         assert observer.latest('dsmc_plant').message == 'no command: zero torque'
         assert not any(math.isnan(v) for effort in efforts for v in effort)
         first_zero = good + efforts[good:].index((0.0, 0.0))
-        # the last good torque held at most command_timeout, then zero until commands return
+        # the last good torque held at most command_timeout, then zero until answers return
         assert set(efforts[good:first_zero]) <= {(1.0, -2.0)}
         assert set(efforts[first_zero:]) == {(0.0, 0.0)}
-        # valid commands again: applied, status back to OK (while they keep coming)
+        # valid answers again: applied, status back to OK (while they keep coming)
         resumed = len(efforts)
         drive((3.0, 4.0), lambda: efforts[resumed:].count((3.0, 4.0)) >= 5
               and observer.latest('dsmc_plant').level == DiagnosticStatus.OK)
         assert efforts[-1] == (3.0, 4.0)
-        assert not node.finished.done()
+        assert not node.finished
 
 
 def test_plant_divergence_stops_it_with_exit_code_3_and_publishes_nothing_non_finite():
@@ -704,14 +807,14 @@ def test_plant_divergence_stops_it_with_exit_code_3_and_publishes_nothing_non_fi
         for _ in range(3):
             rig.send_good((0.0, 0.0))
         node = rig.node
-        rig.publisher.publish(Float64MultiArray(data=[1e6, -1e6]))
-        assert harness.spin_until(node.finished.done, timeout=TIMEOUT)
-        assert node.finished.result() == EXIT_DIVERGED == 3
+        rig.publisher.publish(rig.command([1e6, -1e6]))
+        assert harness.spin_until(lambda: node.finished, timeout=TIMEOUT)
+        assert node.exit_code == EXIT_DIVERGED == 3
         assert node.diagnostics.counts['diverged'] == 1
         # the diverged state was not published; nothing is published after the stop (the
         # watchdog, 0.05 s, would have re-published the held state many times in 1 s)
         published = len(rig.states)
-        rig.publisher.publish(Float64MultiArray(data=[0.0, 0.0]))
+        rig.publisher.publish(rig.command([0.0, 0.0], sample=4))
         harness.spin_for(1.0)
         assert len(rig.states) == published
         assert rig.last_sample() == 3 == node.plant.sample - 1
@@ -726,3 +829,39 @@ def test_plant_divergence_stops_it_with_exit_code_3_and_publishes_nothing_non_fi
             timeout=TIMEOUT)
         values = {kv.key: kv.value for kv in rig.observer.latest('dsmc_plant').values}
         assert values['diverged'] == '1'
+
+
+def test_integers_for_float_parameters_are_taken_as_those_floats():
+    """The decision of docs/ros-interface.md: 2 means 2.0, in files, overrides and live sets."""
+    with ros_harness() as harness:
+        # as an override (what `m1: 2` in a params file or `-p m1:=2` gives rcl)
+        rig = PlantRig(harness, m2=2, mass_change_m1=3)
+        node = rig.node
+        assert node.get_parameter('m2').value == 2.0
+        assert node.get_parameter('m2').type_ == Parameter.Type.DOUBLE
+        assert (node.plant.arm.m2, node.config.mass_change_m1) == (2.0, 3.0)
+        rig.send_good()
+        # in-process and through the parameter service (`ros2 param set /dsmc_plant m1 2`)
+        assert node.set_parameters([Parameter('m1', value=2)])[0].successful
+        assert node.get_parameter('m1').value == 2.0 and node.plant.arm.m1 == 2.0
+        client = AsyncParameterClient(harness.node('tuner'), 'dsmc_plant')
+        assert client.wait_for_services(timeout_sec=TIMEOUT)
+        response = harness.call(client.set_parameters([Parameter('m1', value=3)]),
+                                timeout=TIMEOUT)
+        assert response.results[0].successful and node.plant.arm.m1 == 3.0
+        rig.send_good()
+        # an integer array for a float array (`ros2 param set ... lambda "[0, 0]"`)
+        controller = ControllerRig(harness, namespace='arrays')
+        controller.send_good()
+        client = AsyncParameterClient(controller.feeder, 'dsmc_controller')
+        assert client.wait_for_services(timeout_sec=TIMEOUT)
+        response = harness.call(client.set_parameters([Parameter('lambda', value=[0, 0])]),
+                                timeout=TIMEOUT)
+        assert response.results[0].successful
+        assert list(controller.node.get_parameter('lambda').value) == [0.0, 0.0]
+        controller.twin.gains = controller.twin.gains.updated(lambdas=(0.0, 0.0))
+        controller.send_good()
+        # out of range stays out of range: 5 for lambda is refused with the usual reason
+        response = harness.call(client.set_parameters([Parameter('lambda', value=[5, 0])]),
+                                timeout=TIMEOUT)
+        assert not response.results[0].successful and 'lambda' in response.results[0].reason

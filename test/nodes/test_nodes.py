@@ -74,8 +74,8 @@ def test_lockstep_loop_reproduces_dsmc_sim(tmp_path):
     duration = 0.3
     with ros_harness() as harness:
         plant, controller, tap = start_loop(harness, duration)
-        assert harness.spin_until(plant.finished.done, timeout=60.0)
-        assert plant.finished.result() == 0
+        assert harness.spin_until(lambda: plant.finished, timeout=60.0)
+        assert plant.exit_code == 0
         harness.spin_for(0.2)  # the tap's last messages
     plant_config, controller_config = load_scenario(PAPER)
     trajectory = simulate(plant_config, controller_config, duration=duration).trajectory
@@ -127,7 +127,7 @@ def test_live_retune_changes_torque_from_the_next_sample_and_rejects_bad_values(
         assert not wrong.results[0].successful and 'lambda' in wrong.results[0].reason
         assert controller.get_parameter('epsilon').value == 0.05
         assert controller.controller.gains.lambdas == (0.5, 0.5)
-        assert harness.spin_until(plant.finished.done, timeout=60.0)
+        assert harness.spin_until(lambda: plant.finished, timeout=60.0)
         harness.spin_for(0.2)
     states = unique_states(tap.states)[:len(tap.commands)]
     commands = np.array(tap.commands)
@@ -160,7 +160,7 @@ def test_mass_change_service_and_schedule_share_one_path():
         assert plant.plant.arm.m1 == 2.0 and plant.plant.arm.m2 == 1.25
         service_sample = int(response.message.split('from sample ')[1].split()[0])
         harness.call(setter.set_parameters([Parameter('mass_change_m1', value=1.5)]))
-        assert harness.spin_until(plant.finished.done, timeout=60.0)
+        assert harness.spin_until(lambda: plant.finished, timeout=60.0)
         harness.spin_for(0.3)
         assert (plant.plant.arm.m1, plant.plant.arm.m2) == (1.5, 1.25)
     sources = [{kv.key: kv.value for kv in e.status[0].values}['source']
@@ -211,7 +211,7 @@ def test_dsmc_param_retunes_a_running_loop_from_the_next_sample(capsys):
         stop = threading.Event()
 
         def spin() -> None:
-            while not stop.is_set() and not plant.finished.done():
+            while not stop.is_set() and not plant.finished:
                 harness.spin_some()
 
         spinner = threading.Thread(target=spin, daemon=True)
@@ -233,7 +233,7 @@ def test_dsmc_param_retunes_a_running_loop_from_the_next_sample(capsys):
         finally:
             stop.set()
             spinner.join(timeout=10.0)
-        assert plant.finished.done()
+        assert plant.finished
         harness.spin_for(0.2)
     states = unique_states(tap.states)[:len(tap.commands)]
     commands = np.array(tap.commands)

@@ -1,0 +1,139 @@
+"""One peer per input: accept a topic's messages from the publisher of one named node only.
+
+The plant applies commands from one controller, the controller answers states from one plant.
+Anyone on the domain can publish on `joint_commands` or `joint_states`; DDS security (SROS2) is
+not available in these wheels. So each input is bound to one publisher, identified by its GID
+(which `PublisherTake` reads with every message): the first publisher of a valid message whose
+node has the configured name (`controller_name` / `plant_name`; empty: any node). Messages from
+any other publisher are rejected and counted before they are deserialized.
+
+The binding is released when the peer's publisher leaves the graph (a clean stop) or when the
+input has been silent for the node's timeout (a killed peer: its ghost stays in the graph for
+Fast DDS's 20 s lease), so a restarted peer is bound again.
+
+What remains without DDS security: a stranger that names its node like the peer and is the
+first to publish a valid message, while no peer is bound, is bound instead (documented in
+docs/fault-tolerance.md).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+import time
+from typing import Final
+
+from rclpy.node import Node
+
+from .publisher_take import gid_text
+
+LOOKUP_PERIOD: Final = 0.1
+"""Shortest time between two graph lookups for publishers not seen there yet [s]."""
+UNKNOWN_NODE_NAME: Final = '_NODE_NAME_UNKNOWN_'
+"""rmw's node name of an endpoint whose node information has not arrived yet."""
+
+
+def matches_name(wanted: str, name: str, namespace: str) -> bool:
+    """Return True if node `name` in `namespace` is the node called `wanted`.
+
+    `wanted` is a plain node name (any namespace) or a fully qualified '/ns/name'; '' matches
+    every node.
+    """
+    if not wanted:
+        return True
+    if wanted.startswith('/'):
+        return wanted == (namespace.rstrip('/') + '/' + name)
+    return wanted == name
+
+
+class PeerBinding:
+    """Admit messages of one topic from the bound publisher only.
+
+    Args:
+        node: The node that subscribes (its graph and logger are used).
+        topic: The subscription's fully qualified topic name.
+        peer_name: Node name of the peer (see `matches_name`).
+        reject: reject(counter, reason), the node's Diagnostics.reject.
+        counter: Counter for messages from other publishers, e.g. 'command_publisher'.
+
+    """
+
+    def __init__(self, node: Node, topic: str, peer_name: str,
+                 reject: Callable[[str, str], None], counter: str) -> None:
+        self._node = node
+        self._topic = topic
+        self.peer_name = peer_name
+        self._reject = reject
+        self._counter = counter
+        self._names: dict[bytes, str] = {}
+        self._last_lookup = -LOOKUP_PERIOD
+        self.bound: bytes | None = None
+        self.bound_name = ''
+        self.enabled = True
+
+    def _lookup(self) -> set[bytes]:
+        """Refresh the names of the topic's publishers; return their GIDs."""
+        self._last_lookup = time.monotonic()
+        gids = set()
+        for info in self._node.get_publishers_info_by_topic(self._topic):
+            name, namespace = info.node_name, info.node_namespace
+            gid = bytes(info.endpoint_gid[:16])
+            gids.add(gid)
+            if name == UNKNOWN_NODE_NAME:
+                continue  # its node's name has not been discovered yet: ask again later
+            full = namespace.rstrip('/') + '/' + name
+            self._names[gid] = full if matches_name(self.peer_name, name, namespace) else (
+                '!' + full)
+        return gids
+
+    def name_of(self, gid: bytes) -> str | None:
+        """Return the publishing node of `gid` ('!name' if it is not the peer), or None."""
+        name = self._names.get(gid)
+        if name is None and time.monotonic() - self._last_lookup >= LOOKUP_PERIOD:
+            self._lookup()
+            name = self._names.get(gid)
+        return name
+
+    def admit(self, gid: bytes | None) -> bool:
+        """Return True if a message from `gid` may be used; count and log it otherwise.
+
+        It does not bind: call `confirm` once the message turned out valid.
+        """
+        if not self.enabled or gid is None or gid == self.bound:
+            return True
+        name = self.name_of(gid)
+        if self.bound is not None:
+            self._reject(self._counter, f'from {(name or "unknown node").lstrip("!")} '
+                         f'(gid {gid_text(gid)}): bound to {self.bound_name} '
+                         f'(gid {gid_text(self.bound)})')
+            return False
+        if name is None:
+            self._reject(self._counter, f'from gid {gid_text(gid)}, whose node is not known '
+                         'yet (discovery under way)')
+            return False
+        if name.startswith('!'):
+            self._reject(self._counter, f'from {name[1:]}: not {self.peer_name}')
+            return False
+        return True
+
+    def confirm(self, gid: bytes | None) -> bool:
+        """Bind to `gid` if nothing is bound; return True if this bound it."""
+        if not self.enabled or gid is None or self.bound is not None:
+            return False
+        self.bound = gid
+        self.bound_name = (self.name_of(gid) or 'unknown node').lstrip('!')
+        self._node.get_logger().info(
+            f'{self._topic}: bound to {self.bound_name} (gid {gid_text(gid)}); messages from '
+            'any other publisher are rejected')
+        return True
+
+    def release(self, why: str) -> None:
+        """Forget the bound publisher (a new one may be bound)."""
+        if self.bound is not None:
+            self._node.get_logger().warning(
+                f'{self._topic}: released {self.bound_name} (gid {gid_text(self.bound)}): {why}')
+        self.bound = None
+        self.bound_name = ''
+
+    def check_graph(self) -> None:
+        """Release the binding if the bound publisher has left the graph."""
+        if self.bound is not None and self.bound not in self._lookup():
+            self.release('it left the graph')

@@ -1,0 +1,170 @@
+"""The plant's command input: which state each command answers, from the one bound controller.
+
+Two interfaces (plant parameter `command_interface`):
+
+- `joint_commands` (default): sensor_msgs/JointState on `joint_commands`, effort = tau(k) by
+  joint name, stamp = the stamp of the state k it answers. The pairing is explicit: the plant
+  applies the command to state k only (dsmc_ros.core.delay decides when).
+- `effort_commands`: std_msgs/Float64MultiArray on `effort_controller/commands`, the
+  ros2_control forward_command_controller convention. It carries no stamp, so a command is
+  taken as the answer to the last state published and not answered yet. Limits: a command
+  that arrives after the next state was published is applied to that later state (realtime),
+  and a stranger's command can only be told apart by its publisher.
+
+Either way, only the bound controller's commands count (dsmc_ros.nodes.binding), and a command
+is checked (lengths and names, finite, within the plant's `torque_limit`) before anything uses
+it; rejections are counted on /diagnostics by reason.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import time
+from typing import Any, Final
+
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from .binding import PeerBinding
+from .glue import Diagnostics, JointMatcher, sample_of, STATE_QOS
+from .publisher_take import PublisherTake
+from .waitset import ManualCallbackGroup
+from ..interface import EFFORT_COMMANDS, JOINT_COMMANDS
+
+COUNTERS: Final = ('command_length', 'command_names', 'command_non_finite', 'command_limit',
+                   'command_stamp', 'command_publisher', 'unexpected_commands')
+"""The command input's rejection counters."""
+
+
+@dataclass(frozen=True)
+class Answer:
+    """A valid command: the answer to state `sample`."""
+
+    sample: int
+    torque: tuple[float, float]
+    received: float
+    """Wall time it was taken [s, time.monotonic]."""
+    gid: bytes | None
+
+
+class CommandInput:
+    """Subscribe to the commands of the configured interface; turn messages into answers.
+
+    Args:
+        node: The plant node.
+        interface: 'joint_commands' or 'effort_commands'.
+        joints: The plant's joint names.
+        controller_name: The node whose commands count ('' = the first valid publisher).
+        sample_time: Ts [s], to read stamps.
+        diagnostics: The plant's counters.
+        torque_limit: A callable giving the current limit [N m] (a live parameter).
+
+    """
+
+    def __init__(self, node: Node, interface: str, joints: tuple[str, ...],
+                 controller_name: str, sample_time: float, diagnostics: Diagnostics,
+                 torque_limit: Any) -> None:
+        self.stamped = interface == 'joint_commands'
+        self._message_type = JointState if self.stamped else Float64MultiArray
+        topic = JOINT_COMMANDS.name if self.stamped else EFFORT_COMMANDS.name
+        self.subscription = node.create_subscription(
+            self._message_type, topic, lambda message: None, STATE_QOS,
+            callback_group=ManualCallbackGroup())
+        self._take = PublisherTake.create(self.subscription)
+        self.binding = PeerBinding(node, self.subscription.topic_name, controller_name,
+                                   diagnostics.reject, 'command_publisher')
+        if self._take is None:
+            self.binding.enabled = False
+            node.get_logger().warning('publisher identities are not available here: commands '
+                                      'of any publisher are applied')
+        self._joints = joints
+        self._matcher = JointMatcher(joints)
+        self._sample_time = sample_time
+        self._diagnostics = diagnostics
+        self._torque_limit = torque_limit
+
+    @property
+    def handle(self) -> Any:
+        """The subscription's rcl handle, for the plant's wait set."""
+        return self.subscription.handle
+
+    def take(self, published: int, answered: int) -> list[Answer]:
+        """Take every queued command; return the valid answers in arrival order.
+
+        Args:
+            published: The last sample whose state was published.
+            answered: The last sample an answer was received for (-1: none).
+
+        """
+        answers: list[Answer] = []
+        last = answered
+        take = self._take
+        while True:
+            if take is None:
+                taken = self.subscription.handle.take_message(self._message_type, False)
+                if taken is None:
+                    break
+                message, gid = taken[0], None
+            else:
+                raw = take.take()
+                if raw is None:
+                    break
+                if not self.binding.admit(raw[1]):
+                    continue
+                message, gid = deserialize_message(raw[0], self._message_type), raw[1]
+            answer = self._read(message, gid, published, last)
+            if answer is not None:
+                answers.append(answer)
+                last = answer.sample
+        return answers
+
+    def _read(self, message: Any, gid: bytes | None, published: int,
+              answered: int) -> Answer | None:
+        reject = self._diagnostics.reject
+        if self.stamped:
+            indices = self._matcher.indices(message.name)
+            if isinstance(indices, str):
+                reject('command_names', f'joint_commands {indices}')
+                return None
+            if len(message.effort) != len(message.name):
+                reject('command_length', f'joint_commands has {len(message.effort)} efforts '
+                       f'for {len(message.name)} names')
+                return None
+            torque = (float(message.effort[indices[0]]), float(message.effort[indices[1]]))
+            sample = sample_of(message.header.stamp, self._sample_time)
+            if sample is None or sample > published or sample < 0:
+                reject('command_stamp', f'command stamped {message.header.stamp.sec}.'
+                       f'{message.header.stamp.nanosec:09d} s answers no published state '
+                       f'(last published sample {published})')
+                return None
+        else:
+            data = message.data
+            if len(data) != len(self._joints):
+                reject('command_length', f'effort command has {len(data)} values, expected '
+                       f'{len(self._joints)} ({", ".join(self._joints)})')
+                return None
+            torque = (float(data[0]), float(data[1]))
+            sample = published
+        if not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
+            reject('command_non_finite', f'non-finite effort {torque}')
+            return None
+        limit = self._torque_limit()
+        if abs(torque[0]) > limit or abs(torque[1]) > limit:
+            reject('command_limit', f'effort {torque} beyond torque_limit {limit:g} N m')
+            return None
+        if sample <= answered:
+            # A second answer to an answered state (the controller resends its answer to a
+            # re-published state, and the first one may still arrive): the first one counts.
+            if self.stamped:
+                reject('command_stamp', f'answers sample {sample}, which has its answer')
+            else:
+                self._diagnostics.counts['unexpected_commands'] += 1
+            return None
+        return Answer(sample, torque, time.monotonic(), gid)
+
+    def close(self) -> None:
+        """Free the taker's buffer (before the subscription is destroyed)."""
+        if self._take is not None:
+            self._take.close()
