@@ -1,6 +1,7 @@
 """`dsmc_study`: run a study (grids, Monte Carlo draws, law comparisons) in batches.
 
-    dsmc_study SPEC --output DIR [--scheduler ADDRESS] [--workers N] [--quiet]
+    dsmc_study SPEC --output DIR [--scheduler ADDRESS [--connect-timeout S]] [--workers N]
+               [--quiet]
 
 SPEC is a study file (config/studies/*.yaml, docs/studies.md). Writes DIR/results.csv (one row
 per scenario), DIR/summary.json and the study's figures. The scenarios run through the batch
@@ -40,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--workers', type=int, default=None, metavar='N',
                         help='local worker processes (default: one per core); not with '
                         '--scheduler')
+    parser.add_argument('--connect-timeout', type=float, default=30.0, metavar='SECONDS',
+                        help='with --scheduler: how long to try to reach the scheduler and '
+                        'wait for a worker (default: 30)')
     parser.add_argument('--quiet', action='store_true', help='no progress output')
     return parser
 
@@ -68,7 +72,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     progress = None if args.quiet else Progress(len(scenarios), len(chunks))
     started = time.monotonic()
     try:
-        results = (run_dask(chunks, args.scheduler, progress) if args.scheduler
+        results = (run_dask(chunks, args.scheduler, progress, args.connect_timeout)
+                   if args.scheduler
                    else run_local(chunks, workers, progress))
         metrics = collect(results, len(scenarios))
     except StudyRunError as error:

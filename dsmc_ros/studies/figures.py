@@ -80,8 +80,7 @@ def _heatmap(figure: FigureSpec, spec: StudySpec, scenarios: Sequence[Scenario],
     image = None
     for number, (axis, panel) in enumerate(zip(axes[0], panels)):
         data = np.ma.masked_invalid(maps[number])
-        cmap = plt.get_cmap('viridis').copy()
-        cmap.set_bad('white')
+        cmap = plt.get_cmap('viridis').with_extremes(bad='white')
         image = axis.imshow(data, origin='lower', aspect='auto', cmap=cmap, norm=norm)
         for (row, column), value in np.ndenumerate(maps[number]):
             if broken[number, row, column]:

@@ -248,6 +248,8 @@ def run_dask(chunks: Sequence[Chunk], scheduler: str, progress: Progress | None 
             except Exception as error:  # noqa: B902 - a task's error, reported on one line
                 raise StudyRunError(f'a task failed on the Dask cluster: '
                                     f'{type(error).__name__}: {error}') from error
+            # Let the cluster forget the result: a worker lost later need not recompute it.
+            future.release()
             if progress:
                 progress.chunk_done(len(result.indices))
             yield result
