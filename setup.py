@@ -43,6 +43,7 @@ setup(
             'dsmc_param = dsmc_ros.cli.param:main',
             'dsmc_analyze = dsmc_ros.cli.analyze:main',
             'dsmc_study = dsmc_ros.cli.study:main',
+            'dsmc_repair = dsmc_ros.cli.repair:main',
         ],
     },
 )

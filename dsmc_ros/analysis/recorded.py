@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bag import BagError, header_stamp_ns, read_bag
+from ..bag import BagError, header_stamp_ns, IncompleteBagError, read_bag
 from ..core.record import Event, Trajectory
 from ..interface import (
     CONTROLLER_NODE, EFFORT_COMMANDS, JOINT_STATES, MASS_CHANGE, PARAMETER_EVENTS,
@@ -49,7 +49,11 @@ TOPICS = {
 
 
 class AnalysisError(ValueError):
-    """The bag does not hold a run that can be analysed."""
+    """The bag does not hold a run that can be analysed; the message is one line."""
+
+
+class IncompleteRecordingError(AnalysisError):
+    """The bag was not closed (recorder killed, disk full): `dsmc_ros.bag.repair` it first."""
 
 
 @dataclass
@@ -65,13 +69,18 @@ class BagRun:
 
 
 def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
-    """Decode the topics analysis needs from a bag."""
+    """Decode the topics analysis needs from a bag.
+
+    Raises:
+        IncompleteRecordingError: The bag was not closed.
+        AnalysisError: It cannot be read (damaged, not a bag) or has no joint_states.
+    """
     try:
         data = read_bag(bag, topics=list(topics.values()))
-    except BagError as error:
-        raise AnalysisError(f'cannot read bag {bag}: {error}') from error
-    except (OSError, ValueError) as error:
-        raise AnalysisError(f'cannot read bag {bag}: {error}') from error
+    except IncompleteBagError as error:
+        raise IncompleteRecordingError(f'cannot read bag {bag}: {error}') from None
+    except (BagError, OSError) as error:
+        raise AnalysisError(f'cannot read bag {bag}: {error}') from None
     raw_states = data.get(topics['joint_states'], [])
     if not raw_states:
         raise AnalysisError(f'{bag} has no {topics["joint_states"]} messages')
@@ -124,8 +133,28 @@ def _joint_indices(names: Sequence[str], joints: Sequence[str]) -> list[int] | N
 def build_trajectory(
     run: BagRun, params_file: Path | None = None, sample_time: float | None = None,
 ) -> Trajectory:
-    """Put a decoded run on the sample grid: one row per k with a state k and a state k+1."""
+    """Put a decoded run on the sample grid: one row per k with a state k and a state k+1.
+
+    Raises:
+        AnalysisError: The messages do not form a run (wrong shapes, no two consecutive
+            samples, a sample time that is not positive); one line.
+        ConfigError: The params file cannot be read.
+    """
     file_values = load_params_file(params_file) if params_file else {}
+    try:
+        return _build_trajectory(run, file_values, params_file is not None, sample_time)
+    except AnalysisError:
+        raise
+    except (ArithmeticError, AttributeError, IndexError, KeyError, TypeError,
+            ValueError) as error:
+        # Messages that decode but make no sense (damaged bytes that still decode, another
+        # tool's conventions): one line instead of a traceback.
+        text = ' '.join(str(error).split()) or type(error).__name__
+        raise AnalysisError(f'the messages do not form a run: {text}') from None
+
+
+def _build_trajectory(run: BagRun, file_values: Mapping[str, Mapping[str, Any]],
+                      has_params_file: bool, sample_time: float | None) -> Trajectory:
     declared = declared_parameters(run)
     plant = _node_values(PLANT_NODE, file_values.get(PLANT_NODE, {}), declared[PLANT_NODE])
     controller = _node_values(CONTROLLER_NODE, file_values.get(CONTROLLER_NODE, {}),
@@ -135,13 +164,16 @@ def build_trajectory(
     if _joint_indices(first_names, joints) is None:
         joints = tuple(first_names[:2])
     if sample_time is None:
-        if declared[PLANT_NODE].get('sample_time') or params_file:
+        if declared[PLANT_NODE].get('sample_time') or has_params_file:
             sample_time = float(plant['sample_time'])
         else:
             stamps = np.array([stamp for stamp, _, _ in run.states], dtype=np.int64)
             if len(stamps) < 2:
                 raise AnalysisError('one state: give --sample-time')
             sample_time = float(np.median(np.diff(stamps))) * 1e-9
+    if not (np.isfinite(sample_time) and sample_time > 0.0):
+        raise AnalysisError(f'the sample time from the stamps is {sample_time!r} s: give '
+                            '--sample-time')
     step_ns = sample_time * 1e9
 
     by_sample: dict[int, tuple[int, Any]] = {}

@@ -21,13 +21,19 @@ receive time.
 Unclean stop. ``BagWriter.flush`` makes everything written so far survive a SIGKILL of the
 process (MCAP: closes the pending chunk and writes it to the file; SQLite 3: commits the
 transaction). A killed recording lacks ``metadata.yaml`` (and, for MCAP, the summary and
-footer), which rosbags refuses to read; ``repair`` restores both from the storage file.
+footer), which rosbags refuses to read; ``repair`` (``dsmc_repair``) restores both from the
+storage file.
+
+Errors are `BagError` (the input: no bag, damaged, not closed: `IncompleteBagError`) or
+`BagWriteError` (the output: cannot create or write, e.g. a full disk or a read-only folder);
+their messages are one line that names the path and the cause (`error_text`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 import os
 from pathlib import Path
+import sqlite3
 from typing import Final, NamedTuple
 
 from rosbags.rosbag2 import StoragePlugin
@@ -50,12 +56,45 @@ MCAP_OP_DATA_END: Final = 0x0F
 IDL_SEPARATOR: Final = '=' * 80 + '\n'
 
 
+MAX_CAUSE_LENGTH: Final = 240
+
+
 class BagError(Exception):
-    """A bag cannot be written, read or repaired."""
+    """A bag cannot be written, read or repaired; the message is one line."""
 
 
 class IncompleteBagError(BagError):
     """The bag was not closed (no metadata.yaml or no MCAP footer); see `repair`."""
+
+
+class BagWriteError(BagError):
+    """A bag (or a repaired copy) cannot be created or written: permissions, a full disk, ..."""
+
+
+def error_text(error: BaseException) -> str:
+    """Return the cause of an error as one short line.
+
+    An OSError gives its strerror (``No space left on device``), with its file name if it has
+    one; SQLite errors their message (``database or disk is full``); anything else its type
+    and message, whitespace collapsed, at most `MAX_CAUSE_LENGTH` characters.
+    """
+    if isinstance(error, OSError) and error.strerror:
+        text = error.strerror + (f': {error.filename}' if error.filename else '')
+    elif isinstance(error, (sqlite3.Error, BagError)):
+        text = str(error)
+    else:
+        text = f'{type(error).__name__}: {error}' if str(error) else type(error).__name__
+    text = ' '.join(text.split())
+    return text if len(text) <= MAX_CAUSE_LENGTH else text[:MAX_CAUSE_LENGTH - 3] + '...'
+
+
+def is_write_failure(error: BaseException) -> bool:
+    """Return True for an error of writing (OS errors, SQLite full / read-only / I/O)."""
+    if isinstance(error, OSError):
+        return True
+    return isinstance(error, sqlite3.OperationalError) and any(
+        word in str(error) for word in ('disk is full', 'readonly', 'read-only', 'disk I/O',
+                                        'unable to open'))
 
 
 class RawRecord(NamedTuple):
@@ -78,14 +117,16 @@ class BagRecord(NamedTuple):
 
 @dataclass(frozen=True)
 class RepairReport:
-    """What `repair` did to a bag that was not closed.
+    """What `repair` did to a bag that was not closed or is damaged.
 
     Attributes:
-        path: The bag directory.
+        path: The repaired bag directory (the output folder, if one was given).
         storage: 'mcap' or 'sqlite3'.
         message_counts: Messages per topic readable after the repair.
         bytes_discarded: Bytes of an incomplete trailing MCAP record that were cut off.
-        wrote_metadata: True if metadata.yaml was (re)written.
+        wrote_metadata: True if metadata.yaml was (re)written (False: the bag was complete).
+        messages_dropped: Messages left out because they do not decode.
+        records_skipped: MCAP records (chunks or records in one) left out as unreadable.
     """
 
     path: Path
@@ -93,10 +134,15 @@ class RepairReport:
     message_counts: dict[str, int]
     bytes_discarded: int
     wrote_metadata: bool
+    messages_dropped: int = 0
+    records_skipped: int = 0
 
 
 def storage_path(path: Path) -> tuple[Path, str]:
-    """Return (storage file, storage id) of a bag directory or storage file."""
+    """Return (storage file, storage id) of a bag directory or storage file.
+
+    The storage file may have any name (a renamed or copied bag folder keeps its old one).
+    """
     if path.is_file():
         for storage, suffix in STORAGE_FILE_SUFFIXES.items():
             if path.suffix == suffix:
@@ -112,7 +158,18 @@ def storage_path(path: Path) -> tuple[Path, str]:
 
 
 def has_mcap_end_magic(storage_file: Path) -> bool:
-    """Return True if the MCAP file ends with its closing magic (it was closed)."""
+    """Return True if the MCAP file ends with its closing magic (it was closed).
+
+    Raises:
+        BagError: The file cannot be read.
+    """
+    try:
+        return _ends_with_magic(storage_file)
+    except OSError as error:
+        raise BagError(f'cannot read {storage_file}: {error_text(error)}') from None
+
+
+def _ends_with_magic(storage_file: Path) -> bool:
     with storage_file.open('rb') as stream:
         if stream.seek(0, os.SEEK_END) < 2 * len(MCAP_MAGIC):
             return False

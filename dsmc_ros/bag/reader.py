@@ -3,11 +3,15 @@
 Messages are decoded with the definitions stored in the bag (so bags of other tools and custom
 types work). Timestamps: see dsmc_ros.bag.layout; analysis uses the header stamps
 (`header_stamp_ns`), never the bag's receive times.
+
+Damaged input never escapes as a rosbags, SQLite or decoding error: every reading function
+raises `BagError` (`IncompleteBagError` for a bag that was not closed) with one line naming
+the bag and the cause.
 """
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 import os
 from pathlib import Path
 
@@ -17,8 +21,16 @@ from rosbags.interfaces import Connection
 from rosbags.typesys import get_typestore, Stores
 
 from .layout import (
-    BagError, BagRecord, has_mcap_end_magic, IncompleteBagError, METADATA_FILE, RawRecord,
-    STORAGE_MCAP, storage_path)
+    BagError, BagRecord, error_text, has_mcap_end_magic, IncompleteBagError, METADATA_FILE,
+    RawRecord, STORAGE_MCAP, storage_path)
+
+
+def _damaged(path: Path, error: Exception) -> BagError:
+    """Return the BagError for a bag that rosbags (or SQLite, or the decoder) cannot read."""
+    if isinstance(error, BagError):
+        return error
+    return BagError(f'{path} is damaged ({error_text(error)}); dsmc_repair {path} --output DIR '
+                    'may recover the intact part')
 
 
 def _open_reader(path: Path) -> AnyReader:
@@ -26,17 +38,16 @@ def _open_reader(path: Path) -> AnyReader:
     storage_file, storage = storage_path(path)
     if path.is_dir() and not (path / METADATA_FILE).exists():
         raise IncompleteBagError(
-            f'{path} has no {METADATA_FILE} (was the recorder killed?); '
-            'run dsmc_ros.bag.repair(path) first.')
+            f'{path} has no {METADATA_FILE} (was the recorder killed?); run dsmc_repair {path}')
     if storage == STORAGE_MCAP and not has_mcap_end_magic(storage_file):
         raise IncompleteBagError(
-            f'{storage_file} has no MCAP footer (was the recorder killed?); '
-            'run dsmc_ros.bag.repair(path) first.')
-    reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY))
+            f'{storage_file} has no MCAP footer (was the recorder killed?); run dsmc_repair '
+            f'{path}')
     try:
+        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY))
         reader.open()
     except Exception as error:
-        raise BagError(f'{path}: {error}') from error
+        raise _damaged(path, error) from None
     return reader
 
 
@@ -49,14 +60,32 @@ def _selected(reader: AnyReader, topics: Iterable[str] | None) -> list[Connectio
 def _messages(
     path: str | os.PathLike[str], topics: Iterable[str] | None,
 ) -> Iterator[tuple[AnyReader, list[Connection], Iterator[tuple[Connection, int, bytes]]]]:
-    """Open a bag; give (reader, selected connections, their messages in timestamp order)."""
-    reader = _open_reader(Path(path))
+    """Open a bag; give (reader, selected connections, their messages in timestamp order).
+
+    An error of reading (or of decoding, inside the block) becomes a `BagError`.
+    """
+    bag_path = Path(path)
+    reader = _open_reader(bag_path)
     try:
         connections = _selected(reader, topics)
         yield reader, connections, (reader.messages(connections=connections) if connections
                                     else iter(()))
+    except Exception as error:
+        raise _damaged(bag_path, error) from None
     finally:
-        reader.close()
+        with suppress(Exception):
+            reader.close()
+
+
+def _decode(reader: AnyReader, connection: Connection, timestamp_ns: int,
+            data: bytes | memoryview) -> object:
+    """Decode one message; a BagError names the topic and the time if it does not decode."""
+    try:
+        return reader.deserialize(data, connection.msgtype)
+    except Exception as error:
+        raise BagError(f'a message on {connection.topic} ({connection.msgtype}, bag time '
+                       f'{timestamp_ns} ns) does not decode ({error_text(error)}); dsmc_repair '
+                       '--output DIR drops such messages') from None
 
 
 def iter_raw(
@@ -96,7 +125,7 @@ def iter_bag(
     with _messages(path, topics) as (reader, _, messages):
         for connection, timestamp_ns, data in messages:
             yield BagRecord(connection.topic, connection.msgtype, timestamp_ns,
-                            reader.deserialize(data, connection.msgtype))
+                            _decode(reader, connection, timestamp_ns, data))
 
 
 def read_bag(
@@ -114,7 +143,11 @@ def read_bag(
         result: dict[str, list[tuple[int, object]]] = {c.topic: [] for c in connections}
         deserialize = reader.deserialize
         for connection, timestamp_ns, data in messages:
-            result[connection.topic].append((timestamp_ns, deserialize(data, connection.msgtype)))
+            try:
+                message = deserialize(data, connection.msgtype)
+            except Exception:
+                message = _decode(reader, connection, timestamp_ns, data)  # raises its BagError
+            result[connection.topic].append((timestamp_ns, message))
         return result
 
 
@@ -132,23 +165,17 @@ def read_raw(
 
 def topic_types(path: str | os.PathLike[str]) -> dict[str, str]:
     """Return {topic: message type} of every topic registered in the bag."""
-    reader = _open_reader(Path(path))
-    try:
+    with _messages(path, ()) as (reader, _, _):
         return {c.topic: c.msgtype for c in reader.connections}
-    finally:
-        reader.close()
 
 
 def message_counts(path: str | os.PathLike[str]) -> dict[str, int]:
     """Return {topic: number of messages} from the bag's index (no message is decoded)."""
-    reader = _open_reader(Path(path))
-    try:
+    with _messages(path, ()) as (reader, _, _):
         counts: dict[str, int] = {}
         for connection in reader.connections:
             counts[connection.topic] = counts.get(connection.topic, 0) + connection.msgcount
         return counts
-    finally:
-        reader.close()
 
 
 def header_stamp_ns(message: object) -> int | None:

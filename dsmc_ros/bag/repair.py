@@ -1,116 +1,197 @@
-"""Repair of bags whose recorder was killed (SIGKILL, crash): every flushed message is kept.
+"""Repair of bags that were not closed (SIGKILL, crash, full disk) or are damaged.
 
 A killed recording lacks ``metadata.yaml`` (and, for MCAP, the summary and footer), which
-rosbags refuses to read; `repair` restores both from the storage file.
+rosbags refuses to read; `repair` restores both from the storage file, in place or into a new
+folder (``output``), which is how a bag on a full disk is repaired: onto another one.
+
+What is kept: every message the storage file holds completely and that decodes with its
+definition. MCAP: the complete records up to the first cut-off one; a record that cannot be
+read (damaged bytes) is skipped and the scan goes on after it. SQLite 3: the committed rows
+(an interrupted transaction is rolled back). Messages that do not decode are dropped. The
+storage file may have any name (a renamed or copied bag folder keeps its old one).
+
+Errors: `BagError` for input that holds no repairable bag, `BagWriteError` when the result
+cannot be written (a full disk, a read-only folder); both with one line naming the path.
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from contextlib import suppress
 import os
 from pathlib import Path
 import shutil
 import sqlite3
-from typing import Iterator
+from typing import Any
 
 from rosbags.interfaces import Connection, MessageDefinitionFormat, Qos
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
+from rosbags.typesys.store import Typestore
 from ruamel.yaml import YAML
 
 from .fast_append import make_appender
 from .layout import (
-    BAG_VERSION, BagError, has_mcap_end_magic, IDL_SEPARATOR, MCAP_MAGIC, MCAP_OP_DATA_END,
-    MCAP_OP_FOOTER, METADATA_FILE, RepairReport, STORAGE_MCAP, storage_path, TIMESTAMP_KEY,
+    BAG_VERSION, BagError, BagWriteError, error_text, has_mcap_end_magic, IDL_SEPARATOR,
+    is_write_failure, MCAP_MAGIC, MCAP_OP_DATA_END, MCAP_OP_FOOTER, METADATA_FILE,
+    RepairReport, STORAGE_FILE_SUFFIXES, STORAGE_MCAP, storage_path, TIMESTAMP_KEY,
     TIMESTAMP_MEANING)
-from .reader import message_counts
+from .reader import iter_raw, message_counts
+
+WORK_DIR = '.dsmc_repair'
+"""Folder inside the bag where an in-place repair writes the new storage file first."""
+SQLITE_SIDE_FILES = ('-journal', '-wal', '-shm')
+"""Files next to a .db3 that hold its uncommitted state (copied with it)."""
+_MCAP_CHUNK = 0x06
+_MCAP_SCHEMA, _MCAP_CHANNEL, _MCAP_MESSAGE = 0x03, 0x04, 0x05
 
 
 class _McapScan:
-    """Streaming reader of the complete records of a possibly truncated MCAP file.
+    """Streaming reader of the complete records of a possibly truncated or damaged MCAP file.
 
-    `records` yields the schema, channel and message records (also those inside chunks) in
-    file order and stops at the first record that is cut off (or at DataEnd / Footer);
-    afterwards `end_of_complete_records` is the file offset where the cut-off part begins.
+    `messages` yields the messages of the message records (also those inside chunks) in file
+    order, with the schemas and channels it meets on the way (and, where a closed file's
+    summary still has them, those of the summary: a damaged schema in the data keeps its
+    copy there). It stops at the first record that is cut off (or at DataEnd / Footer) and
+    skips a record it cannot read; in a chunk whose inner lengths are damaged it keeps the
+    records before the damage. Afterwards `end_of_complete_records` is the offset where the
+    cut-off part begins and `records_skipped` counts what was skipped.
     """
 
     def __init__(self, storage_file: Path) -> None:
         """Prepare to scan ``storage_file``."""
         self.storage_file = storage_file
         self.end_of_complete_records = 0
+        self.records_skipped = 0
         self.schemas: dict[int, tuple[str, str, str]] = {}  # id -> (type, encoding, text)
         self.channels: dict[int, tuple[str, int, str, list[Qos]]] = {}  # id -> topic, ...
 
     def messages(self) -> Iterator[tuple[int, int, bytes]]:
         """Yield (channel id, log time ns, data) of every complete message record.
 
-        Schemas and channels are collected into `schemas` and `channels` on the way; a
-        message always comes after its channel in a file rosbags (or rosbag2) wrote.
+        Raises:
+            BagError: The file is not an MCAP file, or cannot be read.
         """
-        with self.storage_file.open('rb') as stream:
-            magic = stream.read(8)
-            if magic != MCAP_MAGIC[:len(magic)]:
-                raise BagError(f'{self.storage_file} is not an MCAP file.')
-            if len(magic) < 8:  # killed before the first bytes reached the file
-                return
-            self.end_of_complete_records = 8
-            while True:
-                header = stream.read(9)
-                if len(header) < 9:
-                    return
-                opcode = header[0]
-                length = int.from_bytes(header[1:9], 'little')
-                record = stream.read(length)
-                if len(record) < length:
-                    return
-                if opcode in (MCAP_OP_DATA_END, MCAP_OP_FOOTER):
-                    return
-                self.end_of_complete_records = stream.tell()
-                if opcode == 0x06:
-                    yield from self._parse(_decompress_mcap_chunk(memoryview(record)))
-                elif opcode in (0x03, 0x04, 0x05):
-                    yield from self._parse(memoryview(header + record))
+        try:
+            size = self.storage_file.stat().st_size
+            with self.storage_file.open('rb') as stream:
+                self._read_summary(stream, size)
+                stream.seek(0)
+                yield from self._records(stream, size)
+        except OSError as error:
+            raise BagError(f'cannot read {self.storage_file}: {error_text(error)}') from None
 
-    def _parse(self, body: memoryview) -> Iterator[tuple[int, int, bytes]]:
-        """Collect schemas and channels and yield the messages of a sequence of records."""
+    def _read_summary(self, stream: Any, size: int) -> None:
+        """Collect the schemas and channels of the summary section, if the footer is intact."""
+        footer_start = size - len(MCAP_MAGIC) - 9 - 20
+        if footer_start < len(MCAP_MAGIC):
+            return
+        stream.seek(footer_start)
+        footer = stream.read(9 + 20)
+        if (footer[0] != MCAP_OP_FOOTER or int.from_bytes(footer[1:9], 'little') != 20
+                or stream.read() != MCAP_MAGIC):
+            return
+        summary_start = int.from_bytes(footer[9:17], 'little')
+        if not len(MCAP_MAGIC) <= summary_start < footer_start:
+            return
+        stream.seek(summary_start)
+        summary = memoryview(stream.read(footer_start - summary_start))
+        for _ in self._parse(summary, messages=False):
+            pass
+
+    def _records(self, stream: Any, size: int) -> Iterator[tuple[int, int, bytes]]:
+        magic = stream.read(8)
+        if magic != MCAP_MAGIC[:len(magic)]:
+            raise BagError(f'{self.storage_file} is not an MCAP file')
+        if len(magic) < 8:  # killed before the first bytes reached the file
+            return
+        self.end_of_complete_records = 8
+        while True:
+            header = stream.read(9)
+            if len(header) < 9:
+                return
+            opcode = header[0]
+            length = int.from_bytes(header[1:9], 'little')
+            if length > size - stream.tell():  # cut off, or a damaged length
+                return
+            record = stream.read(length)
+            if opcode in (MCAP_OP_DATA_END, MCAP_OP_FOOTER):
+                return
+            self.end_of_complete_records = stream.tell()
+            if opcode == _MCAP_CHUNK:
+                try:
+                    body = _decompress_mcap_chunk(memoryview(record))
+                except Exception:  # damaged bytes: keep what comes after the chunk
+                    self.records_skipped += 1
+                    continue
+                yield from list(self._parse(body))
+            elif opcode in (_MCAP_SCHEMA, _MCAP_CHANNEL, _MCAP_MESSAGE):
+                yield from list(self._parse(memoryview(header + record)))
+
+    def _parse(self, body: memoryview,
+               messages: bool = True) -> Iterator[tuple[int, int, bytes]]:
+        """Collect schemas and channels and yield the messages of a sequence of records.
+
+        A record that cannot be read is skipped (counted); a length that runs past the end
+        ends the sequence, as nothing after it can be found again.
+        """
         offset = 0
         while offset + 9 <= len(body):
             opcode = body[offset]
             length = int.from_bytes(body[offset + 1:offset + 9], 'little')
+            if offset + 9 + length > len(body):
+                self.records_skipped += 1
+                return
             record = body[offset + 9:offset + 9 + length]
             offset += 9 + length
-            if opcode == 0x03:
-                schema_id = int.from_bytes(record[0:2], 'little')
-                name, position = _read_mcap_string(record, 2)
-                encoding, position = _read_mcap_string(record, position)
-                definition, _ = _read_mcap_string(record, position)
-                self.schemas[schema_id] = (name, encoding, definition)
-            elif opcode == 0x04:
-                channel_id = int.from_bytes(record[0:2], 'little')
-                schema_id = int.from_bytes(record[2:4], 'little')
-                topic, position = _read_mcap_string(record, 4)
-                encoding, position = _read_mcap_string(record, position)
-                metadata_end = (
-                    position + 4 + int.from_bytes(record[position:position + 4], 'little'))
-                position += 4
-                qos: list[Qos] = []
-                while position < metadata_end:
-                    key, position = _read_mcap_string(record, position)
-                    value, position = _read_mcap_string(record, position)
-                    if key == 'offered_qos_profiles':
-                        with suppress(Exception):
-                            qos = parse_qos(value)
-                self.channels[channel_id] = (topic, schema_id, encoding, qos)
-            elif opcode == 0x05:
-                channel_id = int.from_bytes(record[0:2], 'little')
-                log_time = int.from_bytes(record[6:14], 'little')
-                yield channel_id, log_time, bytes(record[22:])
+            try:
+                found = self._record(opcode, record)
+            except Exception:  # damaged bytes inside the record
+                self.records_skipped += 1
+                continue
+            if found is not None and messages:
+                yield found
+
+    def _record(self, opcode: int, record: memoryview) -> tuple[int, int, bytes] | None:
+        """Collect a schema or channel record; return a message record's message."""
+        if opcode == _MCAP_SCHEMA:
+            schema_id = int.from_bytes(record[0:2], 'little')
+            name, position = _read_mcap_string(record, 2)
+            encoding, position = _read_mcap_string(record, position)
+            definition, _ = _read_mcap_string(record, position)
+            # The summary's copy (read first) wins: it is what rosbags reads too.
+            self.schemas.setdefault(schema_id, (name, encoding, definition))
+        elif opcode == _MCAP_CHANNEL:
+            channel_id = int.from_bytes(record[0:2], 'little')
+            schema_id = int.from_bytes(record[2:4], 'little')
+            topic, position = _read_mcap_string(record, 4)
+            encoding, position = _read_mcap_string(record, position)
+            metadata_end = (
+                position + 4 + int.from_bytes(record[position:position + 4], 'little'))
+            position += 4
+            qos: list[Qos] = []
+            while position < metadata_end:
+                key, position = _read_mcap_string(record, position)
+                value, position = _read_mcap_string(record, position)
+                if key == 'offered_qos_profiles':
+                    with suppress(Exception):
+                        qos = parse_qos(value)
+            self.channels.setdefault(channel_id, (topic, schema_id, encoding, qos))
+        elif opcode == _MCAP_MESSAGE:
+            if len(record) < 22:
+                raise ValueError('a message record is too short')
+            channel_id = int.from_bytes(record[0:2], 'little')
+            log_time = int.from_bytes(record[6:14], 'little')
+            return channel_id, log_time, bytes(record[22:])
+        return None
 
 
 def _read_mcap_string(body: memoryview, offset: int) -> tuple[str, int]:
     """Return the length-prefixed string at ``offset`` and the offset after it."""
     length = int.from_bytes(body[offset:offset + 4], 'little')
     end = offset + 4 + length
+    if end > len(body):
+        raise ValueError('a string runs past the end of its record')
     return bytes(body[offset + 4:end]).decode(), end
 
 
@@ -131,8 +212,8 @@ def _decompress_mcap_chunk(record: memoryview) -> memoryview:
     raise BagError(f'Unsupported MCAP chunk compression {compression!r}.')
 
 
-def _rihs01(msgtype: str, definition: str, encoding: str) -> str:
-    """Return the RIHS01 hash of a type from its stored definition ('' if it cannot be)."""
+def _typestore(msgtype: str, definition: str, encoding: str) -> Typestore | None:
+    """Return a type store that knows `msgtype` from its stored definition (None if none)."""
     with suppress(Exception):
         typestore = get_typestore(Stores.EMPTY)
         if encoding == 'ros2msg':
@@ -143,52 +224,85 @@ def _rihs01(msgtype: str, definition: str, encoding: str) -> str:
                     section = section.split('\n', 1)[1]
                 if section.strip():
                     typestore.register(get_types_from_idl(section))
-        return typestore.hash_rihs01(msgtype)
+        if msgtype in typestore.fielddefs:
+            return typestore
     with suppress(Exception):
-        return get_typestore(Stores.ROS2_JAZZY).hash_rihs01(msgtype)
+        typestore = get_typestore(Stores.ROS2_JAZZY)
+        if msgtype in typestore.fielddefs:
+            return typestore
+    return None
+
+
+def _rihs01(msgtype: str, definition: str, encoding: str) -> str:
+    """Return the RIHS01 hash of a type from its stored definition ('' if it cannot be)."""
+    typestore = _typestore(msgtype, definition, encoding)
+    with suppress(Exception):
+        if typestore is not None:
+            return typestore.hash_rihs01(msgtype)
     return ''
 
 
-def _repair_mcap(bag_dir: Path, storage_file: Path) -> tuple[dict[str, int], int]:
-    """Rewrite a truncated MCAP file from its complete records; return (counts, bytes cut).
+def _decodes(typestore: Typestore | None, msgtype: str, data: bytes) -> bool:
+    """Return True if `data` decodes as `msgtype` (or the type is unknown: nothing to check)."""
+    if typestore is None:
+        return True
+    try:
+        typestore.deserialize_cdr(data, msgtype)
+    except Exception:
+        return False
+    return True
 
-    The new file (written by rosbags, with summary, index and metadata.yaml) replaces the old
-    one only once it is complete, so an interrupted repair loses nothing.
+
+def _write_failure(error: Exception, target: Path, source: Path, in_place: bool) -> Exception:
+    """Return the error to raise for a failure while writing the repaired bag at `target`."""
+    if not is_write_failure(error):
+        return error
+    advice = (f'; repair it onto another disk: dsmc_repair {source} --output DIR' if in_place
+              else '')
+    return BagWriteError(f'cannot write the repaired bag {target}: {error_text(error)}{advice}')
+
+
+def _mcap_rebuild(storage_file: Path, target: Path) -> tuple[_McapScan, dict[str, int], int]:
+    """Write the intact messages of an MCAP file as a new bag `target` (must not exist).
+
+    Returns:
+        The scan (cut-off offset, skipped records), the messages per topic written and the
+        number of messages dropped because they do not decode.
     """
     scan = _McapScan(storage_file)
-    work_dir = bag_dir.parent / f'.{bag_dir.name}.repair'
-    if work_dir.exists():
-        shutil.rmtree(work_dir)
-    new_bag = work_dir / bag_dir.name
-    writer = Writer(new_bag, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+    writer = Writer(target, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
     writer.set_custom_data(TIMESTAMP_KEY, TIMESTAMP_MEANING)
     writer.set_custom_data('dsmc_ros.repaired', 'true')
     writer.open()
+    dropped = 0
     try:
         append = make_appender(writer)
-        connections: dict[int, Connection | None] = {}
+        connections: dict[int, tuple[Connection, Typestore | None] | None] = {}
         for channel_id, log_time, data in scan.messages():
             if channel_id not in connections:
                 connections[channel_id] = _repaired_connection(writer, scan, channel_id)
-            connection = connections[channel_id]
-            if connection is not None:
-                append(connection, log_time, data)
+            entry = connections[channel_id]
+            if entry is None:
+                continue
+            connection, typestore = entry
+            if not _decodes(typestore, connection.msgtype, data):
+                dropped += 1
+                continue
+            append(connection, log_time, data)
         for channel_id in scan.channels.keys() - connections.keys():
             connections[channel_id] = _repaired_connection(writer, scan, channel_id)
-        counts = {c.topic: writer.counts[c.id] for c in connections.values() if c is not None}
+        counts = {entry[0].topic: writer.counts[entry[0].id]
+                  for entry in connections.values() if entry is not None}
         writer.close()
     except BaseException:
-        writer.abort()
-        shutil.rmtree(work_dir, ignore_errors=True)
+        with suppress(Exception):
+            writer.abort()
         raise
-    bytes_discarded = storage_file.stat().st_size - scan.end_of_complete_records
-    os.replace(new_bag / storage_file.name, storage_file)
-    os.replace(new_bag / METADATA_FILE, bag_dir / METADATA_FILE)
-    shutil.rmtree(work_dir, ignore_errors=True)
-    return counts, bytes_discarded
+    return scan, counts, dropped
 
 
-def _repaired_connection(writer: Writer, scan: _McapScan, channel_id: int) -> Connection | None:
+def _repaired_connection(writer: Writer, scan: _McapScan,
+                         channel_id: int) -> tuple[Connection, Typestore | None] | None:
     """Register a scanned channel in the new bag; None if it cannot be decoded (skipped)."""
     if channel_id not in scan.channels:
         return None
@@ -199,29 +313,80 @@ def _repaired_connection(writer: Writer, scan: _McapScan, channel_id: int) -> Co
     rihs01 = _rihs01(msgtype, definition, schema_encoding)
     if not rihs01 or not definition:
         return None
-    return writer.add_connection(
+    connection = writer.add_connection(
         topic, msgtype, msgdef=definition, rihs01=rihs01, offered_qos_profiles=qos)
+    return connection, _typestore(msgtype, definition, schema_encoding)
 
 
-def _repair_sqlite3(storage_file: Path) -> None:
-    """Roll back an interrupted transaction (hot journal) so committed rows read consistently."""
-    connection = sqlite3.connect(storage_file)
+def _sqlite_check(storage_file: Path, shown: Path) -> int:
+    """Roll back an interrupted transaction and drop rows that do not decode; return how many.
+
+    Opening the db3 read-write makes SQLite roll back a hot journal (committed rows stay).
+    Messages name `shown` (the original, when `storage_file` is its copy).
+
+    Raises:
+        BagError: The file is no SQLite database, or it is damaged.
+        sqlite3.OperationalError: It cannot be written (the caller reports it).
+    """
     try:
-        connection.execute('SELECT count(*) FROM messages').fetchone()
-        (status,) = connection.execute('PRAGMA quick_check').fetchone()
+        connection = sqlite3.connect(storage_file)
+    except sqlite3.Error as error:
+        raise BagError(f'cannot open {shown}: {error_text(error)}') from None
+    try:
+        try:
+            connection.execute('SELECT count(*) FROM messages').fetchone()
+            (status,) = connection.execute('PRAGMA quick_check').fetchone()
+        except sqlite3.DatabaseError as error:
+            if is_write_failure(error):
+                raise
+            raise BagError(f'{shown} is damaged: {error_text(error)}') from None
         if status != 'ok':
-            raise BagError(f'{storage_file} is damaged: {status}')
+            raise BagError(f'{shown} is damaged: {error_text(BagError(status))}')
+        bad = _undecodable_rows(connection)
+        if bad:
+            connection.executemany('DELETE FROM messages WHERE id = ?', [(i,) for i in bad])
+            connection.commit()
+        return len(bad)
     finally:
         connection.close()
 
 
+def _undecodable_rows(connection: sqlite3.Connection) -> list[int]:
+    """Return the ids of message rows that do not decode with their type's definition."""
+    definitions: dict[str, tuple[str, str]] = {}
+    with suppress(sqlite3.Error):
+        for msgtype, encoding, text in connection.execute(
+                'SELECT topic_type, encoding, encoded_message_definition '
+                'FROM message_definitions'):
+            definitions[msgtype] = (text, encoding)
+    stores: dict[int, tuple[str, Typestore | None]] = {}
+    try:
+        for topic_id, msgtype in connection.execute('SELECT id, type FROM topics'):
+            text, encoding = definitions.get(msgtype, ('', 'ros2msg'))
+            stores[topic_id] = (msgtype, _typestore(msgtype, text, encoding))
+        bad = []
+        for row_id, topic_id, data in connection.execute(
+                'SELECT id, topic_id, data FROM messages'):
+            msgtype, typestore = stores.get(topic_id, ('', None))
+            if topic_id not in stores or not isinstance(data, bytes) or not _decodes(
+                    typestore, msgtype, data):
+                bad.append(row_id)
+    except sqlite3.DatabaseError as error:
+        raise BagError(f'the messages cannot be read: {error_text(error)}') from None
+    return bad
+
+
 def _write_metadata(bag_dir: Path, storage_file: Path, storage: str) -> dict[str, int]:
     """Write metadata.yaml (version 9) describing ``storage_file``; return counts per topic."""
-    with Reader(storage_file) as reader:
-        connections = list(reader.connections)
-        start_ns = reader.start_time if reader.message_count else 0
-        duration_ns = max(0, reader.end_time - 1 - start_ns) if reader.message_count else 0
-        total = reader.message_count
+    try:
+        with Reader(storage_file) as reader:
+            connections = list(reader.connections)
+            start_ns = reader.start_time if reader.message_count else 0
+            duration_ns = max(0, reader.end_time - 1 - start_ns) if reader.message_count else 0
+            total = reader.message_count
+    except Exception as error:
+        raise BagError(f'{storage_file} cannot be read after the repair: '
+                       f'{error_text(error)}') from None
     counts: dict[str, int] = {}
     topics = []
     for connection in connections:
@@ -262,40 +427,154 @@ def _write_metadata(bag_dir: Path, storage_file: Path, storage: str) -> dict[str
     yaml = YAML(typ='safe')
     yaml.default_flow_style = False
     temporary = bag_dir / f'{METADATA_FILE}.tmp'
-    with temporary.open('w', encoding='utf8') as stream:
-        yaml.dump(metadata, stream)
-    temporary.replace(bag_dir / METADATA_FILE)
+    try:
+        with temporary.open('w', encoding='utf8') as stream:
+            yaml.dump(metadata, stream)
+        temporary.replace(bag_dir / METADATA_FILE)
+    except BaseException:
+        with suppress(OSError):
+            temporary.unlink()
+        raise
     return counts
 
 
-def repair(path: str | os.PathLike[str]) -> RepairReport:
-    """Make a bag whose recorder was killed (SIGKILL, crash) readable again, in place.
+def _is_healthy(bag_dir: Path, storage_file: Path, storage: str) -> bool:
+    """Return True if the bag reads completely: metadata, footer, every message decodes."""
+    if not (bag_dir / METADATA_FILE).exists():
+        return False
+    if storage == STORAGE_MCAP and not has_mcap_end_magic(storage_file):
+        return False
+    try:
+        expected = sum(message_counts(bag_dir).values())
+        found = sum(1 for _ in iter_raw(bag_dir))
+        if found != expected:
+            return False
+        if storage == STORAGE_MCAP:
+            scan = _McapScan(storage_file)
+            # The intact file gives the same messages to the scan, and each decodes.
+            stores: dict[int, Typestore | None] = {}
+            for channel_id, _, data in scan.messages():
+                if channel_id not in stores:
+                    stores[channel_id] = _scan_typestore(scan, channel_id)
+                msgtype = _scan_msgtype(scan, channel_id)
+                if not _decodes(stores[channel_id], msgtype, data):
+                    return False
+            return scan.records_skipped == 0
+        connection = sqlite3.connect(f'file:{storage_file}?mode=ro', uri=True)
+        try:
+            return not _undecodable_rows(connection)
+        finally:
+            connection.close()
+    except (BagError, sqlite3.Error):
+        return False
 
-    MCAP: the file of a killed writer has no summary and no footer and ends inside the chunk
-    being written. Every complete record (all chunks flushed before the kill) is read and
-    rewritten by rosbags into a complete, indexed file that replaces the old one, together
-    with metadata.yaml. SQLite 3: the db3 is opened read-write, so SQLite rolls back the
-    interrupted transaction (committed rows are kept), then metadata.yaml is written from it.
-    A bag that is already complete is left as it is.
+
+def _scan_msgtype(scan: _McapScan, channel_id: int) -> str:
+    channel = scan.channels.get(channel_id)
+    schema = scan.schemas.get(channel[1]) if channel is not None else None
+    return schema[0] if schema is not None else ''
+
+
+def _scan_typestore(scan: _McapScan, channel_id: int) -> Typestore | None:
+    channel = scan.channels.get(channel_id)
+    schema = scan.schemas.get(channel[1]) if channel is not None else None
+    return None if schema is None else _typestore(schema[0], schema[2], schema[1])
+
+
+def _repair_mcap(bag_dir: Path, storage_file: Path, target: Path | None,
+                 source: Path) -> RepairReport:
+    """Rebuild an MCAP bag: into `target`, or in place (through WORK_DIR inside the bag)."""
+    work = target if target is not None else bag_dir / WORK_DIR
+    if target is None and work.exists():
+        shutil.rmtree(work)
+    try:
+        scan, counts, dropped = _mcap_rebuild(storage_file, work)
+    except Exception as error:
+        shutil.rmtree(work, ignore_errors=True)
+        raise _write_failure(error, work if target is not None else bag_dir, source,
+                             target is None) from None
+    discarded = storage_file.stat().st_size - scan.end_of_complete_records
+    if target is not None:
+        return RepairReport(target, STORAGE_MCAP, counts, discarded, True, dropped,
+                            scan.records_skipped)
+    try:
+        os.replace(work / f'{work.name}{STORAGE_FILE_SUFFIXES[STORAGE_MCAP]}', storage_file)
+        _write_metadata(bag_dir, storage_file, STORAGE_MCAP)
+    except Exception as error:
+        raise _write_failure(error, bag_dir, source, True) from None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return RepairReport(bag_dir, STORAGE_MCAP, counts, discarded, True, dropped,
+                        scan.records_skipped)
+
+
+def _repair_sqlite3(bag_dir: Path, storage_file: Path, target: Path | None,
+                    source: Path) -> RepairReport:
+    """Repair a SQLite 3 bag: in place, or a copy into `target`."""
+    destination_dir = target if target is not None else bag_dir
+    destination = storage_file
+    if target is not None:
+        destination = target / f'{target.name}{STORAGE_FILE_SUFFIXES["sqlite3"]}'
+        try:
+            target.mkdir(parents=True)
+            shutil.copyfile(storage_file, destination)
+            for suffix in SQLITE_SIDE_FILES:
+                side = storage_file.with_name(storage_file.name + suffix)
+                if side.exists():
+                    shutil.copyfile(side, destination.with_name(destination.name + suffix))
+        except Exception as error:
+            shutil.rmtree(target, ignore_errors=True)
+            raise _write_failure(error, target, source, False) from None
+    try:
+        dropped = _sqlite_check(destination, storage_file)
+        counts = _write_metadata(destination_dir, destination, 'sqlite3')
+    except Exception as error:
+        if target is not None:
+            shutil.rmtree(target, ignore_errors=True)
+        raise _write_failure(error, destination_dir, source, target is None) from None
+    return RepairReport(destination_dir, 'sqlite3', counts, 0, True, dropped, 0)
+
+
+def repair(path: str | os.PathLike[str],
+           output: str | os.PathLike[str] | None = None) -> RepairReport:
+    """Make a bag that was not closed (killed, crashed, full disk) or is damaged readable.
+
+    MCAP: every complete record is read and rewritten by rosbags into a complete, indexed file
+    with metadata.yaml; the new file replaces the old one only once it is complete, so an
+    interrupted repair loses nothing. SQLite 3: the db3 is opened read-write, so SQLite rolls
+    back an interrupted transaction (committed rows are kept), then metadata.yaml is written
+    from it. Messages that do not decode are dropped. In place, a bag that reads completely
+    is left as it is.
+
+    Args:
+        path: The bag folder (any name; its storage file may be named after another folder),
+            or with `output` also its .mcap / .db3 file alone.
+        output: Write the repaired bag here instead (a folder that must not exist; the storage
+            file is named after it); the original stays untouched. For a bag on a full disk.
 
     Returns:
         What was done and the messages per topic that can now be read.
 
     Raises:
-        BagError: The path holds no repairable bag.
+        BagError: The path holds no repairable bag (one line: the path and why).
+        BagWriteError: The repaired bag cannot be written (a full disk, a read-only folder).
     """
-    bag_dir = Path(path)
-    storage_file, storage = storage_path(bag_dir)
-    if storage_file.parent != bag_dir:
-        raise BagError(f'{bag_dir} is not a bag directory.')
-    has_metadata = (bag_dir / METADATA_FILE).exists()
-    if storage == STORAGE_MCAP:
-        if not has_mcap_end_magic(storage_file):
-            counts, bytes_discarded = _repair_mcap(bag_dir, storage_file)
-            return RepairReport(bag_dir, storage, counts, bytes_discarded, True)
+    source = Path(path)
+    storage_file, storage = storage_path(source)
+    bag_dir = storage_file.parent
+    target = None if output is None else Path(output)
+    if target is None and source.is_file():
+        raise BagError(f'{source} is a storage file: repair its bag folder, or give --output')
+    if target is not None:
+        if target.exists():
+            raise BagError(f'{target} exists already; the repaired bag goes into a new folder')
+        if not target.parent.is_dir():
+            raise BagError(f'{target.parent} is not a folder')
     else:
-        _repair_sqlite3(storage_file)
-    if has_metadata:
-        return RepairReport(bag_dir, storage, message_counts(bag_dir), 0, False)
-    counts = _write_metadata(bag_dir, storage_file, storage)
-    return RepairReport(bag_dir, storage, counts, 0, True)
+        with suppress(OSError):
+            shutil.rmtree(bag_dir / WORK_DIR)  # left by an interrupted repair
+        if _is_healthy(bag_dir, storage_file, storage):
+            return RepairReport(bag_dir, storage, message_counts(bag_dir), 0, False)
+    if storage == STORAGE_MCAP:
+        return _repair_mcap(bag_dir, storage_file, target, source)
+    return _repair_sqlite3(bag_dir, storage_file, target, source)

@@ -3,22 +3,28 @@
 `BagWriter` takes the CDR bytes exactly as received (the recorder never decodes a message),
 registers each topic with its full definition and type hash, and can `flush` so that a SIGKILL
 loses at most what came since the last flush (see dsmc_ros.bag.repair).
+
+A failing disk (full, read-only, gone) raises `BagWriteError` with one line naming the bag and
+the cause, from `open`, `write`, `flush` or `close`. After such an error `close` still releases
+the files (it finishes the bag if it can); what was flushed before stays readable after
+`repair`, which can write its result to another disk.
 """
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from contextlib import suppress
 import os
 from pathlib import Path
 from types import TracebackType
 
 from rosbags.interfaces import Connection, Qos
-from rosbags.rosbag2 import Writer
+from rosbags.rosbag2 import Writer, WriterError
 from rosbags.typesys import get_typestore, Stores
 
 from .fast_append import make_appender
 from .layout import (
-    BAG_VERSION, BagError, STORAGE_FILE_SUFFIXES, STORAGE_MCAP, STORAGE_PLUGINS,
-    STORAGE_SQLITE3, TIMESTAMP_KEY, TIMESTAMP_MEANING)
+    BAG_VERSION, BagError, BagWriteError, error_text, is_write_failure, STORAGE_FILE_SUFFIXES,
+    STORAGE_MCAP, STORAGE_PLUGINS, STORAGE_SQLITE3, TIMESTAMP_KEY, TIMESTAMP_MEANING)
 from .msgtypes import add_message_types
 
 
@@ -70,6 +76,12 @@ class BagWriter:
         self._counts: dict[int, int] = {}
         self._append: Callable[[Connection, int, bytes | memoryview], None] | None = None
         self._fast = fast
+        self._failure: BagWriteError | None = None
+
+    @property
+    def failure(self) -> BagWriteError | None:
+        """The first write error since `open` (the bag is then incomplete), or None."""
+        return self._failure
 
     @property
     def is_open(self) -> bool:
@@ -82,19 +94,36 @@ class BagWriter:
         return self.path / f'{self.path.name}{STORAGE_FILE_SUFFIXES[self.storage]}'
 
     def open(self) -> None:  # noqa: A003 (public API, as rosbags' Writer.open)
-        """Create the bag directory and the storage file."""
+        """Create the bag directory and the storage file.
+
+        Raises:
+            BagError: The bag is open already or its path exists now.
+            BagWriteError: The directory or file cannot be created (permissions, full disk).
+        """
         if self._writer is not None:
             raise BagError(f'{self.path} is open already.')
         writer = Writer(self.path, version=BAG_VERSION,
                         storage_plugin=STORAGE_PLUGINS[self.storage])
         for key, value in self._custom_data.items():
             writer.set_custom_data(key, value)
-        writer.open()
-        if self.storage == STORAGE_SQLITE3:
-            # Commits (see `flush`) without fsync: 0.4 ms instead of 4 ms or more per commit,
-            # so the recording loop never stalls on the disk. Committed rows survive a crash
-            # of the process (they are in the OS page cache), not a crash of the OS.
-            writer.storage.conn.execute('PRAGMA synchronous=OFF')  # type: ignore[union-attr]
+        try:
+            writer.open()
+            if self.storage == STORAGE_SQLITE3:
+                # Commits (see `flush`) without fsync: 0.4 ms instead of 4 ms or more per
+                # commit, so the recording loop never stalls on the disk. Committed rows
+                # survive a crash of the process (they are in the OS page cache), not a crash
+                # of the OS.
+                writer.storage.conn.execute('PRAGMA synchronous=OFF')  # type: ignore[union-attr]
+        except WriterError as error:
+            raise BagError(f'{self.path} exists already; a bag is never overwritten.') from error
+        except Exception as error:
+            if not is_write_failure(error):
+                raise
+            with suppress(Exception):
+                writer.abort()
+            raise BagWriteError(
+                f'cannot create bag {self.path}: {error_text(error)}') from None
+        self._failure = None
         self._writer = writer
         self._counts = writer.counts
         self._append = (make_appender(writer) if self._fast else writer.write)
@@ -114,12 +143,16 @@ class BagWriter:
 
         Raises:
             BagError: Bag not open, or the type definition cannot be found.
+            BagWriteError: The storage cannot be written (SQLite 3 writes the topic at once).
         """
         writer = self._require_open()
         add_message_types(self._typestore, [msgtype], self._search_dirs)
-        connection = writer.add_connection(
-            topic, msgtype, typestore=self._typestore,
-            offered_qos_profiles=list(offered_qos_profiles))
+        try:
+            connection = writer.add_connection(
+                topic, msgtype, typestore=self._typestore,
+                offered_qos_profiles=list(offered_qos_profiles))
+        except Exception as error:
+            raise self._write_failure(error) from None
         self._connections.append(connection)
         return connection
 
@@ -128,11 +161,28 @@ class BagWriter:
 
         Uses `McapAppender` / `Sqlite3Appender` (same result as rosbags' ``Writer.write``, a
         third of the cost) when the installed rosbags is the version they mirror.
+
+        Raises:
+            BagWriteError: The disk refused the data (full, read-only, gone).
         """
         append = self._append
         if append is None:
             raise BagError(f'{self.path} is not open.')
-        append(connection, timestamp_ns, data)
+        try:
+            append(connection, timestamp_ns, data)
+        except Exception as error:
+            # try costs nothing until it raises; the appender writes to disk only when a chunk
+            # (1 MiB) is full.
+            raise self._write_failure(error) from None
+
+    def _write_failure(self, error: Exception) -> Exception:
+        """Return the BagWriteError for `error` (remembered), or `error` if it is no I/O error."""
+        if not is_write_failure(error):
+            return error
+        failure = BagWriteError(f'cannot write bag {self.path}: {error_text(error)}')
+        if self._failure is None:
+            self._failure = failure
+        return failure
 
     def flush(self) -> None:
         """Make every message written so far survive a SIGKILL of this process.
@@ -141,14 +191,20 @@ class BagWriter:
         file. SQLite 3: commits the open transaction. Without this, rosbags keeps up to 1 MiB
         (MCAP) or everything since `open` (SQLite 3) in memory until `close`. Cost: one chunk
         record or one commit; call it a few times per second, not per message.
+
+        Raises:
+            BagWriteError: The disk refused the data (full, read-only, gone).
         """
         storage = self._require_open().storage
-        if self.storage == STORAGE_MCAP:
-            if storage.chunk.bio.tell():  # type: ignore[union-attr]
-                storage.close_chunk()  # type: ignore[union-attr]
-            storage.bio.flush()  # type: ignore[union-attr]
-        else:
-            storage.conn.commit()  # type: ignore[union-attr]
+        try:
+            if self.storage == STORAGE_MCAP:
+                if storage.chunk.bio.tell():  # type: ignore[union-attr]
+                    storage.close_chunk()  # type: ignore[union-attr]
+                storage.bio.flush()  # type: ignore[union-attr]
+            else:
+                storage.conn.commit()  # type: ignore[union-attr]
+        except Exception as error:
+            raise self._write_failure(error) from None
 
     @property
     def message_counts(self) -> dict[str, int]:
@@ -160,11 +216,38 @@ class BagWriter:
         return counts
 
     def close(self) -> None:
-        """Finish the storage file and write metadata.yaml; a second call does nothing."""
+        """Finish the storage file and write metadata.yaml; a second call does nothing.
+
+        After a write error (`failure`), or if finishing fails, the files are released without
+        index and metadata.yaml instead (the counts would not match what reached the disk):
+        the bag is then as a killed recorder leaves it, and `repair` makes it readable.
+
+        Raises:
+            BagWriteError: The bag could not be finished; the message names the bag, the cause
+                and the repair (``dsmc_repair BAG --output DIR`` if the disk is full).
+        """
         writer, self._writer = self._writer, None
         self._append = None
-        if writer is not None:
-            writer.close()
+        if writer is None:
+            return
+        if self._failure is None:
+            try:
+                writer.close()
+                return
+            except Exception as error:
+                if not is_write_failure(error):
+                    with suppress(Exception):
+                        writer.abort()
+                    raise
+                self._failure = BagWriteError(
+                    f'cannot close bag {self.path}: {error_text(error)}')
+        # MCAP: closes the file (its flush may fail again); SQLite 3: rolls back what was not
+        # committed. What `flush` wrote before stays.
+        with suppress(Exception):
+            writer.abort()
+        raise BagWriteError(
+            f'{self._failure}; the bag is incomplete: dsmc_repair {self.path} --output DIR '
+            'recovers what was flushed (on another disk if this one is full)')
 
     def __enter__(self) -> BagWriter:
         """Open the bag."""

@@ -4,6 +4,12 @@ Reads a bag of either storage (mcap, sqlite3), rebuilds the run sample by sample
 (`dsmc_ros.analysis.recorded`, where the mapping of topics onto samples is described) and
 writes the same trajectory.csv, metrics.json and figure2.png as `dsmc_sim`, the figure with a
 fourth panel: ||sigma|| with the +/- epsilon band and markers at every parameter or mass change.
+DIR is created if needed, and these three files are replaced if it has them.
+
+Exit code: 0 done; 1 the results cannot be written (DIR is read-only, the disk is full); 2 bad
+arguments or params file, or a bag that cannot be read (no bag, damaged) or holds no run;
+3 the bag was not closed (recorder killed, disk full): `dsmc_repair BAG` first. Every error is
+one line on stderr: ``dsmc_analyze: error: ...``; a damaged bag never gives a traceback.
 """
 from __future__ import annotations
 
@@ -12,9 +18,15 @@ from collections.abc import Sequence
 from pathlib import Path
 import sys
 
-from ..analysis.recorded import AnalysisError, build_trajectory, read_run, TOPICS
-from ..params import ConfigError
+from .common import (
+    EXIT_FAILED, EXIT_INCOMPLETE_BAG, EXIT_OK, EXIT_USAGE, os_error_text, OutputError,
+    print_error, writable_folder)
+from ..analysis.recorded import (
+    AnalysisError, build_trajectory, IncompleteRecordingError, read_run, TOPICS)
+from ..params import ConfigError, load_scenario
 from ..results.outputs import summary_lines, write_outputs
+
+PROG = 'dsmc_analyze'
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,18 +51,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     topics = {name: getattr(args, f'{name}_topic') for name in TOPICS}
     try:
-        print(f'dsmc_analyze: reading {args.bag}', file=sys.stderr, flush=True)
+        if args.sample_time is not None and not 0.0 < args.sample_time < float('inf'):
+            raise ConfigError(f'--sample-time must be > 0, got {args.sample_time}')
+        if args.params is not None:
+            load_scenario(args.params)  # the checks of dsmc_sim and dsmc_bringup
+        print(f'{PROG}: reading {args.bag}', file=sys.stderr, flush=True)
         run = read_run(args.bag, topics)
         trajectory = build_trajectory(run, args.params, args.sample_time)
+    except IncompleteRecordingError as error:
+        print_error(PROG, str(error))
+        return EXIT_INCOMPLETE_BAG
     except (AnalysisError, ConfigError) as error:
-        print(f'dsmc_analyze: error: {error}', file=sys.stderr)
-        return 2
-    metrics = write_outputs(trajectory, args.output, sigma_panel=True,
-                            title=f'{args.bag.name}: recorded run')
-    print(f'dsmc_analyze: {len(trajectory.t)} samples from {args.bag}; wrote '
+        print_error(PROG, str(error))
+        return EXIT_USAGE
+    try:
+        writable_folder(args.output)
+        metrics = write_outputs(trajectory, args.output, sigma_panel=True,
+                                title=f'{args.bag.name}: recorded run')
+    except OutputError as error:
+        print_error(PROG, str(error))
+        return EXIT_FAILED
+    except OSError as error:
+        print_error(PROG, f'cannot write the results: {os_error_text(error, args.output)}')
+        return EXIT_FAILED
+    print(f'{PROG}: {len(trajectory.t)} samples from {args.bag}; wrote '
           f'{args.output}/trajectory.csv, metrics.json, figure2.png')
     print('\n'.join(summary_lines(metrics)))
-    return 0
+    return EXIT_OK
 
 
 if __name__ == '__main__':

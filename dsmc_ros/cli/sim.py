@@ -2,7 +2,12 @@
 
     dsmc_sim --params config/paper.yaml --output DIR [--duration SECONDS]
 
-writes DIR/trajectory.csv, DIR/metrics.json and DIR/figure2.png (see dsmc_ros.results).
+writes DIR/trajectory.csv, DIR/metrics.json and DIR/figure2.png (see dsmc_ros.results); DIR
+is created if needed, and these three files are replaced if it has them.
+
+Exit code: 0 done; 1 the results cannot be written (DIR is read-only, the disk is full);
+2 bad arguments or params file (nothing simulated); 3 the state diverged (not finite; the
+files are written). Errors are one line on stderr: ``dsmc_sim: error: ...``.
 """
 from __future__ import annotations
 
@@ -12,9 +17,15 @@ from pathlib import Path
 import sys
 import time
 
+from .common import (
+    EXIT_DIVERGED, EXIT_FAILED, EXIT_OK, EXIT_USAGE, os_error_text, OutputError, print_error,
+    writable_folder)
 from ..core.simulation import simulate
-from ..params import ConfigError, load_scenario
+from ..interface import PLANT_NODE
+from ..params import ConfigError, load_scenario, SPECS
 from ..results.outputs import summary_lines, write_outputs
+
+PROG = 'dsmc_sim'
 
 
 def _progress(done: int, total: int) -> None:
@@ -43,24 +54,44 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         plant, controller = load_scenario(args.params)
+        reason = None if args.duration is None else SPECS[PLANT_NODE]['duration'].check(
+            args.duration)
+        if reason:
+            raise ConfigError(f'--duration: {reason}')
+    except ConfigError as error:
+        print_error(PROG, str(error))
+        return EXIT_USAGE
+    try:
+        writable_folder(args.output)  # before simulating: a read-only DIR fails at once
+    except OutputError as error:
+        print_error(PROG, str(error))
+        return EXIT_FAILED
+    try:
         started = time.perf_counter()
         result = simulate(plant, controller, duration=args.duration,
                           progress=None if args.quiet else _progress)
         elapsed = time.perf_counter() - started
-    except (ConfigError, ValueError) as error:
-        print(f'dsmc_sim: error: {error}', file=sys.stderr)
-        return 2
+    except ValueError as error:
+        print_error(PROG, str(error))
+        return EXIT_USAGE
     trajectory = result.trajectory
-    metrics = write_outputs(
-        trajectory, args.output,
-        title=f'{args.params.name}: law {controller.gains.law.value} '
-              f'{controller.gains.law.equation}, offline simulation')
+    try:
+        metrics = write_outputs(
+            trajectory, args.output,
+            title=f'{args.params.name}: law {controller.gains.law.value} '
+                  f'{controller.gains.law.equation}, offline simulation')
+    except OSError as error:
+        print_error(PROG, f'cannot write the results: {os_error_text(error, args.output)}')
+        return EXIT_FAILED
     samples = len(trajectory.t)
     print(f'dsmc_sim: {samples} samples in {elapsed:.3f} s '
           f'({1e6 * elapsed / samples:.2f} us/sample); wrote {args.output}/trajectory.csv, '
           f'metrics.json, figure2.png')
     print('\n'.join(summary_lines(metrics)))
-    return 0 if metrics['finite'] else 1
+    if not metrics['finite']:
+        print_error(PROG, 'the state diverged (not finite); the files show where')
+        return EXIT_DIVERGED
+    return EXIT_OK
 
 
 if __name__ == '__main__':

@@ -77,7 +77,7 @@ def validate(node: str, values: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _did_you_mean(name: str, names: Any) -> str:
-    close = difflib.get_close_matches(name, list(names), n=1)
+    close = difflib.get_close_matches(name, list(names), n=1, cutoff=0.75)
     return f' (did you mean {close[0]!r}?)' if close else ''
 
 

@@ -24,6 +24,7 @@ EXECUTABLES = (
     'dsmc_bringup',
     'dsmc_param',
     'dsmc_analyze',
+    'dsmc_repair',
 )
 CONFIG_FILES = ('paper.yaml', 'realtime.yaml')
 EXEC_DEPENDS = (

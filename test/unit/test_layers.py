@@ -24,7 +24,8 @@ RANKS = {
 }
 #: The layers that must work without ROS, and the offline command-line tools.
 ROS_FREE_PACKAGES = ('interface', 'core', 'params', 'results', 'bag', 'analysis')
-OFFLINE_TOOLS = ('cli.sim', 'cli.sweep', 'cli.analyze', 'cli.supervisor', 'cli.bringup')
+OFFLINE_TOOLS = ('cli.sim', 'cli.sweep', 'cli.analyze', 'cli.repair', 'cli.supervisor',
+                 'cli.bringup')
 
 # Imports each module of the ROS-free layers and the offline tools, in a fresh interpreter, and
 # names the first one after whose import an rclpy module is loaded.
