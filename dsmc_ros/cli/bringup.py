@@ -2,7 +2,14 @@
 
     dsmc_bringup [--params FILE] [--duration SECONDS] [--domain-id N]
                  [--bag DIR | --no-record] [--storage mcap|sqlite3] [--no-analyze]
-                 [--output DIR]
+                 [--output DIR [--overwrite]]
+
+Before it starts anything it checks its input, and refuses with one line
+(``dsmc_bringup: error: ...``): the params file with the loader of dsmc_sim (`load_scenario`:
+the same message for the same file) and each node's command line as that node checks it
+(`check_node_arguments`); an --output folder that exists (unless --overwrite: then the bag and
+analysis/ of the earlier run in it are deleted first, and only those); an output folder that
+cannot be written (read-only, full).
 
 Starts the same executables `ros2 run dsmc_ros ...` starts, each with
 ``--ros-args --params-file FILE``: the recorder first (and waits for its ``dsmc_recorder: ready``
@@ -14,11 +21,15 @@ stop the run the same way, plant first and recorder last so the bag holds everyt
 the stop; a second signal skips the waiting. Afterwards the bag is analyzed
 (`dsmc_analyze`) into DIR/analysis, and a summary is printed.
 
-Process handling (own sessions, PR_SET_PDEATHSIG, no zombies): dsmc_ros.cli.supervisor.
+Process handling (own sessions, PR_SET_PDEATHSIG, no zombies): dsmc_ros.cli.supervisor. A
+child that fails is reported with the cause it printed last (``dsmc_recorder: error No space
+left on device``), in the failure line and in the summary.
 
 Exit code: 0 when the plant completed and every child exited cleanly (0, or by the stop signal
-bringup sent), 1 when a child failed (non-zero exit, death by another signal, exit before it
-was stopped) or the analysis failed, 2 for usage errors, 128 + N when stopped by signal N.
+bringup sent); 1 when a child failed (non-zero exit, death by another signal, exit before it
+was stopped), the analysis failed, or the output folder cannot be written; 2 for bad arguments,
+a bad params file or an --output that exists (nothing was started); 128 + N when stopped by
+signal N.
 
 No rclpy here: the children do the ROS part.
 """
@@ -32,23 +43,36 @@ import json
 import os
 from pathlib import Path
 import shlex
+import shutil
 import signal
 import sys
 import time
 from typing import Final
 
+from .common import (
+    EXIT_FAILED, EXIT_USAGE, OutputError, print_error, writable_folder)
 from .supervisor import (
     ChildSpec, DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT, OutputSink, RunResult, signal_name,
     Supervisor)
 from ..interface import (
-    CONTROLLER_EXECUTABLE, PACKAGE, parse_done_line, parse_progress_line, PLANT_EXECUTABLE,
-    PLANT_NODE, PlantDone, Progress, RECORDER_EXECUTABLE, RECORDER_READY_PREFIX)
-from ..params import ConfigError, load_params_file
+    CONTROLLER_EXECUTABLE, CONTROLLER_NODE, PACKAGE, parse_done_line, parse_progress_line,
+    PLANT_EXECUTABLE, PLANT_NODE, PlantDone, Progress, RECORDER_EXECUTABLE, RECORDER_NODE,
+    RECORDER_READY_PREFIX)
+from ..params import (
+    check_node_arguments, ConfigError, load_params_file, load_scenario, SPECS)
 
 PACKAGE_NAME: Final = PACKAGE
 PROG: Final = 'dsmc_bringup'
 DEFAULT_DOMAIN_ID: Final = 0
 DEFAULT_STORAGE: Final = 'mcap'
+#: The node each child runs.
+CHILD_NODES: Final = {'recorder': RECORDER_NODE, 'controller': CONTROLLER_NODE,
+                      'plant': PLANT_NODE}
+#: What a bag folder of an earlier run may hold (--overwrite deletes only such a folder).
+BAG_FILE_PATTERNS: Final = ('metadata.yaml', 'metadata.yaml.tmp', '*.mcap', '*.db3',
+                            '*.db3-journal', '*.db3-wal', '*.db3-shm', '.dsmc_repair')
+#: What an analysis folder of an earlier run may hold.
+ANALYSIS_FILES: Final = ('trajectory.csv', 'metrics.json', 'figure2.png', '.dsmc_write_probe')
 
 
 def format_progress(progress: Progress) -> str:
@@ -188,6 +212,7 @@ class RunPlan:
     analyze: bool
     stop_timeout: float
     ready_timeout: float
+    overwrite: bool = False
 
 
 def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
@@ -209,7 +234,7 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
                 '-p', f'bag_path:={ros_string_argument(str(plan.bag))}',
                 '-p', f'storage:={plan.storage}'],
             ready_line=RECORDER_READY_PREFIX, ready_timeout=plan.ready_timeout,
-            stop_timeout=plan.stop_timeout))
+            stop_timeout=plan.stop_timeout, error_marker=f'{RECORDER_NODE}: error'))
     # -p after --params-file: rcl lets the later assignment win. The plant waits for this
     # many joint_states subscribers (controller, recorder) before its first sample, and the
     # controller for this many command subscribers (plant, recorder) before its first answer,
@@ -218,14 +243,49 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     specs.append(ChildSpec(
         'controller',
         command(CONTROLLER_EXECUTABLE, 'dsmc_ros.nodes.controller') + params + subscribers,
-        stop_timeout=plan.stop_timeout))
+        stop_timeout=plan.stop_timeout, error_marker=f'{CONTROLLER_NODE}: error'))
     plant_overrides = list(subscribers)
     if plan.duration is not None:
         plant_overrides += ['-p', f'duration:={float(plan.duration)!r}']
     specs.append(ChildSpec(
         'plant', command(PLANT_EXECUTABLE, 'dsmc_ros.nodes.plant') + params + plant_overrides,
-        stop_timeout=plan.stop_timeout))
+        stop_timeout=plan.stop_timeout, error_marker=f'{PLANT_NODE}: error'))
     return specs, needs_python_path
+
+
+def check_inputs(plan: RunPlan, specs: Sequence[ChildSpec]) -> None:
+    """Check the params file as dsmc_sim does, and each child's command line as its node does.
+
+    Raises:
+        ConfigError: One line: the loader's message (the one dsmc_sim and the node give).
+    """
+    load_scenario(plan.params_file)
+    for spec in specs:
+        check_node_arguments(spec.command, CHILD_NODES[spec.name])
+
+
+def _only_holds(folder: Path, patterns: Sequence[str]) -> bool:
+    """Return True if every entry of `folder` matches one of `patterns`."""
+    return all(any(entry.match(pattern) for pattern in patterns) for entry in folder.iterdir())
+
+
+def prepare_output(plan: RunPlan) -> None:
+    """Create the run folder (with --overwrite: delete the earlier bag and analysis) and check it.
+
+    Raises:
+        OutputError: A folder cannot be created or written (one line: the path and why).
+    """
+    try:
+        if plan.overwrite:
+            for old in (plan.bag, plan.run_directory / 'analysis'):
+                if old is not None and old.is_dir():
+                    shutil.rmtree(old)
+    except OSError as error:
+        raise OutputError(f'cannot delete the earlier run: {error.filename or old}: '
+                          f'{error.strerror}') from None
+    writable_folder(plan.run_directory)
+    if plan.bag is not None:
+        writable_folder(plan.bag.parent)
 
 
 def run_analysis(bag: Path, output: Path, params: Path | None = None) -> tuple[int, str]:
@@ -278,7 +338,8 @@ def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
                      f'{estimate}, {tracker.last.samples_per_second:.0f} samples/s (last)')
     for status in result.statuses:
         mark = 'FAILED: ' if status.failed else ''
-        lines.append(f'  {status.name:<11} {mark}{status.description}')
+        cause = f'; last error: {status.cause}' if status.cause else ''
+        lines.append(f'  {status.name:<11} {mark}{status.description}{cause}')
     if result.failure:
         lines.append(f'  failure     {result.failure}')
     if result.interrupted_by is not None:
@@ -322,8 +383,16 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
             else:
                 code = 1
         else:
-            analysis_note = (f'skipped (run did not complete); later: dsmc_analyze {plan.bag} '
-                             f'--output {plan.run_directory / "analysis"}')
+            later = f'dsmc_analyze {plan.bag} --output {plan.run_directory / "analysis"}'
+            if plan.bag.is_dir() and not (plan.bag / 'metadata.yaml').exists():
+                later = f'dsmc_repair {plan.bag}, then {later}'
+            analysis_note = f'skipped (run did not complete); later: {later}'
+    failed = [status for status in result.statuses if status.failed]
+    if result.failure or failed:
+        failure = result.failure or (
+            f'{failed[0].name} {failed[0].description}'
+            + (f': {failed[0].cause}' if failed[0].cause else ''))
+        sink.line(f'{PROG}: error: {failure}', error=True)
     for line in summary_lines(plan, result, tracker, analysis, analysis_note):
         sink.info(line)
     return code
@@ -350,8 +419,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help='bag storage plugin (default %(default)s)')
     parser.add_argument('--no-analyze', action='store_true', help='do not analyze the bag')
     parser.add_argument('--output', type=Path, default=None, metavar='DIR',
-                        help='run directory for the bag and analysis/ '
+                        help='run directory for the bag and analysis/, which must not exist '
                         '(default: runs/<YYYYmmdd_HHMMSS>)')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='use an existing --output: its bag/ (or --bag) and analysis/ of '
+                        'an earlier run are deleted first, nothing else')
     parser.add_argument('--stop-timeout', type=float, default=DEFAULT_STOP_TIMEOUT,
                         metavar='SECONDS', help='time each stop signal (SIGINT, SIGTERM) is '
                         'given before the next (default %(default)s)')
@@ -366,7 +438,9 @@ def plan_from_arguments(args: argparse.Namespace,
     """Turn the command line into a RunPlan (creates nothing).
 
     Raises:
-        ValueError: An argument (or $ROS_DOMAIN_ID) is invalid, or the bag path exists.
+        ValueError: An argument (or $ROS_DOMAIN_ID) is invalid, the --output folder exists
+            (without --overwrite), or the bag path exists (with --overwrite: holds more than
+            a bag).
     """
     params_file = args.params if args.params is not None else default_params_file()
     if params_file is None:
@@ -383,21 +457,38 @@ def plan_from_arguments(args: argparse.Namespace,
             raise ValueError(f'ROS_DOMAIN_ID={text!r} is not an integer') from None
     if not 0 <= domain_id <= 232:
         raise ValueError(f'domain id {domain_id} is outside 0..232')
-    if args.duration is not None and not args.duration > 0.0:
-        raise ValueError(f'--duration must be > 0, got {args.duration}')
+    reason = None if args.duration is None else SPECS[PLANT_NODE]['duration'].check(
+        args.duration)
+    if reason:
+        raise ValueError(f'--duration: {reason}')
+    if args.overwrite and args.output is None:
+        raise ValueError('--overwrite needs --output')
     run_directory = (args.output if args.output is not None
                      else new_run_directory(Path('runs'))).resolve()
+    if run_directory.exists() and not args.overwrite:
+        raise ValueError(f'output folder {run_directory} exists; choose another --output, or '
+                         'give --overwrite to replace the bag and analysis in it')
+    if run_directory.exists() and not run_directory.is_dir():
+        raise ValueError(f'output {run_directory} is not a folder')
+    analysis = run_directory / 'analysis'
+    if args.overwrite and analysis.exists() and not (
+            analysis.is_dir() and _only_holds(analysis, ANALYSIS_FILES)):
+        raise ValueError(f'{analysis} holds more than an analysis; --overwrite does not '
+                         'delete it')
     bag = None
     if not args.no_record:
         bag = (args.bag if args.bag is not None else run_directory / 'bag').resolve()
-        if bag.exists():
+        if bag.exists() and not args.overwrite:
             raise ValueError(f'bag path {bag} exists (the recorder creates it); choose '
                              'another --bag or --output')
+        if bag.exists() and not (bag.is_dir() and _only_holds(bag, BAG_FILE_PATTERNS)):
+            raise ValueError(f'bag path {bag} holds more than a bag; --overwrite does not '
+                             'delete it')
     return RunPlan(
         params_file=params_file.resolve(), run_directory=run_directory, bag=bag,
         storage=args.storage, duration=args.duration, domain_id=domain_id,
         analyze=bag is not None and not args.no_analyze, stop_timeout=args.stop_timeout,
-        ready_timeout=args.ready_timeout)
+        ready_timeout=args.ready_timeout, overwrite=args.overwrite)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -406,11 +497,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         plan = plan_from_arguments(args)
-    except ValueError as error:
-        parser.error(str(error))
-    plan.run_directory.mkdir(parents=True, exist_ok=True)
-    if plan.bag is not None:
-        plan.bag.parent.mkdir(parents=True, exist_ok=True)
+        check_inputs(plan, build_child_specs(plan)[0])
+    except (ConfigError, ValueError) as error:  # nothing started, nothing created
+        print_error(PROG, str(error))
+        return EXIT_USAGE
+    try:
+        prepare_output(plan)
+    except OutputError as error:
+        print_error(PROG, str(error))
+        return EXIT_FAILED
     try:
         return run(plan)
     except KeyboardInterrupt:  # Ctrl-C outside the supervised part (e.g. the analysis)

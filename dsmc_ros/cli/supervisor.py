@@ -9,9 +9,15 @@ Process handling. Every child runs in a session of its own, so a Ctrl-C typed in
 terminal reaches only the supervisor, which then stops the children in order (instead of all
 of them at once). On Linux the children also get PR_SET_PDEATHSIG = SIGTERM, so even a SIGKILL
 of the supervisor leaves no child behind. Every child is waited for (no zombies).
+
+Causes. A child that fails usually says why on its last lines (``dsmc_recorder: error ...``, a
+traceback's last line). Each child keeps its last stderr lines and the last line that holds
+its `ChildSpec.error_marker`; a failure names that cause (`ChildProcess.cause`), so the run's
+summary says why a child ended, not only its exit code.
 """
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 import contextlib
 from dataclasses import dataclass, field
@@ -28,6 +34,10 @@ from typing import Final, IO, TextIO
 DEFAULT_STOP_TIMEOUT: Final = 5.0
 DEFAULT_READY_TIMEOUT: Final = 15.0
 POLL_PERIOD: Final = 0.05
+#: stderr lines kept per child for the cause of a failure.
+KEPT_STDERR_LINES: Final = 5
+#: How long to wait for the last output of a child that has exited [s].
+FINAL_OUTPUT_TIMEOUT: Final = 1.0
 STOP_SIGNALS: Final = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 # Runs first in each child (Linux): ask the kernel to SIGTERM the child when bringup dies, then
@@ -170,6 +180,9 @@ class ChildSpec:
         ready_timeout: How long to wait for `ready_line` before going on with a warning [s].
         stop_timeout: How long each stop signal (SIGINT, then SIGTERM) is given [s].
         die_with_parent: SIGTERM the child when this process dies (Linux only).
+        error_marker: A substring of the lines (stdout or stderr) in which the child says why
+            it fails, e.g. ``dsmc_recorder: error``; the last such line is the cause of its
+            failure (else its last stderr line).
 
     """
 
@@ -179,6 +192,7 @@ class ChildSpec:
     ready_timeout: float = DEFAULT_READY_TIMEOUT
     stop_timeout: float = DEFAULT_STOP_TIMEOUT
     die_with_parent: bool = True
+    error_marker: str | None = None
 
 
 LineHandler = Callable[[str, str, str], bool]
@@ -203,6 +217,14 @@ class ChildProcess:
         self.started_at: float | None = None
         self.ended_at: float | None = None
         self._readers: list[threading.Thread] = []
+        self.last_stderr: deque[str] = deque(maxlen=KEPT_STDERR_LINES)
+        self.error_line: str | None = None
+
+    def cause(self) -> str | None:
+        """Return why the child failed, as it said: its last error line or last stderr line."""
+        if self.error_line is not None:
+            return self.error_line
+        return self.last_stderr[-1] if self.last_stderr else None
 
     @property
     def pid(self) -> int | None:
@@ -285,8 +307,9 @@ class ChildProcess:
 
     def join_readers(self, timeout: float = 2.0) -> None:
         """Wait for the output readers (they end at EOF, i.e. when the process is gone)."""
+        deadline = time.monotonic() + timeout
         for reader in self._readers:
-            reader.join(timeout)
+            reader.join(max(deadline - time.monotonic(), 0.0))
         if self.process is not None:
             for pipe in (self.process.stdout, self.process.stderr):
                 if pipe is not None:
@@ -301,6 +324,11 @@ class ChildProcess:
                 text = raw.decode('utf-8', errors='replace').rstrip('\r\n')
                 if ready_line is not None and ready_line in text:
                     self.ready.set()
+                if error and text.strip():
+                    self.last_stderr.append(text.strip())
+                marker = self.spec.error_marker
+                if marker is not None and marker in text:
+                    self.error_line = text.strip()
                 if self._line_handler is not None and self._line_handler(
                         self.name, stream_name, text):
                     continue
@@ -319,6 +347,8 @@ class ExitStatus:
     signals_sent: tuple[int, ...]
     failed: bool
     description: str
+    cause: str | None = None
+    """For a failed child: why, as it said (`ChildProcess.cause`)."""
 
 
 @dataclass
@@ -444,8 +474,11 @@ class Supervisor:
         for child in self.children:
             if child is not main and child.poll() is not None:
                 if result.failure is None:
+                    child.join_readers(FINAL_OUTPUT_TIMEOUT)  # its last lines say why
+                    cause = child.cause()
                     result.failure = (f'{child.name} exited (code {child.returncode}) '
-                                      'before the run was over')
+                                      'before the run was over'
+                                      + (f': {cause}' if cause else ''))
                 return True
         return False
 
@@ -477,4 +510,4 @@ class Supervisor:
                 child.returncode, child.signals_sent, child.name == self.main_child)
             result.statuses.append(ExitStatus(
                 child.name, child.pid, child.returncode, tuple(child.signals_sent), failed,
-                description))
+                description, child.cause() if failed else None))

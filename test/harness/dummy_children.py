@@ -37,6 +37,13 @@ DUMMY = textwrap.dedent("""\
     signal.signal(signal.SIGTERM, signal.SIG_IGN if behaviour == 'ignore-all' else exit_on)
     print(f'dsmc_{name}: ready pid={os.getpid()}', flush=True)
     note('ready')
+    if behaviour.startswith('die:'):  # die:SECONDS:CODE:TEXT, TEXT as its last stderr line
+        _, seconds, code, text = behaviour.split(':', 3)
+        time.sleep(float(seconds))
+        print('a log line before the error', file=sys.stderr, flush=True)
+        print(text, file=sys.stderr, flush=True)
+        note('died')
+        sys.exit(int(code))
     if behaviour.startswith('finish:'):  # finish:SECONDS:CODE, printing progress like the plant
         _, seconds, code = behaviour.split(':')
         for step in range(1, 4):

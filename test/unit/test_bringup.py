@@ -53,14 +53,20 @@ def test_plan_from_arguments(tmp_path: Path) -> None:
     assert plan.params_file == PAPER
 
     plan = bringup.plan_from_arguments(
-        parse(['--output', str(tmp_path), '--no-record', '--domain-id', '7']), environ={})
+        parse(['--output', str(tmp_path / 'r'), '--no-record', '--domain-id', '7']), environ={})
     assert plan.bag is None and not plan.analyze and plan.domain_id == 7
     assert bringup.plan_from_arguments(parse(['--output', str(tmp_path / 'x')]),
                                        environ={}).domain_id == bringup.DEFAULT_DOMAIN_ID
 
     (tmp_path / 'taken').mkdir()
     with pytest.raises(ValueError, match='exists'):
-        bringup.plan_from_arguments(parse(['--bag', str(tmp_path / 'taken')]), environ={})
+        bringup.plan_from_arguments(parse(['--bag', str(tmp_path / 'taken'), '--output',
+                                           str(tmp_path / 'z')]), environ={})
+    with pytest.raises(ValueError, match=f'output folder {tmp_path} exists; choose another '
+                       '--output, or give --overwrite'):
+        bringup.plan_from_arguments(parse(['--output', str(tmp_path)]), environ={})
+    with pytest.raises(ValueError, match='--overwrite needs --output'):
+        bringup.plan_from_arguments(parse(['--overwrite']), environ={})
     with pytest.raises(ValueError, match='not an integer'):
         bringup.plan_from_arguments(parse(['--output', str(tmp_path / 'y')]),
                                     environ={'ROS_DOMAIN_ID': 'abc'})
@@ -72,19 +78,22 @@ def test_plan_from_arguments(tmp_path: Path) -> None:
 
 def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> None:
     plan = bringup.plan_from_arguments(
-        parse(['--output', str(tmp_path), '--duration', '2', '--storage', 'sqlite3']), {})
+        parse(['--output', str(tmp_path / 'r'), '--duration', '2', '--storage', 'sqlite3']), {})
     specs, _ = bringup.build_child_specs(plan)
     assert [spec.name for spec in specs] == ['recorder', 'controller', 'plant']
     recorder, controller, plant = (list(spec.command) for spec in specs)
     params = ['--ros-args', '--params-file', str(plan.params_file)]
     assert recorder[-7:] == params + [
-        '-p', f"bag_path:='{tmp_path / 'bag'}'", '-p', 'storage:=sqlite3']
+        '-p', f"bag_path:='{tmp_path / 'r' / 'bag'}'", '-p', 'storage:=sqlite3']
+    # Each node's command line passes the check that node makes of it.
+    bringup.check_inputs(plan, specs)
     assert specs[0].ready_line == interface.RECORDER_READY_PREFIX
     # Overrides after the params file, where rcl lets them win; both wait for the recorder.
     assert controller[-5:] == params + ['-p', 'start_subscribers:=2']
     assert plant[-7:] == params + ['-p', 'start_subscribers:=2', '-p', 'duration:=2.0']
 
-    plan = bringup.plan_from_arguments(parse(['--output', str(tmp_path), '--no-record']), {})
+    plan = bringup.plan_from_arguments(
+        parse(['--output', str(tmp_path / 's'), '--no-record']), {})
     specs, _ = bringup.build_child_specs(plan)
     assert [spec.name for spec in specs] == ['controller', 'plant']
     assert list(specs[1].command)[-2:] == ['-p', 'start_subscribers:=1']
