@@ -20,5 +20,6 @@ chunk_size: 100
 figures:
   - {kind: histogram, metric: max_abs_error, title: 'payload_uncertainty: worst |e| over the
       200 payload draws (law (28), Ts = 0.1 ms)'}
+  - {kind: scatter, metric: max_abs_error_after_change, x: dsmc_plant.mass_change_m2}
   - {kind: scatter, metric: max_abs_error_after_change, x: dsmc_plant.mass_change_m1}
-  - {kind: scatter, metric: max_abs_torque, x: dsmc_plant.mass_change_m1}
+  - {kind: scatter, metric: max_abs_torque, x: dsmc_plant.mass_change_m2}

@@ -143,7 +143,7 @@ def _boxplot(figure: FigureSpec, spec: StudySpec, scenarios: Sequence[Scenario],
              metrics: Mapping[str, NDArray], path: Path) -> None:
     values, diverged = metrics[figure.metric], metrics['diverged']
     groups = _groups(figure, spec, scenarios)
-    fig, axis = plt.subplots(figsize=(max(5.0, 1.6 * len(groups)), 4.2),
+    fig, axis = plt.subplots(figsize=(max(7.0, 1.6 * len(groups)), 4.2),
                              constrained_layout=True)
     data, labels = [], []
     for label, rows in groups:
