@@ -8,15 +8,25 @@ ns since the Unix epoch, like ``ros2 bag record``. Simulation time is in the mes
 Receiving. A SingleThreadedExecutor costs 230-320 us of CPU per message on the 2-core test
 machine (it rebuilds a wait set and runs a coroutine per message): too much for ~18,000
 messages/s (3,000 lockstep samples/s x 6 messages). So the subscriptions sit in a callback
-group no executor runs (`dsmc_ros.ros_common.ManualCallbackGroup`), and
+group no executor runs (`dsmc_ros.nodes.waitset.ManualCallbackGroup`), and
 `spin_until_stop_requested` takes every queued message in a loop (`Recorder.take_pending`: one
 raw take, one clock read, one bag write per message, ~10 us); it blocks on an rcl wait set only
 when nothing is queued. The executor is still spun without blocking every `SERVICE_PERIOD`
 for the parameter services; flushing and topic discovery run in the same loop.
 
+Completeness. For the per-sample topics that begin with their stamp (joint_states, the
+commands, reference, sliding surface, /clock) the recorder counts the distinct stamps it wrote,
+and it reads the nodes' final status on /diagnostics: the plant says how many states it
+published, the controller how many it answered. After a stop signal it drains until it holds
+that many (or `DRAIN_TIMEOUT` passed), so a bag is complete or its shortfall is known: when it
+closes the bag it prints one line per topic, ``dsmc_recorder: recorded <topic> messages=<n>
+stamps=<distinct>``, and dsmc_bringup compares them with the nodes' own counts.
+
 Stopping. SIGINT and SIGTERM (and SIGHUP) stop the recorder cleanly: it takes what is still
 queued, closes the bag (metadata.yaml, MCAP summary and footer), logs the message counts and
-exits 0. rclpy 7.1.6 with its default `SignalHandlerOptions.ALL` handles SIGINT and SIGTERM by
+exits 0. A bag that cannot be written (a full disk, a read-only folder) ends the recording: the
+recorder closes what it has, prints ``dsmc_recorder: error <cause>`` and exits 1.
+rclpy 7.1.6 with its default `SignalHandlerOptions.ALL` handles SIGINT and SIGTERM by
 shutting the context down (spin raises ExternalShutdownException, queued messages can no longer
 be taken) and, for SIGINT, also raises KeyboardInterrupt at any bytecode, possibly inside a bag
 write. So rclpy is initialized with `SignalHandlerOptions.NO` and `StopRequest` installs
@@ -37,37 +47,41 @@ from collections.abc import Sequence
 import importlib
 import os
 from pathlib import Path
+import struct
 import sys
 import time
 from typing import Any, Final
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy, HistoryPolicy, qos_check_compatible, qos_profile_parameter_events,
     QoSCompatibility, QoSProfile, ReliabilityPolicy)
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 from rosbags.interfaces import (
     Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
 
+from .glue import declare_parameters
+from .presence import Presence
 from .process import fastdds_profile_to_use, StopRequest
 from .waitset import ManualCallbackGroup, WaitSet
-from ..bag import BagError, BagWriter, STORAGE_PLUGINS
+from ..bag import BagError, BagWriteError, BagWriter, error_text, STORAGE_PLUGINS
 from ..interface import (
-    format_matched_line, format_ready_line, PARAMETER_EVENTS, RECORDER_NODE,
-    TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS)
+    CONTROLLER_NODE, CONTROLLER_SAMPLE_TOPICS, DIAGNOSTICS, EXIT_CONFIG,
+    EXIT_DUPLICATE_NODE, EXIT_FAILURE, format_error_line, format_matched_line,
+    format_ready_line, format_recorded_line, PARAMETER_EVENTS, PLANT_NODE,
+    PLANT_SAMPLE_TOPICS, RECORDER_NODE, STAMPED_TOPICS, TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS)
+from ..params import check_node_arguments, ConfigError, RECORDER_PARAMETERS
 
 NODE_NAME: Final = RECORDER_NODE
 #: Message type of every topic the dsmc nodes use (dsmc_ros.interface). Relative names are
 #: resolved in the recorder's namespace (and remapped) like the publishers' names.
 KNOWN_TOPIC_TYPES: Final = TOPIC_TYPES
 DEFAULT_TOPICS: Final = tuple(KNOWN_TOPIC_TYPES)
-DEFAULT_STORAGE: Final = 'mcap'
-DEFAULT_QUEUE_DEPTH: Final = 10000
-DEFAULT_FLUSH_PERIOD: Final = 0.2
 #: Longest wait for messages [s]: bounds the reaction time to a stop signal.
 WAIT_TIMEOUT: Final = 0.02
 #: Pause after a pass that found messages [s]: the next pass takes a batch instead of waking
@@ -80,8 +94,12 @@ GRAPH_PERIOD: Final = 1.0
 #: After a stop signal: stop taking once nothing arrived for this long [s] (a loaded machine
 #: delays delivery by a few hundred ms: 0.1 s lost messages on its way in a test) ...
 DRAIN_QUIET_PERIOD: Final = 0.5
-#: ... or after this long in any case [s].
-DRAIN_TIMEOUT: Final = 3.0
+#: ... or after this long in any case [s] (also while the nodes' final counts are not reached).
+DRAIN_TIMEOUT: Final = 10.0
+#: How often the recorder looks for an older live recorder of its name [s].
+PRESENCE_CHECK_PERIOD: Final = 0.2
+_STAMP: Final = {0: struct.Struct('>iI'), 1: struct.Struct('<iI')}
+"""builtin_interfaces/Time after the 4-byte CDR header, by the header's endianness byte."""
 
 _NS_PER_S: Final = 1_000_000_000
 _RMW_DURATION_INFINITE: Final = QosTime(9223372036, 854775807)
@@ -147,27 +165,12 @@ class Recorder(Node):
             ValueError: A parameter value is invalid.
         """
         super().__init__(NODE_NAME, **kwargs)
-        self._topics = list(self._declare(
-            'topics', list(DEFAULT_TOPICS),
-            "Topics to record (relative names resolve in this node's namespace). The types "
-            'of the dsmc topics are built in; other topics are subscribed once they appear in '
-            'the graph, with the type and a QoS compatible with their publishers.'))
-        bag_path = self._declare(
-            'bag_path', default_bag_path(),
-            'Bag directory to create (must not exist), relative to the working directory; '
-            'default bags/dsmc_<YYYYmmdd_HHMMSS> (local time at start).')
-        storage = self._declare(
-            'storage', DEFAULT_STORAGE, 'Storage plugin: mcap (default) or sqlite3.')
-        self._queue_depth = self._declare(
-            'queue_depth', DEFAULT_QUEUE_DEPTH,
-            'History depth of every subscription [messages]: a burst up to this size is '
-            'never dropped.',
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)])
-        self._flush_period = self._declare(
-            'flush_period', DEFAULT_FLUSH_PERIOD,
-            'Period of writing pending data to disk (MCAP chunk, SQLite commit) [s]: at most '
-            'this much recording is lost when the recorder is killed (SIGKILL).',
-            float_range=[FloatingPointRange(from_value=0.01, to_value=10.0, step=0.0)])
+        values = declare_parameters(self, RECORDER_PARAMETERS)  # all read-only
+        self._topics = list(values['topics'])
+        bag_path = values['bag_path'] or default_bag_path()
+        storage = values['storage']
+        self._queue_depth = values['queue_depth']
+        self._flush_period = values['flush_period']
         if storage not in STORAGE_PLUGINS:
             raise ValueError(
                 f'storage must be one of {sorted(STORAGE_PLUGINS)}, got {storage!r}.')
@@ -181,7 +184,11 @@ class Recorder(Node):
         self._subscriptions_by_topic: dict[str, Subscription] = {}
         self._qos_by_topic: dict[str, QoSProfile] = {}
         self._matched_publishers: dict[str, int] = {}
-        self._hot: list[tuple[Any, type, Connection]] = []
+        self._hot: list[tuple[Any, type, Connection, str]] = []
+        # per topic: [messages, distinct stamps, last stamp]; stamps of STAMPED_TOPICS only
+        self._stamps: dict[str, list[int]] = {}
+        self.final_counts: dict[str, int] = {}  # topic -> what its publisher says it sent
+        self._diagnostics_topic = self.resolve_topic_name(DIAGNOSTICS.name)
         self._warned_publishers: set[tuple[str, str]] = set()
         self._undiscovered: list[str] = []
         for topic in self._topics:
@@ -189,6 +196,7 @@ class Recorder(Node):
         now = time.monotonic()
         self._next_flush = now + self._flush_period
         self._next_graph_check = now
+        self.presence = Presence(self)
         self.get_logger().info(
             f'Recording {len(self._hot)} topics to {bag_path} ({storage})'
             + (f'; waiting for {self._undiscovered} to appear' if self._undiscovered else ''))
@@ -201,7 +209,7 @@ class Recorder(Node):
     @property
     def subscription_handles(self) -> list[Any]:
         """Return the rcl handles of the subscriptions (for a wait set); changes on discovery."""
-        return [handle for handle, _, _ in self._hot]
+        return [handle for handle, _, _, _ in self._hot]
 
     @property
     def message_counts(self) -> dict[str, int]:
@@ -218,12 +226,52 @@ class Recorder(Node):
         write = self._bag.write
         now_ns = time.time_ns
         taken_count = 0
-        for handle, message_class, connection in self._hot:
+        for handle, message_class, connection, topic in self._hot:
             take = handle.take_message
+            counts = self._stamps.get(topic)
             while (taken := take(message_class, True)) is not None:
-                write(connection, now_ns(), taken[0])
+                data = taken[0]
+                write(connection, now_ns(), data)
                 taken_count += 1
+                if counts is not None:
+                    counts[0] += 1
+                    if len(data) >= 12:
+                        stamp = _STAMP[data[1] & 1].unpack_from(data, 4)
+                        stamp_ns = stamp[0] * _NS_PER_S + stamp[1]
+                        if stamp_ns != counts[2]:  # a re-publication repeats its stamp
+                            counts[1] += 1
+                            counts[2] = stamp_ns
+                elif topic == self._diagnostics_topic:
+                    self._read_final_counts(data)
         return taken_count
+
+    def _read_final_counts(self, data: bytes) -> None:
+        """Note what the plant and the controller say they published (their /diagnostics)."""
+        try:
+            message = deserialize_message(data, DiagnosticArray)
+        except Exception:  # noqa: B902 - a foreign /diagnostics message we cannot read
+            return
+        for status in message.status:
+            values = {kv.key: kv.value for kv in status.values}
+            node = status.name.rsplit('/', 1)[-1]
+            if node == PLANT_NODE and 'states' in values:
+                topics, count = PLANT_SAMPLE_TOPICS, values['states']
+            elif node == CONTROLLER_NODE and 'answered' in values:
+                topics, count = CONTROLLER_SAMPLE_TOPICS, values['answered']
+            else:
+                continue
+            for topic in topics:
+                if count.isdigit():
+                    self.final_counts[self.resolve_topic_name(topic)] = int(count)
+
+    def shortfall(self) -> dict[str, int]:
+        """Return {topic: stamps missing} against the nodes' final counts (empty: complete)."""
+        missing = {}
+        for topic, expected in self.final_counts.items():
+            counts = self._stamps.get(topic)
+            if counts is not None and counts[1] < expected:
+                missing[topic] = expected - counts[1]
+        return missing
 
     def housekeeping(self) -> None:
         """Flush the bag when due and look for new topics and incompatible publishers."""
@@ -259,13 +307,14 @@ class Recorder(Node):
         lines = '\n'.join(f'  {topic}: {count}' for topic, count in counts.items())
         self.get_logger().info(
             f'Closed {self._bag.path} with {sum(counts.values())} messages:\n{lines}')
-
-    def _declare(self, name: str, default: Any, description: str, **ranges: Any) -> Any:
-        """Declare a read-only parameter (fixed for the life of the bag) and return its value."""
-        descriptor = ParameterDescriptor(
-            description=f'{description} (read-only: fixed at start-up)', read_only=True,
-            **ranges)
-        return self.declare_parameter(name, default, descriptor).value
+        for topic, count in counts.items():
+            stamps = self._stamps.get(topic)
+            print(format_recorded_line(topic, count, None if stamps is None else stamps[1]),
+                  flush=True)
+        for topic, missing in self.shortfall().items():
+            self.get_logger().error(
+                f'{topic}: {missing} of the {self.final_counts[topic]} samples its publisher '
+                'reported are not in the bag')
 
     def _known_type(self, topic: str) -> tuple[str, str] | None:
         """Return (built-in table key, type) for a topic name, matching resolved names."""
@@ -360,24 +409,34 @@ class Recorder(Node):
             callback_group=self._manual_group)
         self._subscriptions_by_topic[resolved] = subscription
         self._qos_by_topic[resolved] = qos
-        self._hot.append((subscription.handle, message_class, connection))
+        self._hot.append((subscription.handle, message_class, connection, resolved))
+        if any(self.resolve_topic_name(name) == resolved for name in STAMPED_TOPICS):
+            self._stamps[resolved] = [0, 0, -1]
 
 
-def spin_until_stop_requested(recorder: Recorder, stop: StopRequest) -> None:
+def spin_until_stop_requested(recorder: Recorder, stop: StopRequest) -> Any:
     """Record until ``stop`` is requested, then take what is still queued.
 
     The loop writes everything queued; after a pass that found messages it sleeps
     `POLL_PERIOD` (so under load each pass takes a batch), after an empty pass it blocks on a
     wait set for at most `WAIT_TIMEOUT`. It flushes and checks the graph when due and spins
     the executor without blocking every `SERVICE_PERIOD` (parameter services). After the
-    stop signal it goes on taking until nothing arrived for `DRAIN_QUIET_PERIOD` (at most
-    `DRAIN_TIMEOUT`; a second signal ends it at once), so the messages that had reached the
-    subscriptions when the signal came are in the bag.
+    stop signal it goes on taking until the bag holds every sample the plant and the
+    controller reported in their final status and nothing arrived for `DRAIN_QUIET_PERIOD`
+    (at most `DRAIN_TIMEOUT`; a second signal ends it at once), so the messages that had
+    reached the subscriptions when the signal came are in the bag.
+
+    Returns:
+        An older live recorder of the same name, if one was found (this one must stop).
+
+    Raises:
+        BagError: The bag cannot be written (its cause says why, e.g. a full disk).
+
     """
     executor = SingleThreadedExecutor(context=recorder.context)
     executor.add_node(recorder)
     waiter = WaitSet(recorder.context)
-    next_service = time.monotonic()
+    next_service = next_presence = time.monotonic()
     try:
         while not stop.requested:
             if recorder.take_pending():
@@ -390,46 +449,70 @@ def spin_until_stop_requested(recorder: Recorder, stop: StopRequest) -> None:
                 next_service = now + SERVICE_PERIOD
                 executor.spin_once(timeout_sec=0.0)
                 recorder.housekeeping()
+            if now >= next_presence:
+                next_presence = now + PRESENCE_CHECK_PERIOD
+                rival = recorder.presence.check()
+                if rival is not None:
+                    return rival
         deadline = time.monotonic() + DRAIN_TIMEOUT
         quiet_since = time.monotonic()
         while not stop.hurried and time.monotonic() < deadline:
             if recorder.take_pending():
                 quiet_since = time.monotonic()
-            elif time.monotonic() - quiet_since >= DRAIN_QUIET_PERIOD:
+            elif (time.monotonic() - quiet_since >= DRAIN_QUIET_PERIOD
+                  and not recorder.shortfall()):
                 break
             waiter.set_subscriptions(recorder.subscription_handles)
             waiter.wait(int(DRAIN_QUIET_PERIOD / 5 * _NS_PER_S))
     finally:
         executor.remove_node(recorder)
         executor.shutdown(timeout_sec=0.0)
+    return None
 
 
 def main(args: Sequence[str] | None = None) -> int:
     """Run the recorder until SIGINT or SIGTERM; return the process exit code."""
+    argv = list(sys.argv if args is None else args)
+    try:
+        check_node_arguments(argv, NODE_NAME)
+    except ConfigError as error:
+        print(format_error_line(NODE_NAME, str(error)), file=sys.stderr, flush=True)
+        return EXIT_CONFIG
     profile, profile_note = fastdds_profile_to_use(os.environ, Path.cwd())
     if profile is not None:
         # Read when rclpy.init creates the participant; this process only.
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()
     recorder: Recorder | None = None
+    code = 0
     try:
         recorder = Recorder()
         recorder.get_logger().info(profile_note)
         print(format_ready_line(os.getpid()), flush=True)
-        spin_until_stop_requested(recorder, stop)
+        rival = spin_until_stop_requested(recorder, stop)
+        if rival is not None:
+            message = recorder.presence.duplicate_error(rival)
+            print(format_error_line(NODE_NAME, message), file=sys.stderr, flush=True)
+            code = EXIT_DUPLICATE_NODE
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (BagError, ValueError) as error:
-        print(f'{NODE_NAME}: {error}', file=sys.stderr, flush=True)
-        return 1
+        cause = error_text(error) if isinstance(error, BagWriteError) else str(error)
+        print(format_error_line(NODE_NAME, cause), file=sys.stderr, flush=True)
+        code = EXIT_FAILURE
     finally:
         if recorder is not None:
-            recorder.close()
+            try:
+                recorder.close()
+            except BagError as error:  # the disk filled up while closing, too
+                print(format_error_line(NODE_NAME, f'closing the bag: {error_text(error)}'),
+                      file=sys.stderr, flush=True)
+                code = EXIT_FAILURE
             recorder.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
 
 
 if __name__ == '__main__':

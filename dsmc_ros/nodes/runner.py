@@ -2,17 +2,20 @@
 
 `run_node` is what `ros2 run dsmc_ros <executable>` ends up in, for all three nodes:
 
-1. rclpy is initialized without its signal handlers; `StopRequest` takes SIGINT, SIGTERM and
+1. The params files and `-p` overrides of the command line are checked with the loader of
+   dsmc_sim and dsmc_bringup (dsmc_ros.params.check_node_arguments): a bad file ends the
+   process with exit code 2 and the loader's one line, before rclpy reads it.
+2. rclpy is initialized without its signal handlers; `StopRequest` takes SIGINT, SIGTERM and
    SIGHUP and only sets a flag, so a stop always lands between two samples, never inside a
    take or a publish (rclpy's own handlers shut the context down under a running publish:
    "publisher's context is invalid", exit 1).
-2. The node is built; bad parameter values end the process with exit code 2 and one line
+3. The node is built; bad parameter values end the process with exit code 2 and one line
    ``<node>: error <reason>`` on stderr, not a traceback.
-3. The node's loop runs (`spin`): its hot input is served from a private wait set, the executor
+4. The node's loop runs (`spin`): its hot input is served from a private wait set, the executor
    runs services and timers when they are ready. Every `PRESENCE_CHECK_PERIOD` the node looks
    for an older live node of its name (dsmc_ros.nodes.presence) and gives way if there is one
    (exit code 5).
-4. However it ends (done, stop signal, duplicate), the node's `wrap_up` runs: it publishes its
+5. However it ends (done, stop signal, duplicate), the node's `wrap_up` runs: it publishes its
    final status, waits until subscribers have acknowledged what it published (bounded) and
    prints its final line; then the node is destroyed and rclpy shut down.
 """
@@ -35,7 +38,7 @@ from rclpy.signals import SignalHandlerOptions
 from .presence import Presence
 from .process import StopRequest
 from ..interface import EXIT_CONFIG, EXIT_DUPLICATE_NODE, EXIT_FAILURE, format_error_line
-from ..params import ConfigError
+from ..params import check_node_arguments, ConfigError
 
 PRESENCE_CHECK_PERIOD: Final = 0.2
 """How often a running node looks for an older live node of its name [s]."""
@@ -111,6 +114,11 @@ def run_node(make_node: Callable[[], Any], node_name: str,
              args: Sequence[str] | None = None) -> int:
     """Run one node process to its end; return the exit code (docs/exit-codes.md)."""
     argv = list(sys.argv if args is None else args)
+    try:  # the params files and overrides, as dsmc_sim and dsmc_bringup check them
+        check_node_arguments(argv, node_name)
+    except ConfigError as error:
+        print(format_error_line(node_name, str(error)), file=sys.stderr, flush=True)
+        return EXIT_CONFIG
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()

@@ -148,11 +148,14 @@ def test_sigkill_after_a_flush_loses_nothing_once_repaired(
         assert [data for _, data in recorded[topic]] == messages
 
 
-def test_unknown_storage_exits_with_code_1(tmp_path: Path, ros_env: dict[str, str]) -> None:
+def test_unknown_storage_is_a_parameter_error_exit_code_2(tmp_path: Path,
+                                                          ros_env: dict[str, str]) -> None:
     with recorder_process(ros_env, tmp_path, '-p', f'bag_path:={tmp_path / "x"}',
                           '-p', 'storage:=rosbag1') as recorder:
-        assert recorder.process.wait(timeout=PROCESS_TIMEOUT) == 1
-        assert 'storage must be one of' in recorder.stderr()
+        assert recorder.process.wait(timeout=PROCESS_TIMEOUT) == 2
+        errors = [line for line in recorder.stderr().splitlines() if line.strip()]
+        assert errors == ["dsmc_recorder: error -p storage:=rosbag1: dsmc_recorder: storage "
+                          "must be one of mcap, sqlite3, got 'rosbag1'"], errors
     assert not (tmp_path / 'x').exists()
 
 
