@@ -154,7 +154,7 @@ def test_unknown_storage_is_a_parameter_error_exit_code_2(tmp_path: Path,
                           '-p', 'storage:=rosbag1') as recorder:
         assert recorder.process.wait(timeout=PROCESS_TIMEOUT) == 2
         errors = [line for line in recorder.stderr().splitlines() if line.strip()]
-        assert errors == ["dsmc_recorder: error -p storage:=rosbag1: dsmc_recorder: storage "
+        assert errors == ['dsmc_recorder: error -p storage:=rosbag1: dsmc_recorder: storage '
                           "must be one of mcap, sqlite3, got 'rosbag1'"], errors
     assert not (tmp_path / 'x').exists()
 
