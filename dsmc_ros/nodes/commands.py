@@ -28,7 +28,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .binding import PeerBinding
-from .glue import Diagnostics, JointMatcher, sample_of, STATE_QOS
+from .glue import Diagnostics, INPUT_QOS, JointMatcher, sample_of
 from .publisher_take import PublisherTake
 from .waitset import ManualCallbackGroup
 from ..interface import EFFORT_COMMANDS, JOINT_COMMANDS
@@ -70,7 +70,7 @@ class CommandInput:
         self._message_type = JointState if self.stamped else Float64MultiArray
         topic = JOINT_COMMANDS.name if self.stamped else EFFORT_COMMANDS.name
         self.subscription = node.create_subscription(
-            self._message_type, topic, lambda message: None, STATE_QOS,
+            self._message_type, topic, lambda message: None, INPUT_QOS,
             callback_group=ManualCallbackGroup())
         self._take = PublisherTake.create(self.subscription)
         self.binding = PeerBinding(node, self.subscription.topic_name, controller_name,

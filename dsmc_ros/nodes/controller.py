@@ -24,10 +24,11 @@ Which states it answers (docs/fault-tolerance.md):
   gets the same answer again, not a new one. Anything else (backwards, or a jump ahead such as
   a forged stamp) is rejected (`joint_states_stamp`) and changes nothing.
 - After `state_timeout` without a valid state the controller is stale (WARN, `state_timeouts`)
-  and releases the plant. A stream that then continues at the next sample continues the law;
-  one that starts elsewhere (a restarted plant) starts the law afresh from its first state,
-  once a new subscriber of its commands has matched (until then the lockstep plant re-publishes
-  the state), so no answer is lost.
+  and releases the plant. A stream that then continues at the next sample (or within
+  `max_sample_gap`) continues the law; one that starts again at an earlier sample (a restarted
+  plant) starts the law afresh from its first state, once a new subscriber of its commands has
+  matched (until then the lockstep plant re-publishes the state), so no answer is lost. A jump
+  ahead is rejected whether the controller is stale or not.
 
 Bad states are rejected (counted on /diagnostics) and never reach the law; a non-finite torque
 is never published (`non_finite_output`; the law's state stays that of the last answer). The
@@ -51,8 +52,8 @@ from std_msgs.msg import Float64MultiArray
 
 from .binding import PeerBinding
 from .glue import (
-    check_parameters, CountedParametersNode, Diagnostics, JointMatcher, plain_value, sample_of,
-    STATE_QOS, STREAM_QOS)
+    check_parameters, CountedParametersNode, Diagnostics, INPUT_QOS, JointMatcher, plain_value,
+    sample_of, STREAM_QOS)
 from .presence import Presence
 from .process import apply_realtime
 from .publisher_take import PublisherTake
@@ -109,7 +110,7 @@ class DsmcController(CountedParametersNode):
         self._sigma_publisher = self.create_publisher(
             JointState, SLIDING_SURFACE.published_as, STREAM_QOS)
         self._subscription = self.create_subscription(
-            JointState, JOINT_STATES.name, lambda message: None, STATE_QOS,
+            JointState, JOINT_STATES.name, lambda message: None, INPUT_QOS,
             callback_group=ManualCallbackGroup())
         self._take = PublisherTake.create(self._subscription)
         self._binding = PeerBinding(self, self._subscription.topic_name,
@@ -131,6 +132,7 @@ class DsmcController(CountedParametersNode):
         self.resent = 0
         self._window_error = 0.0
         self._window_sigma = 0.0
+        self._foreign_reported = 0
         self._start_subscribers = config.start_subscribers
         self._outputs_matched = False
         self.presence = Presence(self)
@@ -292,9 +294,9 @@ class DsmcController(CountedParametersNode):
             return 'answer', ''
         if sample == last:
             return 'resend', ''
-        if self._stale:
-            return 'start', f'stream restarted at sample {sample} after {last}'
         if sample < last:
+            if self._stale:  # a restarted plant (from sample 0): the restart rule decides
+                return 'start', f'stream restarted at sample {sample} after {last}'
             return ('reject', f'stamp of sample {sample} is older than the last answered '
                     f'sample {last}')
         if sample - last > self._values['max_sample_gap']:
@@ -434,10 +436,16 @@ class DsmcController(CountedParametersNode):
         state['answers_resent'] = str(self.resent)
         state['max_abs_error_last_period'] = f'{self._window_error:.6g}'
         state['max_sigma_norm_last_period'] = f'{self._window_sigma:.6g}'
+        foreign = self.diagnostics.counts['joint_states_publisher'] - self._foreign_reported
+        self._foreign_reported += foreign
         if not self._stale:
             error_bound = self._values['error_warn_bound']
             sigma_bound = self._values['sigma_warn_bound']
-            if self._window_error > error_bound:
+            if foreign:
+                self.diagnostics.set_status(
+                    Diagnostics.WARN_LEVEL, f'rejected {foreign} joint_states message(s) from '
+                    f'other publishers (bound to {self._binding.bound_name or "none yet"})')
+            elif self._window_error > error_bound:
                 self.diagnostics.set_status(
                     Diagnostics.WARN_LEVEL, f'tracking error {self._window_error:.3g} rad '
                     f'beyond error_warn_bound {error_bound:g} rad')

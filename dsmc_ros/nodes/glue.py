@@ -24,7 +24,16 @@ from ..params import ParameterSpec
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
-"""Subscriptions of joint_states and commands: reliable, the last 10."""
+"""Reliable, the last 10 (test taps and tools)."""
+
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+"""The nodes' hot inputs (the controller's joint_states, the plant's commands): reliable, the
+last 1,000, so that a flood of strangers' messages arriving between two drains of the queue
+cannot push the peer's message out (a stranger's message costs a take and a GID comparison, no
+deserialization: some 10 us). Bounded, so a flood cannot grow the memory without end (1,000
+small messages: a few hundred kB)."""
 
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                         reliability=ReliabilityPolicy.RELIABLE,

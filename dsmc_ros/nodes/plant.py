@@ -126,6 +126,7 @@ class DsmcPlant(CountedParametersNode):
         self._next_tick = math.inf
         self._start_deadline = math.inf
         self._slip = 0.0
+        self._foreign_reported = 0
         self.states_published = 0
         self.jitter = DurationHistogram()
         self.latency = DurationHistogram()
@@ -439,8 +440,14 @@ class DsmcPlant(CountedParametersNode):
         state['sample'] = str(self.plant.sample)
         speed = max(abs(self.plant.state[2]), abs(self.plant.state[3]))
         bound = self._values['velocity_warn_bound']
+        foreign = self.diagnostics.counts['command_publisher'] - self._foreign_reported
+        self._foreign_reported += foreign
         if self._phase == 'running' and not self._watchdog_tripped:
-            if speed > bound:
+            if foreign:
+                self.diagnostics.set_status(
+                    Diagnostics.WARN_LEVEL, f'rejected {foreign} command(s) from other '
+                    f'publishers (bound to {self.commands.binding.bound_name or "none yet"})')
+            elif speed > bound:
                 self.diagnostics.set_status(
                     Diagnostics.WARN_LEVEL, f'joint speed {speed:.3g} rad/s beyond '
                     f'velocity_warn_bound {bound:g} rad/s')

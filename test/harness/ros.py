@@ -12,7 +12,10 @@ from pathlib import Path
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 from dsmc_ros.core.simulation import make_controller
+from dsmc_ros.nodes.controller import DsmcController
+from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.nodes.waitset import HotSubscription, ManualCallbackGroup
 from dsmc_ros.params import load_scenario
 from harness.paths import PAPER
@@ -22,6 +25,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -154,6 +158,58 @@ class LawTwin:
         next_qd1, next_qd2 = position[1].tolist()
         tau1, tau2, _, _ = self.controller.update(q[0], q[1], qd1, qd2, next_qd1, next_qd2)
         return [tau1, tau2]
+
+
+#: Mass-change events: transient local, as the plant publishes them.
+EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+# --- the closed loop in-process -----------------------------------------------------------
+
+def unique_states(states: Sequence[JointState]) -> list[JointState]:
+    """Return the states in order, each sample once (the watchdog may re-publish a state)."""
+    seen, result = set(), []
+    for state in states:
+        stamp = (state.header.stamp.sec, state.header.stamp.nanosec)
+        if stamp not in seen:
+            seen.add(stamp)
+            result.append(state)
+    return result
+
+
+class Tap:
+    """Record joint_states, commands, mass changes and /clock as a loop runs."""
+
+    def __init__(self, harness: Harness) -> None:
+        self.node = harness.node('tap')
+        self.states: list[JointState] = []
+        self.commands: list[list[float]] = []
+        self.mass_events: list[DiagnosticArray] = []
+        harness.subscribe(self.node, JointState, 'joint_states', self.states.append)
+        harness.subscribe(self.node, Float64MultiArray, 'effort_controller/commands',
+                          lambda m: self.commands.append(list(m.data)))
+        harness.subscribe(self.node, DiagnosticArray, 'dsmc_plant/mass_change',
+                          self.mass_events.append, EVENT_QOS)
+        self.clock_count = 0
+        harness.subscribe(self.node, Clock, '/clock', self._on_clock)
+
+    def _on_clock(self, message: Clock) -> None:
+        self.clock_count += 1
+
+
+def start_loop(harness: Harness, duration: float, plant_extra: dict | None = None,
+               controller_extra: dict | None = None) -> tuple[Any, Any, Tap]:
+    """Start a controller, a tap and a lockstep plant (in that order) of config/paper.yaml."""
+    controller = harness.add(DsmcController(
+        context=harness.context, cli_args=params_file_args(),
+        parameter_overrides=overrides(**(controller_extra or {}))))
+    tap = Tap(harness)
+    plant = harness.add(DsmcPlant(
+        context=harness.context, cli_args=params_file_args(),
+        parameter_overrides=overrides(duration=duration, start_subscribers=2,
+                                      **(plant_extra or {}))))
+    return plant, controller, tap
 
 
 # --- known messages (the recorder tests publish these and find them in the bag) -------------

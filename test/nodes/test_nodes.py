@@ -4,70 +4,19 @@ from __future__ import annotations
 from dataclasses import replace
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from dsmc_ros.core.laws import DiscreteSlidingModeController
 from dsmc_ros.core.simulation import simulate
 from dsmc_ros.nodes.controller import DsmcController
 from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.params import load_scenario
 from harness.paths import PAPER
-from harness.ros import overrides, params_file_args, ros_harness
+from harness.ros import params_file_args, ros_harness, start_loop, unique_states
 import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterEvent
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-
-EVENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def unique_states(states):
-    """States in order, each sample once (the watchdog may re-publish a state it holds)."""
-    seen, result = set(), []
-    for state in states:
-        stamp = (state.header.stamp.sec, state.header.stamp.nanosec)
-        if stamp not in seen:
-            seen.add(stamp)
-            result.append(state)
-    return result
-
-
-class Tap:
-    """Records joint_states and commands as the loop runs."""
-
-    def __init__(self, harness):
-        self.node = harness.node('tap')
-        self.states: list[JointState] = []
-        self.commands: list[list[float]] = []
-        self.mass_events: list[DiagnosticArray] = []
-        harness.subscribe(self.node, JointState, 'joint_states', self.states.append)
-        harness.subscribe(self.node, Float64MultiArray, 'effort_controller/commands',
-                          lambda m: self.commands.append(list(m.data)))
-        harness.subscribe(self.node, DiagnosticArray, 'dsmc_plant/mass_change',
-                          self.mass_events.append, EVENT_QOS)
-        self.clock_count = 0
-        harness.subscribe(self.node, Clock, '/clock', self._on_clock)
-
-    def _on_clock(self, message: Clock) -> None:
-        self.clock_count += 1
-
-
-def start_loop(harness, duration, plant_extra=None, controller_extra=None):
-    controller = harness.add(DsmcController(
-        context=harness.context, cli_args=params_file_args(),
-        parameter_overrides=overrides(**(controller_extra or {}))))
-    tap = Tap(harness)
-    plant = harness.add(DsmcPlant(
-        context=harness.context, cli_args=params_file_args(),
-        parameter_overrides=overrides(duration=duration, start_subscribers=2,
-                                      **(plant_extra or {}))))
-    return plant, controller, tap
 
 
 def test_lockstep_loop_reproduces_dsmc_sim(tmp_path):
