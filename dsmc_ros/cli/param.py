@@ -10,6 +10,8 @@ without ros2cli. VALUE is read as YAML exactly like `ros2 param set` does (see
 ``Setting parameter failed: <reason>`` (stderr, exit 1), ``Double value is: 0.5``, and the
 sorted parameter names indented by two spaces. NODE may be given with or without the leading
 '/'. The node is looked for in the ROS graph of ROS_DOMAIN_ID for up to --timeout seconds.
+When more than one live node has the name, dsmc_param refuses to act (exit 1): a parameter
+request would reach either of them.
 
 Differences from ros2cli, for scripts: every failure exits 1 (a refused set, a parameter that
 is not set, a node not found; ros2cli exits 0 after a refused set), and arrays are printed as
@@ -36,7 +38,10 @@ from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from std_msgs.msg import String
 
+from ..nodes.presence import Instance, live, PRESENCE_QOS, read_instances
+from ..nodes.waitset import ManualCallbackGroup
 from ..params.values import format_get_output, parse_parameter_value, parsed_from_message
 from ..params.values import ParameterType, ParsedValue, TYPE_NAMES, VALUE_FIELDS
 
@@ -44,6 +49,10 @@ PROG: Final = 'dsmc_param'
 DEFAULT_TIMEOUT: Final = 5.0
 DEFAULT_SERVICE_TIMEOUT: Final = 5.0
 GRAPH_POLL_PERIOD: Final = 0.1
+DISCOVERY_SETTLE_TIME: Final = 0.5
+"""After a node is found, how long to look for another of its name [s]."""
+PRESENCE_LISTEN_TIME: Final = 1.5
+"""How long to listen for the live instances of an ambiguous name [s] (announced each 1 s)."""
 
 # Each call gets a fresh, hidden (leading '_') node name, so that calls made one after the
 # other in one process (tests) never meet a not yet forgotten node of the same name.
@@ -117,6 +126,7 @@ class ParameterSession:
                     f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}; is it running? "
                     'see --timeout)')
             time.sleep(GRAPH_POLL_PERIOD)
+        self._refuse_an_ambiguous_name()
         self._client = AsyncParameterClient(self._node, self.remote_node)
         remaining = max(deadline - time.monotonic(), 0.0)
         if not self._client.wait_for_services(timeout_sec=remaining):
@@ -146,10 +156,56 @@ class ParameterSession:
 
     def _graph_node_names(self) -> set[str]:
         assert self._node is not None
-        return {
-            (namespace.rstrip('/') + '/' + name)
-            for name, namespace in self._node.get_node_names_and_namespaces()
-        }
+        return set(self._graph_node_list())
+
+    def _graph_node_list(self) -> list[str]:
+        assert self._node is not None
+        return [namespace.rstrip('/') + '/' + name
+                for name, namespace in self._node.get_node_names_and_namespaces()]
+
+    def _refuse_an_ambiguous_name(self) -> None:
+        """Refuse to act when more than one live node has the name.
+
+        A parameter request would reach either of them. The graph alone cannot tell: a node
+        killed with SIGKILL stays in it for Fast DDS's 20 s lease. The dsmc nodes announce
+        each running instance on ``<node>/_presence`` (dsmc_ros.nodes.presence); what is heard
+        there is live. For a name the graph lists more than once, only one live instance may
+        be heard; other nodes (which do not announce themselves) are refused outright.
+
+        Raises:
+            ParamCommandError: The name is ambiguous.
+        """
+        assert self._node is not None
+        # The first entry of the name was just seen: let discovery find any other one.
+        listed = 0
+        settled = time.monotonic() + DISCOVERY_SETTLE_TIME
+        while True:
+            listed = max(listed, self._graph_node_list().count(self.remote_node))
+            if time.monotonic() >= settled:
+                break
+            time.sleep(GRAPH_POLL_PERIOD)
+        if listed <= 1:
+            return
+        heard: dict[str, tuple[Instance, float]] = {}
+        subscription = self._node.create_subscription(
+            String, f'{self.remote_node}/_presence', lambda message: None, PRESENCE_QOS,
+            callback_group=ManualCallbackGroup())
+        try:
+            deadline = time.monotonic() + PRESENCE_LISTEN_TIME
+            while time.monotonic() < deadline:
+                read_instances(subscription, heard)
+                time.sleep(GRAPH_POLL_PERIOD)
+        finally:
+            self._node.destroy_subscription(subscription)
+        instances = live(heard)
+        if len(instances) == 1:
+            return  # the other entries are ghosts of killed processes
+        described = '; '.join(instance.describe() for instance in instances)
+        raise ParamCommandError(
+            f'{listed} nodes are named {self.remote_node}'
+            + (f' ({len(instances)} live: {described})' if instances else '')
+            + ': a parameter request would reach either of them; refusing to act (stop the '
+            'extra one, or give it another name)')
 
 
 def run_set(session: ParameterSession, name: str, value: ParsedValue) -> int:

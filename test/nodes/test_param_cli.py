@@ -160,3 +160,43 @@ def test_value_outside_int64_is_a_usage_error(capsys: pytest.CaptureFixture[str]
         param_cli.main(['set', 'node', 'n', str(2 ** 64)])
     assert exit_info.value.code == 2
     assert '64-bit' in capsys.readouterr().err
+
+
+def test_an_ambiguous_node_name_is_refused(live_node: LiveNode, fresh_domain_id: int,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    twin = LiveNode(fresh_domain_id)  # a second live node of the same name
+    try:
+        assert param_cli.main(['set', LiveNode.NAME, 'x', '0.25', '--timeout', '20']) == 1
+        error = capsys.readouterr().err
+        assert error.startswith(f'dsmc_param: error: 2 nodes are named /{LiveNode.NAME}: a '
+                                'parameter request would reach either of them; refusing')
+        assert live_node.value('x') == twin.value('x') == 1.0  # neither was changed
+    finally:
+        twin.close()
+
+
+def test_two_live_dsmc_nodes_of_one_name_are_named_in_the_refusal(
+        fresh_domain_id: int, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(fresh_domain_id))
+    from dsmc_ros.nodes.controller import DsmcController
+    from harness.ros import params_file_args, ros_harness
+    with ros_harness(fresh_domain_id) as first, ros_harness(fresh_domain_id) as second:
+        for harness in (first, second):
+            harness.add(DsmcController(context=harness.context, cli_args=params_file_args()))
+        stop = threading.Event()
+
+        def spin() -> None:
+            while not stop.is_set():
+                first.spin_some()
+                second.spin_some()
+        spinner = threading.Thread(target=spin, daemon=True)
+        spinner.start()
+        try:
+            assert param_cli.main(['get', 'dsmc_controller', 'epsilon', '--timeout', '20']) == 1
+        finally:
+            stop.set()
+            spinner.join(timeout=10.0)
+        error = capsys.readouterr().err
+        assert '2 nodes are named /dsmc_controller (2 live: pid ' in error
+        assert 'refusing to act' in error
