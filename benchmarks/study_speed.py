@@ -76,10 +76,11 @@ def main() -> int:
     for index, trajectory in enumerate(trajectories):
         expected = compute_metrics(trajectory)['study_metrics']
         for name in STUDY_METRIC_NAMES:
-            a, b = float(batch.metrics[name][index]), float(expected[name])
+            a = float(batch.metrics[name][index])
+            b = math.nan if expected[name] is None else float(expected[name])  # None: nan, inf
             if math.isfinite(b) and b != 0.0:
                 worst = max(worst, abs(a - b) / abs(b))
-            elif not (a == b or (math.isnan(a) and math.isnan(b))):
+            elif not (a == b or (math.isnan(b) and not math.isfinite(a))):
                 worst = math.inf
     print(f'batch metrics against compute_metrics(simulate): largest relative difference '
           f'{worst:.1e}')

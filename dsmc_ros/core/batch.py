@@ -17,8 +17,8 @@ The equations are those of the scalar path, in the same order of floating-point 
 test/unit/test_batch.py holds each batch form equal to its scalar form at random states, and
 every scenario of random batches equal to `simulate` (trajectory to 1e-9 rad, metrics to 1e-9
 relative). Each scenario's numbers depend only on its own parameters, not on the other
-scenarios of its batch: every operation is elementwise, and the metric sums run along each
-scenario's own row in fixed blocks of samples.
+scenarios of its batch: every operation is elementwise, and each scenario's metric sums run
+sample after sample.
 
 Scenarios may mix laws, gains, payloads, nominal models, references, delays, miss
 probabilities and durations; the batch runs to the longest duration and each scenario stops

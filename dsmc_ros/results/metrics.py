@@ -7,6 +7,7 @@ the whole trajectory, so a scenario of `dsmc_study` and the metrics.json of the 
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -30,12 +31,13 @@ def _max_abs(values: NDArray[np.float64]) -> float | None:
 
 def study_metrics(
     trajectory: Trajectory, divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
-) -> dict[str, float | bool]:
+) -> dict[str, float | bool | None]:
     """Return the study metrics of a run (STUDY_METRICS of dsmc_ros.core.batch).
 
     The payload change counts from sample k_c = round(mass_change_time / Ts), as the plant
-    applies it; without a change every sample counts as before it. Undefined values are nan
-    (null in metrics.json); `reaching_time` is inf (null) if sigma never enters the layer.
+    applies it; without a change every sample counts as before it. A value that is nan or inf
+    in the batch (no sample after the change, sigma never in the layer, no divergence, the
+    metrics of a diverged run) is None here, null in metrics.json.
 
     Args:
         trajectory: The run, N samples.
@@ -51,7 +53,10 @@ def study_metrics(
     accumulator.add_runs(trajectory.error.T[:, np.newaxis], trajectory.sigma.T[:, np.newaxis],
                          trajectory.tau.T[:, np.newaxis], np.asarray(trajectory.t))
     values = accumulator.result()
-    return {name: bool(column[0]) if column.dtype == bool else float(column[0])
+    # As the per-joint figures: None (null in metrics.json) where there is no number, e.g. no
+    # sample after the change, a reaching phase that never ends, a run that did not diverge.
+    return {name: bool(column[0]) if column.dtype == bool else
+            float(column[0]) if math.isfinite(column[0]) else None
             for name, column in values.items()}
 
 

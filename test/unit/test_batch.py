@@ -35,8 +35,13 @@ angles = st.floats(-math.pi, math.pi)
 rates = st.floats(-5.0, 5.0)
 
 
-def same_metric(batch: float, scalar: float) -> bool:
-    """Return True if two metric values agree to METRIC_TOLERANCE (nan == nan, inf == inf)."""
+def same_metric(batch: float, scalar: float | None) -> bool:
+    """Return True if two metric values agree to METRIC_TOLERANCE.
+
+    compute_metrics has None (null in metrics.json) where the batch has nan or inf.
+    """
+    if scalar is None:
+        return not math.isfinite(batch)
     if math.isnan(batch) or math.isnan(scalar):
         return math.isnan(batch) and math.isnan(scalar)
     if math.isinf(batch) or math.isinf(scalar):
@@ -171,7 +176,7 @@ def assert_scenario_equals_simulate(plant, controller, trajectory, metrics):
     scalar = compute_metrics(expected)['study_metrics']
     assert list(scalar) == list(STUDY_METRIC_NAMES) == list(metrics)
     mismatched = {name: (metrics[name], scalar[name]) for name in STUDY_METRIC_NAMES
-                  if not same_metric(float(metrics[name]), float(scalar[name]))}
+                  if not same_metric(float(metrics[name]), scalar[name])}
     assert not mismatched
 
 
@@ -305,4 +310,4 @@ def test_compute_metrics_keeps_its_keys_and_adds_the_study_metrics(scenarios):
     assert study['itae'] == pytest.approx(
         np.sum(trajectory.t[:, None] * np.abs(error)) * plant.sample_time, rel=1e-12)
     assert study['reaching_time'] == 0.0  # the paper's run starts on the reference
-    assert study['diverged'] is False and math.isnan(study['diverged_time'])
+    assert study['diverged'] is False and study['diverged_time'] is None

@@ -222,6 +222,8 @@ def test_results_csv_has_one_row_per_scenario_with_the_batch_metrics(small, tmp_
             value = float(cell)
             if name == 'diverged':
                 assert cell == '0' and study['diverged'] is False
+            elif study[name] is None:  # metrics.json's null: nan or inf here
+                assert not math.isfinite(value)
             else:
                 assert value == pytest.approx(study[name], rel=1e-9, abs=0.0)
                 assert cell == repr(float(cell))
