@@ -460,7 +460,7 @@ def _is_healthy(bag_dir: Path, storage_file: Path, storage: str) -> bool:
                 if not _decodes(stores[channel_id], msgtype, data):
                     return False
             return scan.records_skipped == 0
-        connection = sqlite3.connect(f'file:{storage_file}?mode=ro', uri=True)
+        connection = sqlite3.connect(f'{storage_file.resolve().as_uri()}?mode=ro', uri=True)
         try:
             return not _undecodable_rows(connection)
         finally:

@@ -11,12 +11,18 @@ import math
 from pathlib import Path
 from typing import Any
 
-from dsmc_ros.params import ConfigError
+from dsmc_ros.interface import CONTROLLER_NODE, PLANT_NODE, RECORDER_NODE
+from dsmc_ros.nodes.controller import DsmcController
+from dsmc_ros.nodes.plant import DsmcPlant
+from dsmc_ros.nodes.recorder import Recorder
+from dsmc_ros.params import ConfigError, SPECS
 from dsmc_ros.params.arguments import parse_node_arguments
+from dsmc_ros.params.files import is_rclpy_parameter
 import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 
 def rclpy_overrides(argv: list[str], name: str, namespace: str = '/') -> dict[str, Any] | None:
@@ -137,3 +143,25 @@ def test_deliberately_stricter_than_rcl(tmp_path: Path, text: str) -> None:
     assert rclpy_overrides(argv, 'dsmc_plant') is not None
     with pytest.raises(ConfigError):
         parse_node_arguments(argv, 'dsmc_plant')
+
+
+def test_every_parameter_a_node_declares_is_in_the_table(tmp_path: Path) -> None:
+    """check_node_arguments refuses names outside the table: the nodes declare no others."""
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        for name, make in (
+                (PLANT_NODE, lambda: DsmcPlant(context=context)),
+                (CONTROLLER_NODE, lambda: DsmcController(context=context)),
+                (RECORDER_NODE, lambda: Recorder(context=context, parameter_overrides=[
+                    Parameter('bag_path', value=str(tmp_path / 'bag'))]))):
+            node = make()
+            try:
+                declared = {n for n in node._parameters if not is_rclpy_parameter(n)}
+                assert declared == set(SPECS[name]), name
+            finally:
+                if hasattr(node, 'close'):
+                    node.close()
+                node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -1,7 +1,8 @@
 """Operator errors with the real nodes: integers for floats, and a full disk.
 
 What dsmc_bringup lets through runs as dsmc_sim runs it; a full disk ends the run with the
-recorder's cause, and the bag is recovered onto another disk. The refusals before any node starts are in test/unit/test_operator_errors.py.
+recorder's cause, and the bag is recovered onto another disk. The refusals before any node
+starts are in test/unit/test_operator_errors.py.
 """
 from __future__ import annotations
 

@@ -1,10 +1,11 @@
 """The operator errors of issue #12, one test per row of its table (params files).
 
 dsmc_sim and dsmc_bringup refuse a bad params file before they start anything, with the same
-one-line message, and accept an integer where a float is expected as that float. Each test changes one line of config/paper.yaml, as a new user would. dsmc_bringup runs with
-dummy nodes (no ROS); where it refuses, no child is started and no folder is created. The
-message is also the one the nodes give for the file (`check_node_arguments`); the node
-processes themselves are tested in test/system.
+one-line message, and accept an integer where a float is expected as that float. Each test
+changes one line of config/paper.yaml, as a new user would. dsmc_bringup runs with dummy nodes
+(no ROS); where it refuses, no child is started and no folder is created. The message is also
+the one the nodes give for the file (`check_node_arguments`); the node processes themselves
+are tested in test/system.
 """
 from __future__ import annotations
 
