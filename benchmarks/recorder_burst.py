@@ -10,7 +10,7 @@ The starved recorder cannot empty its receive queue during the burst; what does 
 dropped and resent only at the writer's next heartbeat (Fast DDS: 3 s), after the bag is
 closed. Two configurations, --runs each:
 
-- ``dsmc_ros profile``: the recorder's packaged profile (dsmc_ros/fastdds_recorder.xml);
+- ``dsmc_ros profile``: the nodes' packaged profile (dsmc_ros/nodes/fastdds_nodes.xml);
 - ``Fast DDS defaults``: a user profile that changes nothing (512-datagram shared-memory port).
 
 This process's own participant gets a 16 MiB shared-memory segment, so that the publishing side

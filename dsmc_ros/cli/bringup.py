@@ -51,13 +51,15 @@ from typing import Final
 
 from .common import (
     EXIT_FAILED, EXIT_USAGE, OutputError, print_error, writable_folder)
+from .run_report import bag_shortfall, timing_lines
 from .supervisor import (
     ChildSpec, DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT, OutputSink, RunResult, signal_name,
     Supervisor)
 from ..interface import (
-    CONTROLLER_EXECUTABLE, CONTROLLER_NODE, PACKAGE, parse_done_line, parse_progress_line,
-    PLANT_EXECUTABLE, PLANT_NODE, PlantDone, Progress, RECORDER_EXECUTABLE, RECORDER_NODE,
-    RECORDER_READY_PREFIX)
+    CONTROLLER_EXECUTABLE, CONTROLLER_NODE, ControllerDone, PACKAGE,
+    parse_controller_done_line, parse_done_line, parse_progress_line, parse_recorded_line,
+    PLANT_EXECUTABLE, PLANT_NODE, PlantDone, Progress, RecordedTopic, RECORDER_EXECUTABLE,
+    RECORDER_NODE, RECORDER_READY_PREFIX)
 from ..params import (
     check_node_arguments, ConfigError, load_params_file, load_scenario, SPECS)
 
@@ -175,7 +177,11 @@ def new_run_directory(root: Path, now: time.struct_time | None = None) -> Path:
 # --- the dsmc run ------------------------------------------------------------------------
 
 class ProgressTracker:
-    """Turns the plant's progress lines into the status line; keeps its final report."""
+    """Turn the plant's progress lines into the status line; keep the children's final reports.
+
+    The plant's final line, the controller's and the recorder's one line per recorded topic
+    (dsmc_ros.interface) are kept for the run's summary and the bag's completeness check.
+    """
 
     def __init__(self, sink: OutputSink, plant_name: str = 'plant') -> None:
         """Show progress of the child named `plant_name` on `sink`."""
@@ -183,9 +189,20 @@ class ProgressTracker:
         self._plant_name = plant_name
         self.last: Progress | None = None
         self.done: PlantDone | None = None
+        self.controller_done: ControllerDone | None = None
+        self.recorded: dict[str, RecordedTopic] = {}
 
     def handle_line(self, name: str, stream: str, line: str) -> bool:
-        """LineHandler: consume progress lines of the plant, forward everything else."""
+        """LineHandler: consume progress and recorded-topic lines, forward everything else."""
+        if name == 'controller':
+            self.controller_done = parse_controller_done_line(line) or self.controller_done
+            return False
+        if name == 'recorder':
+            recorded = parse_recorded_line(line)
+            if recorded is not None:
+                self.recorded[recorded.topic] = recorded
+                return True
+            return False
         if name != self._plant_name:
             return False
         progress = parse_progress_line(line)
@@ -322,7 +339,8 @@ def headline_metrics(analysis: Path) -> list[str]:
 
 
 def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
-                  analysis: Path | None, analysis_note: str) -> list[str]:
+                  analysis: Path | None, analysis_note: str,
+                  shortfall: Sequence[str] = ()) -> list[str]:
     """Return the lines of the summary printed at the end of a run."""
     lines = ['summary:', f'  wall time   {result.wall_time:.2f} s']
     done = tracker.done
@@ -344,7 +362,13 @@ def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
         lines.append(f'  failure     {result.failure}')
     if result.interrupted_by is not None:
         lines.append(f'  stopped by  {signal_name(result.interrupted_by)}')
+    lines.extend(timing_lines(done))
     lines.append(f'  bag         {plan.bag if plan.bag is not None else "(not recorded)"}')
+    if plan.bag is not None and tracker.recorded:
+        messages = sum(report.messages for report in tracker.recorded.values())
+        state = ('INCOMPLETE: ' + '; '.join(shortfall)) if shortfall else (
+            'every sample the plant published and the controller answered')
+        lines.append(f'  recorded    {messages:,} messages; {state}')
     if analysis is not None:
         lines.append(f'  analysis    {analysis}')
         lines.extend(headline_metrics(analysis))
@@ -388,12 +412,19 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
                 later = f'dsmc_repair {plan.bag}, then {later}'
             analysis_note = f'skipped (run did not complete); later: {later}'
     failed = [status for status in result.statuses if status.failed]
+    shortfall = []
+    if plan.bag is not None and not result.failed:
+        shortfall = bag_shortfall(tracker.done, tracker.controller_done, tracker.recorded)
+        if shortfall:
+            code = EXIT_FAILED
+            sink.line(f'{PROG}: error: the bag {plan.bag} is incomplete: '
+                      + '; '.join(shortfall), error=True)
     if result.failure or failed:
         failure = result.failure or (
             f'{failed[0].name} {failed[0].description}'
             + (f': {failed[0].cause}' if failed[0].cause else ''))
         sink.line(f'{PROG}: error: {failure}', error=True)
-    for line in summary_lines(plan, result, tracker, analysis, analysis_note):
+    for line in summary_lines(plan, result, tracker, analysis, analysis_note, shortfall):
         sink.info(line)
     return code
 

@@ -14,8 +14,8 @@ Modes (parameter `mode`):
   repeat. Deterministic: equal to `dsmc_sim` to the last bit, delay model included. With no
   answer within `command_timeout` (wall time) the state is re-published and simulation time is
   held (a restarted controller resumes at the same sample). A slow subscriber (a recorder)
-  slows the loop and loses nothing: every `ACK_CHECK_PERIOD` samples the plant waits until its
-  subscribers have acknowledged what it published.
+  slows the loop and loses nothing: once a subscriber is `ACK_BACKLOG` samples behind in
+  acknowledging, the plant waits for it.
 - `realtime`: the clock starts once sample 0 is published and answered (within
   `start_timeout`, else exit 4). Then a tick every Ts of wall time on absolute deadlines
   (T_k = T_1 + (k - 1) Ts, no drift): at T_k+1 the plant integrates [t_k, t_k+1) with the
@@ -70,10 +70,14 @@ COUNTERS: Final = COMMAND_COUNTERS + (
     'late_answers', 'deadline_misses', 'injected_misses', 'overruns', 'command_timeouts',
     'republished_states', 'diverged')
 """Every counter of the plant's /diagnostics status, zeros included."""
-ACK_CHECK_PERIOD: Final = 2000
-"""lockstep: samples between two waits for the subscribers' acknowledgements (< depth)."""
+ACK_CHECK_PERIOD: Final = 500
+"""lockstep: samples between two looks at the subscribers' acknowledgements."""
+ACK_BACKLOG: Final = 5000
+"""lockstep: samples a subscriber may be behind before the plant waits for it (the writers keep
+10,000: a reliable writer resends only what its history still holds)."""
 ACK_WAIT: Final = Duration(seconds=0.02)
 """One slice of that wait; the loop stays responsive in between."""
+NO_WAIT: Final = Duration(seconds=0)
 ACK_TIMEOUT: Final = 5.0
 """Longest wait at the end for subscribers to acknowledge the last states [s]."""
 START_REPUBLISH_PERIOD: Final = 0.5
@@ -121,6 +125,7 @@ class DsmcPlant(CountedParametersNode):
         self._last_answer_wall = 0.0
         self._watchdog_tripped = False
         self._held_for_acks = False
+        self._acknowledged_at = 0  # the last sample every subscriber had acknowledged
         self._start_wall = self._progress_wall = time.monotonic()
         self._progress_sample = 0
         self._next_tick = math.inf
@@ -230,19 +235,27 @@ class DsmcPlant(CountedParametersNode):
             self.diagnostics.counts['injected_misses'] += 1
         if not self._advance(torque):
             return
-        if self.plant.sample % ACK_CHECK_PERIOD == 0 and not self._acknowledged():
-            self._held_for_acks = True  # a slow subscriber: publish once it has caught up
-            return
+        sample = self.plant.sample
+        if sample % ACK_CHECK_PERIOD == 0:
+            if self._acknowledged(NO_WAIT):
+                self._acknowledged_at = sample
+            elif sample - self._acknowledged_at >= ACK_BACKLOG:
+                self._held_for_acks = True  # a slow subscriber: publish once it caught up
+                self.get_logger().warning(
+                    f'a subscriber has not acknowledged the last {ACK_BACKLOG} samples: '
+                    'holding the loop until it does (lockstep loses nothing)')
+                return
         self._publish_state()
 
-    def _acknowledged(self) -> bool:
+    def _acknowledged(self, wait: Duration) -> bool:
         """Return True if every subscriber has acknowledged the states published so far."""
-        return (self._state_publisher.wait_for_all_acked(ACK_WAIT)
-                and self._clock_publisher.wait_for_all_acked(ACK_WAIT))
+        return (self._state_publisher.wait_for_all_acked(wait)
+                and self._clock_publisher.wait_for_all_acked(wait))
 
     def _release_held_state(self) -> None:
-        if self._acknowledged():
+        if self._acknowledged(ACK_WAIT):
             self._held_for_acks = False
+            self._acknowledged_at = self.plant.sample
             self._publish_state()
 
     def _tick(self, now: float) -> None:
@@ -339,7 +352,7 @@ class DsmcPlant(CountedParametersNode):
     def timing_fields(self) -> dict[str, str]:
         """Return the timing figures (also of the final line and /diagnostics) as text."""
         counts = self.diagnostics.counts
-        fields = {'states': str(self.states_published)}
+        fields = {'mode': self.config.mode, 'states': str(self.states_published)}
         for name in ('deadline_misses', 'late_answers', 'injected_misses', 'command_timeouts',
                      'republished_states'):
             fields[name] = str(counts[name])

@@ -16,8 +16,8 @@ import signal
 from types import FrameType
 from typing import Final
 
-#: Fast DDS participant profile of the recorder process: deeper receive queues.
-FASTDDS_PROFILE: Final = Path(__file__).with_name('fastdds_recorder.xml')
+#: Fast DDS profile of the dsmc node processes: deeper queues, 50 ms writer heartbeats.
+FASTDDS_PROFILE: Final = Path(__file__).with_name('fastdds_nodes.xml')
 #: RMW implementations that read Fast DDS profiles.
 FASTDDS_RMW_IMPLEMENTATIONS: Final = ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
 #: Environment variables through which a user configures Fast DDS themselves.
@@ -31,7 +31,7 @@ FASTDDS_WORKING_DIRECTORY_PROFILE: Final = 'DEFAULT_FASTRTPS_PROFILES.xml'
 def fastdds_profile_to_use(
         environ: Mapping[str, str], working_directory: Path,
         profile: Path = FASTDDS_PROFILE) -> tuple[Path | None, str]:
-    """Decide whether the recorder process loads `profile`; return (profile or None, why).
+    """Decide whether a dsmc node process loads `profile`; return (profile or None, why).
 
     The user's own Fast DDS configuration wins: a profile file named by a variable or found in
     the working directory, or FASTDDS_BUILTIN_TRANSPORTS. Other RMW implementations do not
@@ -50,7 +50,19 @@ def fastdds_profile_to_use(
                       f'configures Fast DDS: not using {profile.name}.')
     if not profile.is_file():
         return None, f'{profile} is missing: Fast DDS receive queues not changed.'
-    return profile, f'Fast DDS profile {profile} (deeper receive queues).'
+    return profile, (f'Fast DDS profile {profile} (deeper receive queues, 50 ms writer '
+                     'heartbeats).')
+
+
+def use_fastdds_profile(environ: dict[str, str], working_directory: Path) -> str:
+    """Give this process the packaged Fast DDS profile unless the user has one; return why.
+
+    Call before rclpy.init: Fast DDS reads the file once, when the participant is created.
+    """
+    profile, note = fastdds_profile_to_use(environ, working_directory)
+    if profile is not None:
+        environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
+    return note
 
 
 class StopRequest:

@@ -38,8 +38,9 @@ Transport. A message the recorder's DDS participant drops because its receive qu
 is resent by a reliable writer only after the writer's next heartbeat (Fast DDS: every 3 s, at
 most 256 samples per round), so a burst into a busy recorder that is being stopped can miss the
 bag: Fast DDS's shared-memory port holds 512 datagrams. So `main` gives the process the Fast
-DDS profile `FASTDDS_PROFILE` (a 16384-datagram port, a 4 MiB UDP receive buffer) unless the
-user configured Fast DDS themselves (`fastdds_profile_to_use`).
+DDS profile of the dsmc nodes (dsmc_ros/nodes/fastdds_nodes.xml: a 16384-datagram port, a
+4 MiB UDP receive buffer) unless the user configured Fast DDS themselves
+(`dsmc_ros.nodes.process.fastdds_profile_to_use`).
 """
 from __future__ import annotations
 
@@ -67,7 +68,7 @@ from rosbags.interfaces import (
 
 from .glue import declare_parameters
 from .presence import Presence
-from .process import fastdds_profile_to_use, StopRequest
+from .process import StopRequest, use_fastdds_profile
 from .waitset import ManualCallbackGroup, WaitSet
 from ..bag import BagError, BagWriteError, BagWriter, error_text, STORAGE_PLUGINS
 from ..interface import (
@@ -478,10 +479,7 @@ def main(args: Sequence[str] | None = None) -> int:
     except ConfigError as error:
         print(format_error_line(NODE_NAME, str(error)), file=sys.stderr, flush=True)
         return EXIT_CONFIG
-    profile, profile_note = fastdds_profile_to_use(os.environ, Path.cwd())
-    if profile is not None:
-        # Read when rclpy.init creates the participant; this process only.
-        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
+    profile_note = use_fastdds_profile(os.environ, Path.cwd())  # this process only
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()

@@ -5,23 +5,27 @@
 1. The params files and `-p` overrides of the command line are checked with the loader of
    dsmc_sim and dsmc_bringup (dsmc_ros.params.check_node_arguments): a bad file ends the
    process with exit code 2 and the loader's one line, before rclpy reads it.
-2. rclpy is initialized without its signal handlers; `StopRequest` takes SIGINT, SIGTERM and
+2. The process gets the packaged Fast DDS profile (dsmc_ros/nodes/fastdds_nodes.xml: deeper
+   queues, 50 ms writer heartbeats) unless the user configured Fast DDS.
+3. rclpy is initialized without its signal handlers; `StopRequest` takes SIGINT, SIGTERM and
    SIGHUP and only sets a flag, so a stop always lands between two samples, never inside a
    take or a publish (rclpy's own handlers shut the context down under a running publish:
    "publisher's context is invalid", exit 1).
-3. The node is built; bad parameter values end the process with exit code 2 and one line
+4. The node is built; bad parameter values end the process with exit code 2 and one line
    ``<node>: error <reason>`` on stderr, not a traceback.
-4. The node's loop runs (`spin`): its hot input is served from a private wait set, the executor
+5. The node's loop runs (`spin`): its hot input is served from a private wait set, the executor
    runs services and timers when they are ready. Every `PRESENCE_CHECK_PERIOD` the node looks
    for an older live node of its name (dsmc_ros.nodes.presence) and gives way if there is one
    (exit code 5).
-5. However it ends (done, stop signal, duplicate), the node's `wrap_up` runs: it publishes its
+6. However it ends (done, stop signal, duplicate), the node's `wrap_up` runs: it publishes its
    final status, waits until subscribers have acknowledged what it published (bounded) and
    prints its final line; then the node is destroyed and rclpy shut down.
 """
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import os
+from pathlib import Path
 import sys
 import time
 import traceback
@@ -36,7 +40,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .presence import Presence
-from .process import StopRequest
+from .process import StopRequest, use_fastdds_profile
 from ..interface import EXIT_CONFIG, EXIT_DUPLICATE_NODE, EXIT_FAILURE, format_error_line
 from ..params import check_node_arguments, ConfigError
 
@@ -119,6 +123,7 @@ def run_node(make_node: Callable[[], Any], node_name: str,
     except ConfigError as error:
         print(format_error_line(node_name, str(error)), file=sys.stderr, flush=True)
         return EXIT_CONFIG
+    profile_note = use_fastdds_profile(os.environ, Path.cwd())  # this process only
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()
@@ -130,6 +135,7 @@ def run_node(make_node: Callable[[], Any], node_name: str,
         except PARAMETER_ERRORS as error:
             print(format_error_line(node_name, str(error)), file=sys.stderr, flush=True)
             return EXIT_CONFIG
+        node.get_logger().info(profile_note)
         rival: list[Any] = []
 
         def look_for_rivals() -> None:

@@ -190,7 +190,7 @@ def test_stranger_commands_at_2_khz_never_reach_the_arm():
 
 
 def test_a_flood_of_bad_states_never_pushes_a_valid_state_out():
-    """Attack 5: 10,000 bad joint_states as fast as one process can send them."""
+    """Attack 5: 10,000 bad joint_states at 7,500 per second (the issue's 7,359/s)."""
 
     def attack(attacker: Attacker, harness: Harness) -> None:
         node = rclpy.create_node('flooder', context=attacker.context)
@@ -203,9 +203,14 @@ def test_a_flood_of_bad_states_never_pushes_a_valid_state_out():
             deadline = time.monotonic() + 30.0  # matched with the controller (and the tap)
             while publisher.get_subscription_count() < 2 and time.monotonic() < deadline:
                 time.sleep(0.01)
+            started = time.monotonic()
             while attacker.sent < 10_000 and not attacker.stop.is_set():
                 publisher.publish(bad)
                 attacker.sent += 1
+                if attacker.sent % 10 == 0:  # in bursts of 10, 7,500 a second on average
+                    delay = started + attacker.sent / 7500.0 - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
         attacker.run(body)
 
     plant, controller, tap, statuses, attacker = run_loop_under_attack(attack)

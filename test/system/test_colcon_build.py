@@ -110,7 +110,7 @@ def test_install_layout(colcon_install: Path) -> None:
     # The scripts are not also left in bin/, where `ros2 run` would not look.
     assert not (prefix / 'bin').exists()
     # Package data the recorder hands to Fast DDS by path: installed as a plain file.
-    assert (_site_packages(prefix) / PACKAGE / 'nodes' / 'fastdds_recorder.xml').is_file()
+    assert (_site_packages(prefix) / PACKAGE / 'nodes' / 'fastdds_nodes.xml').is_file()
 
 
 def test_installed_executable_starts(colcon_install: Path, tmp_path: Path) -> None:
