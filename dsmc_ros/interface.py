@@ -202,11 +202,11 @@ _DONE: Final = re.compile(
     r'(?: overruns=(?P<overruns>\d+))?')
 _READY: Final = re.compile(rf'{RECORDER_NODE}: ready pid=(?P<pid>\d+)')
 _FIELD: Final = re.compile(r'(?P<key>[a-z_0-9]+)=(?P<value>\S*)')
-_CONTROLLER_DONE: Final = re.compile(rf'{CONTROLLER_NODE}: done (?P<fields>.*)$')
+_CONTROLLER_DONE: Final = re.compile(rf'{CONTROLLER_NODE}: done (?P<fields>[^\n]*)')
 _RECORDED: Final = re.compile(
     rf'{RECORDER_NODE}: recorded (?P<topic>\S+) messages=(?P<messages>\d+)'
     r'(?: stamps=(?P<stamps>\d+))?')
-_ERROR: Final = re.compile(r'(?P<node>dsmc_[a-z_]+): error (?P<message>.+)$')
+_ERROR: Final = re.compile(r'(?P<node>dsmc_[a-z_]+): error (?P<message>.+)$', re.MULTILINE)
 _MATCHED: Final = re.compile(rf'{RECORDER_NODE}: matched (?P<topic>\S+) publishers=(?P<count>\d+)')
 
 RECORDER_READY_PREFIX: Final = f'{RECORDER_NODE}: ready'
@@ -270,15 +270,21 @@ def parse_progress_line(line: str) -> Progress | None:
         return None
 
 
+def _rest_of_line(text: str, match: re.Match[str]) -> str:
+    """Return the text from the match's start to the end of its line."""
+    end = text.find('\n', match.start())
+    return text[match.start():] if end < 0 else text[match.start():end]
+
+
 def parse_done_line(line: str) -> PlantDone | None:
     """Return the plant's final report in `line`, or None."""
     match = _DONE.search(line)
     if match is None:
         return None
     try:
+        fields = {m['key']: m['value'] for m in _FIELD.finditer(_rest_of_line(line, match))}
         return PlantDone(int(match['exit']), int(match['samples']), float(match['wall']),
-                         int(match['overruns'] or 0),
-                         {m['key']: m['value'] for m in _FIELD.finditer(line[match.start():])})
+                         int(match['overruns'] or 0), fields)
     except ValueError:
         return None
 

@@ -29,6 +29,10 @@ LOOKUP_PERIOD: Final = 0.1
 """Shortest time between two graph lookups for publishers not seen there yet [s]."""
 UNKNOWN_NODE_NAME: Final = '_NODE_NAME_UNKNOWN_'
 """rmw's node name of an endpoint whose node information has not arrived yet."""
+HOLD_FOR: Final = 2.0
+"""Longest time a message of a publisher whose node is not known yet is kept [s]."""
+MAX_HELD: Final = 100
+"""Most such messages kept."""
 
 
 def matches_name(wanted: str, name: str, namespace: str) -> bool:
@@ -68,6 +72,7 @@ class PeerBinding:
         self.bound: bytes | None = None
         self.bound_name = ''
         self.enabled = True
+        self._held: list[tuple[bytes, bytes, float]] = []
 
     def _lookup(self) -> set[bytes]:
         """Refresh the names of the topic's publishers; return their GIDs."""
@@ -92,10 +97,13 @@ class PeerBinding:
             name = self._names.get(gid)
         return name
 
-    def admit(self, gid: bytes | None) -> bool:
-        """Return True if a message from `gid` may be used; count and log it otherwise.
+    def admit(self, gid: bytes | None) -> bool | None:
+        """Return True if a message from `gid` may be used; count and log it if not (False).
 
-        It does not bind: call `confirm` once the message turned out valid.
+        None: nothing is bound and the graph does not name the publisher's node yet (its node
+        information travels separately from its endpoints, so a peer's first message can come
+        first); `hold` the message and try again. It does not bind: call `confirm` once the
+        message turned out valid.
         """
         if not self.enabled or gid is None or gid == self.bound:
             return True
@@ -106,13 +114,40 @@ class PeerBinding:
                          f'(gid {gid_text(self.bound)})')
             return False
         if name is None:
-            self._reject(self._counter, f'from gid {gid_text(gid)}, whose node is not known '
-                         'yet (discovery under way)')
-            return False
+            return None
         if name.startswith('!'):
             self._reject(self._counter, f'from {name[1:]}: not {self.peer_name}')
             return False
         return True
+
+    def hold(self, data: bytes, gid: bytes) -> None:
+        """Keep a message whose publisher's node is not known yet (see `admit`)."""
+        if len(self._held) >= MAX_HELD:
+            self._reject(self._counter, f'from gid {gid_text(gid)}, whose node is not known '
+                         f'yet: more than {MAX_HELD} such messages')
+            return
+        self._held.append((data, gid, time.monotonic()))
+
+    def held(self) -> list[tuple[bytes, bytes]]:
+        """Return the held messages that may be tried again now (the rest stay held).
+
+        A message whose publisher is still unknown after `HOLD_FOR` is rejected.
+        """
+        if not self._held:
+            return []
+        ready = []
+        waiting = []
+        now = time.monotonic()
+        for data, gid, since in self._held:
+            if self.bound is not None or self.name_of(gid) is not None:
+                ready.append((data, gid))
+            elif now - since < HOLD_FOR:
+                waiting.append((data, gid, since))
+            else:
+                self._reject(self._counter, f'from gid {gid_text(gid)}, whose node was not '
+                             f'known within {HOLD_FOR:g} s')
+        self._held = waiting
+        return ready
 
     def confirm(self, gid: bytes | None) -> bool:
         """Bind to `gid` if nothing is bound; return True if this bound it."""

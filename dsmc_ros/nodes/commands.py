@@ -101,6 +101,7 @@ class CommandInput:
         answers: list[Answer] = []
         last = answered
         take = self._take
+        held = self.binding.held()
         while True:
             if take is None:
                 taken = self.subscription.handle.take_message(self._message_type, False)
@@ -108,10 +109,13 @@ class CommandInput:
                     break
                 message, gid = taken[0], None
             else:
-                raw = take.take()
+                raw = held.pop(0) if held else take.take()
                 if raw is None:
                     break
-                if not self.binding.admit(raw[1]):
+                admitted = self.binding.admit(raw[1])
+                if admitted is None:
+                    self.binding.hold(*raw)
+                if not admitted:
                     continue
                 message, gid = deserialize_message(raw[0], self._message_type), raw[1]
             answer = self._read(message, gid, published, last)

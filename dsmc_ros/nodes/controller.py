@@ -183,11 +183,15 @@ class DsmcController(CountedParametersNode):
                 self._on_state(taken[0], None)
                 count += 1
             return count
-        while (taken := take.take()) is not None:
+        held = self._binding.held()
+        while (taken := (held.pop(0) if held else take.take())) is not None:
             data, gid = taken
             count += 1
             # A stranger's message is refused before it costs a deserialization.
-            if self._binding.admit(gid):
+            admitted = self._binding.admit(gid)
+            if admitted is None:
+                self._binding.hold(data, gid)
+            elif admitted:
                 self._on_state(deserialize_message(data, JointState), gid)
         return count
 

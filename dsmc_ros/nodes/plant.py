@@ -126,6 +126,8 @@ class DsmcPlant(CountedParametersNode):
         self._watchdog_tripped = False
         self._held_for_acks = False
         self._acknowledged_at = 0  # the last sample every subscriber had acknowledged
+        self._held_since = 0.0
+        self._slow_subscriber_logged = False
         self._start_wall = self._progress_wall = time.monotonic()
         self._progress_sample = 0
         self._next_tick = math.inf
@@ -240,10 +242,11 @@ class DsmcPlant(CountedParametersNode):
             if self._acknowledged(NO_WAIT):
                 self._acknowledged_at = sample
             elif sample - self._acknowledged_at >= ACK_BACKLOG:
-                self._held_for_acks = True  # a slow subscriber: publish once it caught up
-                self.get_logger().warning(
-                    f'a subscriber has not acknowledged the last {ACK_BACKLOG} samples: '
-                    'holding the loop until it does (lockstep loses nothing)')
+                # A writer always has unacknowledged samples while the loop runs (a reader
+                # acknowledges a writer's heartbeat, every 50 ms): wait for one round, longer
+                # only for a subscriber that is really behind (a paused recorder).
+                self._held_for_acks = True
+                self._held_since = time.monotonic()
                 return
         self._publish_state()
 
@@ -257,6 +260,11 @@ class DsmcPlant(CountedParametersNode):
             self._held_for_acks = False
             self._acknowledged_at = self.plant.sample
             self._publish_state()
+        elif time.monotonic() - self._held_since > 1.0 and not self._slow_subscriber_logged:
+            self._slow_subscriber_logged = True
+            self.get_logger().warning(
+                f'a subscriber has not acknowledged the last {ACK_BACKLOG} samples for 1 s: '
+                'holding the loop until it does (lockstep loses nothing)')
 
     def _tick(self, now: float) -> None:
         """realtime: integrate [t_k, t_k+1) with the due answer, publish state k+1."""
