@@ -14,6 +14,8 @@ dsmc_plant:
     initial_velocity: [0.6283185307179586, 0.0]   # rad/s: 0.2 pi, 0 (the reference's)
     duration: 12.0               # s
     mode: realtime
+    realtime_priority: 50        # SCHED_FIFO, as ros2_control's controller manager asks for
+    lock_memory: true            # mlockall: no page faults in the loop
     command_timeout: 0.5         # s (wall)
     mass_change_time: 6.0        # s
     mass_change_m1: 1.5          # kg
@@ -39,3 +41,5 @@ dsmc_controller:
     nominal_g: 9.81              # m/s^2
     torque_limit: 150.0          # N m
     state_timeout: 1.0           # s (wall)
+    realtime_priority: 50        # SCHED_FIFO
+    lock_memory: true
