@@ -32,18 +32,20 @@ import numpy as np
 from ..bag import BagError, header_stamp_ns, IncompleteBagError, read_bag
 from ..core.record import Event, Trajectory
 from ..interface import (
-    CONTROLLER_NODE, EFFORT_COMMANDS, JOINT_STATES, MASS_CHANGE, PARAMETER_EVENTS,
-    PLANT_NODE, REFERENCE, SLIDING_SURFACE)
+    CONTROLLER_NODE, DIAGNOSTICS, EFFORT_COMMANDS, JOINT_COMMANDS, JOINT_STATES, MASS_CHANGE,
+    PARAMETER_EVENTS, PLANT_NODE, REFERENCE, SLIDING_SURFACE)
 from ..params import ConfigError, defaults, load_params_file, reference_from, validate
 from ..params.values import parameter_value
 
 TOPICS = {
     'joint_states': JOINT_STATES.absolute,
+    'joint_commands': JOINT_COMMANDS.absolute,
     'commands': EFFORT_COMMANDS.absolute,
     'reference': REFERENCE.absolute,
     'sliding_surface': SLIDING_SURFACE.absolute,
     'mass_change': MASS_CHANGE.absolute,
     'parameter_events': PARAMETER_EVENTS.absolute,
+    'diagnostics': DIAGNOSTICS.absolute,
 }
 """Where the analysis finds each stream in a bag (dsmc_analyze's --<stream>-topic flags)."""
 
@@ -66,6 +68,10 @@ class BagRun:
     sigmas: dict[int, Any]
     mass_events: list[Any]
     parameter_events: list[tuple[int, Any]]
+    joint_commands: dict[int, Any] | None = None
+    """Stamped commands by stamp (None: the bag has no such topic)."""
+    plant_status: dict[str, str] | None = None
+    """The values of the plant's last /diagnostics status (its final one), if recorded."""
 
 
 def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
@@ -97,7 +103,33 @@ def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
         references={header_stamp_ns(m): m for _, m in data.get(topics['reference'], [])},
         sigmas={header_stamp_ns(m): m for _, m in data.get(topics['sliding_surface'], [])},
         mass_events=[m for _, m in data.get(topics['mass_change'], [])],
-        parameter_events=data.get(topics['parameter_events'], []))
+        parameter_events=data.get(topics['parameter_events'], []),
+        joint_commands=({header_stamp_ns(m): m for _, m in data[topics['joint_commands']]}
+                        if topics['joint_commands'] in data else None),
+        plant_status=_last_status(data.get(topics['diagnostics'], []), PLANT_NODE))
+
+
+def _last_status(messages: Sequence[tuple[int, Any]], node: str) -> dict[str, str] | None:
+    """Return the values of the last DiagnosticStatus named `node` (or '.../node'), or None."""
+    last = None
+    for _, message in messages:
+        for status in getattr(message, 'status', ()):
+            if str(status.name).rsplit('/', 1)[-1] == node:
+                last = {str(kv.key): str(kv.value) for kv in status.values}
+    return last
+
+
+def node_values(run: BagRun, params_file: Path | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Return the plant's and the controller's parameter values of a recorded run.
+
+    The nodes' declarations on /parameter_events where the recorder saw them, else the params
+    file, else the defaults.
+    """
+    file_values = load_params_file(params_file) if params_file else {}
+    declared = declared_parameters(run)
+    return (_node_values(PLANT_NODE, file_values.get(PLANT_NODE, {}), declared[PLANT_NODE]),
+            _node_values(CONTROLLER_NODE, file_values.get(CONTROLLER_NODE, {}),
+                         declared[CONTROLLER_NODE]))
 
 
 def declared_parameters(run: BagRun) -> dict[str, dict[str, Any]]:

@@ -4,7 +4,15 @@ Reads a bag of either storage (mcap, sqlite3), rebuilds the run sample by sample
 (`dsmc_ros.analysis.recorded`, where the mapping of topics onto samples is described) and
 writes the same trajectory.csv, metrics.json and figure2.png as `dsmc_sim`, the figure with a
 fourth panel: ||sigma|| with the +/- epsilon band and markers at every parameter or mass change.
-DIR is created if needed, and these three files are replaced if it has them.
+DIR is created if needed, and these files are replaced if it has them.
+
+The loop (dsmc_ros.analysis.loop): metrics.json gets a `loop` section with the plant's timing
+figures (from its final /diagnostics status: deadline misses, answer latency and tick jitter
+p50 / p99 / max, overruns, real-time settings), the samples missing from the per-sample topics
+(a warning on stderr names them), and the replay check: the largest difference between a
+recorded state and one RK4 step of the state before it under the recorded torque (0.0: the
+plant did exactly what dsmc_sim's plant does). A bag with the plant's histograms also gets
+timing.png: the answer latency and tick jitter histograms.
 
 Exit code: 0 done; 1 the results cannot be written (DIR is read-only, the disk is full); 2 bad
 arguments or params file, or a bag that cannot be read (no bag, damaged) or holds no run;
@@ -17,13 +25,19 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 import sys
+from typing import Any
 
 from .common import (
     EXIT_FAILED, EXIT_INCOMPLETE_BAG, EXIT_OK, EXIT_USAGE, os_error_text, OutputError,
     print_error, writable_folder)
+from ..analysis.loop import plant_timing, replay_deviation, sample_gaps
 from ..analysis.recorded import (
-    AnalysisError, build_trajectory, IncompleteRecordingError, read_run, TOPICS)
+    AnalysisError, BagRun, build_trajectory, IncompleteRecordingError, node_values, read_run,
+    TOPICS)
+from ..core.record import Trajectory
 from ..params import ConfigError, load_scenario
+from ..results.figures import plot_timing
+from ..results.files import write_metrics_json
 from ..results.outputs import summary_lines, write_outputs
 
 PROG = 'dsmc_analyze'
@@ -44,6 +58,23 @@ def build_parser() -> argparse.ArgumentParser:
         parser.add_argument(f'--{name.replace("_", "-")}-topic', default=topic,
                             help=f'topic name in the bag (default {topic})')
     return parser
+
+
+def loop_section(run: BagRun, trajectory: Trajectory, params: Path | None,
+                 output: Path, title: str) -> dict[str, Any]:
+    """Return metrics.json's `loop` section; write timing.png when the bag has histograms."""
+    timing, histograms = plant_timing(run)
+    plant, _ = node_values(run, params)
+    gaps = sample_gaps(run, trajectory.sample_time)
+    section: dict[str, Any] = {
+        'timing': timing,
+        'gaps': gaps,
+        'replay_max_deviation': replay_deviation(run, trajectory, plant),
+        'units': {'replay_max_deviation': 'rad, rad/s', 'timing': 'us where the key says _us'},
+    }
+    if histograms:
+        plot_timing(histograms, output / 'timing.png', title=title)
+    return section
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -68,6 +99,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         writable_folder(args.output)
         metrics = write_outputs(trajectory, args.output, sigma_panel=True,
                                 title=f'{args.bag.name}: recorded run')
+        metrics['loop'] = loop_section(run, trajectory, args.params, args.output,
+                                       f'{args.bag.name}: loop timing')
+        write_metrics_json(args.output / 'metrics.json', metrics)
     except OutputError as error:
         print_error(PROG, str(error))
         return EXIT_FAILED
@@ -77,6 +111,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f'{PROG}: {len(trajectory.t)} samples from {args.bag}; wrote '
           f'{args.output}/trajectory.csv, metrics.json, figure2.png')
     print('\n'.join(summary_lines(metrics)))
+    loop = metrics['loop']
+    for topic, gap in loop['gaps'].items():
+        print(f'{PROG}: warning: {topic} lacks {gap["missing"]} sample(s) '
+              f'(first: {", ".join(map(str, gap["first_missing"]))}): the bag has gaps',
+              file=sys.stderr)
+    if loop['replay_max_deviation'] is not None:
+        print(f'  replay: recorded states = one RK4 step of the state before under the '
+              f'recorded torque, to {loop["replay_max_deviation"]:.3g} (rad, rad/s)')
+    if loop['timing'] is not None:
+        timing = loop['timing']
+        print(f'  timing: {timing.get("deadline_misses")} deadline misses, answer latency '
+              f'p50/p99/max {timing.get("latency_p50_us")}/{timing.get("latency_p99_us")}/'
+              f'{timing.get("latency_max_us")} us ({timing.get("mode")})')
     return EXIT_OK
 
 

@@ -190,10 +190,19 @@ class DsmcPlant(CountedParametersNode):
         if not handled and timeout_ns > 0:
             busy = self._wait_set.wait(timeout_ns)
             handled = self._take_commands()
-        if busy and self._phase == 'running' and not self.lockstep:
-            # The executor round takes a few hundred us: only with time to spare.
-            busy = self._next_tick - time.monotonic() > EXECUTOR_SLACK * self.config.sample_time
-        return handled or busy, busy
+        return handled, busy
+
+    def executor_allowed(self) -> bool:
+        """Return True if an executor round may run now (runner.spin asks before each).
+
+        A realtime plant keeps the round (a few hundred us) away from its next tick: only with
+        `EXECUTOR_SLACK` of a period left, after the due answer has come.
+        """
+        if self.lockstep or self._phase != 'running':
+            return True
+        left = self._next_tick - time.monotonic()
+        return left > EXECUTOR_SLACK * self.config.sample_time and (
+            self._answered >= self.plant.sample - self.config.delay.delay)
 
     def _take_commands(self) -> bool:
         if self._phase == 'finished':
@@ -210,8 +219,8 @@ class DsmcPlant(CountedParametersNode):
         self._answered = answer.sample
         self._last_answer_wall = answer.received
         published = self._published_wall.get(answer.sample)
-        if published is not None:
-            self.latency.add(answer.received - published)
+        if published is not None and (self._phase == 'running' or self.lockstep):
+            self.latency.add(answer.received - published)  # not sample 0's wait at the start
         if self._watchdog_tripped:
             self._watchdog_tripped = False
             self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')

@@ -80,13 +80,15 @@ class LoopNode(Protocol):
 
 
 def spin(node: Node, serve: Callable[[int], tuple[bool, bool]], done: Callable[[], bool],
-         between: Callable[[], None] = lambda: None) -> None:
+         between: Callable[[], None] = lambda: None,
+         executor_allowed: Callable[[], bool] = lambda: True) -> None:
     """Serve the node's hot input until done() or shutdown; run the executor when needed.
 
     The executor runs the node's services (parameter changes, `ros2 service call`) and timers
     (watchdogs, diagnostics) as soon as one is ready, and otherwise every SERVE_EVERY hot
-    messages and whenever the hot input is idle for IDLE_WAIT_NS. `between` runs every
-    PRESENCE_CHECK_PERIOD.
+    messages and whenever the hot input is idle for IDLE_WAIT_NS, but only while
+    executor_allowed() (a realtime plant keeps an executor round, some hundred us, away from
+    its next tick). `between` runs every PRESENCE_CHECK_PERIOD.
     """
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
@@ -103,7 +105,8 @@ def spin(node: Node, serve: Callable[[int], tuple[bool, bool]], done: Callable[[
                 served += 1
                 if not busy and served % SERVE_EVERY:
                     continue
-            executor.spin_once(timeout_sec=0)
+            if executor_allowed():
+                executor.spin_once(timeout_sec=0)
     except (ExternalShutdownException, RuntimeError) as error:  # RCLError is a RuntimeError
         # A context shut down from outside (rclpy.shutdown in a test), or a signal that came
         # while a take converted a message: a stop, anything else is not.
@@ -144,7 +147,7 @@ def run_node(make_node: Callable[[], Any], node_name: str,
                 rival.append(other)
 
         spin(node, node.serve, lambda: node.finished or stop.requested or bool(rival),
-             look_for_rivals)
+             look_for_rivals, getattr(node, 'executor_allowed', lambda: True))
         if rival:
             message = node.presence.duplicate_error(rival[0])
             node.get_logger().error(message)

@@ -10,6 +10,7 @@ matplotlib.use('Agg')  # no display on our machines; the files are the product
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .timing import DurationHistogram  # noqa: E402
 from ..core.record import Trajectory  # noqa: E402
 
 _JOINT_COLOURS = ('tab:blue', 'tab:red')
@@ -83,4 +84,50 @@ def plot_figure2(
     if title:
         figure.suptitle(title)
     figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def plot_timing(histograms: dict[str, DurationHistogram], path: str | Path,
+                title: str = '') -> None:
+    """Write the loop's timing histograms: answer latency and tick jitter [us], log scale.
+
+    Args:
+        histograms: 'latency' and/or 'jitter' (dsmc_ros.results.timing), as the plant sent
+            them on /diagnostics.
+        path: The PNG to write.
+        title: The figure's title.
+
+    """
+    names = [name for name in ('latency', 'jitter')
+             if name in histograms and histograms[name].count]
+    if not names:
+        return
+    labels = {'latency': 'answer latency (state published to its answer taken)',
+              'jitter': 'tick jitter (how late each state was published)'}
+    figure, axes = plt.subplots(len(names), 1, figsize=(9, 3.2 * len(names)),
+                                constrained_layout=True, squeeze=False)
+    for axis, name in zip(axes[:, 0], names):
+        histogram = histograms[name]
+        bins = list(histogram.bins())
+        lows = np.array([max(low, 1e-7) for low, _, _ in bins]) * 1e6
+        highs = np.array([min(high, 1e3) for _, high, _ in bins]) * 1e6
+        counts = np.array([count for _, _, count in bins], dtype=float)
+        axis.bar(lows, counts, width=highs - lows, align='edge', color='tab:blue',
+                 edgecolor='none')
+        for fraction, style in ((0.5, '--'), (0.99, ':')):
+            axis.axvline(histogram.percentile(fraction) * 1e6, color='k', linestyle=style,
+                         linewidth=1.0, label=f'p{round(fraction * 100)} '
+                         f'{histogram.percentile(fraction) * 1e6:.0f} us')
+        axis.axvline(histogram.maximum * 1e6, color='tab:red', linewidth=1.0,
+                     label=f'max {histogram.maximum * 1e6:.0f} us')
+        axis.set_xscale('log')
+        axis.set_yscale('log')
+        axis.set_xlabel('[us]')
+        axis.set_ylabel('samples')
+        axis.set_title(f'{labels[name]}: {histogram.count} samples')
+        axis.grid(True, alpha=0.3)
+        axis.legend(loc='upper right', fontsize='small')
+    if title:
+        figure.suptitle(title)
+    figure.savefig(path, dpi=90)
     plt.close(figure)

@@ -9,7 +9,7 @@ from dsmc_ros.core.simulation import simulate
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.files import read_trajectory_csv
 from dsmc_ros.results.metrics import compute_metrics
-from harness.paths import PAPER
+from harness.paths import PAPER, REALTIME
 import numpy as np
 import pytest
 
@@ -17,10 +17,10 @@ DURATION = 0.3
 
 
 def _numbers(tree, prefix=''):
-    """Flatten the numeric leaves of a metrics dict (events compared separately)."""
+    """Flatten the numeric leaves of a metrics dict (events and the loop compared separately)."""
     if isinstance(tree, dict):
         for key, value in tree.items():
-            if key != 'events':
+            if key not in ('events', 'loop'):
                 yield from _numbers(value, f'{prefix}{key}.')
     elif isinstance(tree, (int, float)) and not isinstance(tree, bool):
         yield prefix.rstrip('.'), float(tree)
@@ -51,3 +51,37 @@ def test_recorded_lockstep_run_gives_the_simulators_metrics(tmp_path, ros_env, f
     assert table.shape == (len(trajectory.t), 11)
     assert np.abs(table - trajectory.as_columns()).max() <= 1e-9
     assert (run / 'analysis' / 'figure2.png').stat().st_size > 20_000
+    # the loop: nothing missing, the plant replays exactly, the lockstep timing is there
+    loop = recorded['loop']
+    assert loop['gaps'] == {} and loop['replay_max_deviation'] == 0.0
+    assert loop['timing']['mode'] == 'lockstep'
+    assert loop['timing']['states'] == len(trajectory.t) + 1
+
+
+def test_a_recorded_realtime_run_reports_its_timing_and_replays_exactly(
+        tmp_path, ros_env, fresh_domain_id):
+    """A realtime bag: the loop's timing in metrics.json and timing.png; the plant replays."""
+    run = tmp_path / 'run'
+    completed = subprocess.run(
+        [sys.executable, '-m', 'dsmc_ros.cli.bringup', '--params', str(REALTIME),
+         '--duration', '2.0', '--domain-id', str(fresh_domain_id), '--output', str(run)],
+        env=ros_env, cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    output = completed.stdout + completed.stderr
+    assert completed.returncode == 0, output[-4000:]
+    # the run's summary has the timing, the bag is complete
+    for line in ('  answers     latency p50 / p99 / max', '  ticks       jitter p50 / p99 / max',
+                 '  deadlines   ', '  real-time   scheduling granted, memory locked',
+                 'every sample the plant published and the controller answered'):
+        assert line in output, line
+    loop = json.loads((run / 'analysis' / 'metrics.json').read_text())['loop']
+    timing = loop['timing']
+    assert timing['mode'] == 'realtime' and timing['states'] == 2001
+    assert 0 < timing['latency_p50_us'] <= timing['latency_p99_us'] <= timing['latency_max_us']
+    assert 0 < timing['jitter_p50_us'] <= timing['jitter_max_us']
+    # however late some answers were, the plant did exactly what dsmc_sim's plant does
+    assert loop['replay_max_deviation'] == 0.0
+    assert loop['gaps'] == {}
+    # a loaded machine misses deadlines; a loop that keeps up misses few (the targets are in
+    # benchmarks/realtime.py; this bound only says the loop ran on time at all)
+    assert timing['deadline_misses'] < 0.2 * 2000, timing
+    assert (run / 'analysis' / 'timing.png').stat().st_size > 10_000

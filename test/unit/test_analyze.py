@@ -15,8 +15,11 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
 
-def write_foreign_bag(path: Path, storage: StoragePlugin, samples: int = 400) -> np.ndarray:
+def write_foreign_bag(path: Path, storage: StoragePlugin, samples: int = 400,
+                      leave_out: tuple[int, ...] = ()) -> np.ndarray:
     """Write a bag of joint_states only with rosbags directly (not with our recorder).
+
+    The states of the samples in `leave_out` are not written (a bag with gaps).
 
     Returns:
         The trajectory's CSV table that an analysis of the bag must give.
@@ -32,6 +35,8 @@ def write_foreign_bag(path: Path, storage: StoragePlugin, samples: int = 400) ->
         connection = writer.add_connection('/joint_states', JointState.__msgtype__,
                                            typestore=typestore)
         for k in range(samples + 1):
+            if k in leave_out:
+                continue
             row = min(k, samples - 1)  # state N only carries tau(N-1) in its effort
             effort = trajectory.tau[k - 1] if k > 0 else np.zeros(2)
             nanoseconds = k * 100_000
