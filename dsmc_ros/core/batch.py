@@ -26,6 +26,8 @@ counting at its own end. 10,000 scenarios of 120,000 samples cannot be stored, s
 are computed while stepping (`StudyMetricsAccumulator`); the full trajectories are kept only
 on request, for small batches. A scenario whose state runs away (a non-finite value, or a
 tracking error beyond `divergence_bound`) is flagged as diverged; the others go on unaffected.
+With `window_samples`, the batch also keeps the worst |e| of each window of that many samples
+(`BatchResult.window_max_abs_error`): how the error grows over a long run.
 
 The metric definitions live here, once: `StudyMetricsAccumulator` is also what
 `dsmc_ros.results.metrics.compute_metrics` runs over a recorded trajectory for the
@@ -187,12 +189,15 @@ class StudyMetricsAccumulator:
         sample_count: Samples N of each scenario, shape (S,).
         change_sample: k_c per scenario, shape (S,); a value >= N means no change in the run.
         divergence_bound: Error beyond which a scenario diverged [rad].
+        window_samples: With a value W >= 1, also keep max_i |e_i(k)| over each window
+            w W <= k < (w + 1) W (`window_maxima`); None keeps none.
 
     """
 
     def __init__(self, sample_time: float, epsilon: ArrayLikeFloat,
                  sample_count: ArrayLikeInt, change_sample: ArrayLikeInt,
-                 divergence_bound: float = DEFAULT_DIVERGENCE_BOUND) -> None:
+                 divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
+                 window_samples: int | None = None) -> None:
         self.sample_time = float(sample_time)
         self.epsilon = np.asarray(epsilon, dtype=np.float64)
         self.sample_count = np.asarray(sample_count, dtype=np.int64)
@@ -213,6 +218,16 @@ class StudyMetricsAccumulator:
         self._reaching_time = np.full(count, np.inf)
         self._diverged_time = np.full(count, np.nan)
         self._unreached = count
+        self._window_max: FloatArray | None = None
+        self.window_samples = window_samples
+        if window_samples is not None:
+            if isinstance(window_samples, bool) or int(window_samples) != window_samples or (
+                    window_samples < 1):
+                raise ValueError(f'window_samples must be an integer >= 1, got '
+                                 f'{window_samples!r}')
+            self.window_samples = int(window_samples)
+            windows = -(-int(self.sample_count.max(initial=1)) // self.window_samples)
+            self._window_max = np.full((windows, count), -np.inf)
         # Masks of add_sample, changed only at the samples where some scenario ends or has
         # its payload change.
         self._mask_samples = {int(k) for k in np.concatenate(
@@ -248,6 +263,9 @@ class StudyMetricsAccumulator:
         np.add(self._squared_after, squared, out=self._squared_after, where=after)
         np.maximum(self._max_before, largest, out=self._max_before, where=before)
         np.maximum(self._max_after, largest, out=self._max_after, where=after)
+        if self._window_max is not None:
+            window = self._window_max[sample // self.window_samples]
+            np.maximum(window, largest, out=window, where=counted)
         np.add(self._absolute, terms['absolute'], out=self._absolute, where=counted)
         np.add(self._time_weighted, terms['time_weighted'], out=self._time_weighted,
                where=counted)
@@ -320,6 +338,13 @@ class StudyMetricsAccumulator:
         self._squared_after = _sequential_sum(self._squared_after, squared, after)
         self._max_before = np.maximum(self._max_before, _masked_max(largest, before))
         self._max_after = np.maximum(self._max_after, _masked_max(largest, after))
+        if self._window_max is not None:
+            width = self.window_samples
+            for window in range(min(len(self._window_max), -(-len(samples) // width))):
+                part = slice(window * width, (window + 1) * width)
+                np.maximum(self._window_max[window],
+                           _masked_max(largest[:, part], counted[:, part]),
+                           out=self._window_max[window])
         self._absolute = _sequential_sum(self._absolute, terms['absolute'], counted)
         self._time_weighted = _sequential_sum(self._time_weighted, terms['time_weighted'],
                                               counted)
@@ -370,6 +395,19 @@ class StudyMetricsAccumulator:
         metrics['diverged'] = diverged
         metrics['diverged_time'] = self._diverged_time.copy()
         return metrics
+
+    def window_maxima(self) -> FloatArray | None:
+        """Return max_k max_i |e_i(k)| per scenario and window [rad], shape (S, windows).
+
+        Window w holds the samples w W <= k < (w + 1) W (W = window_samples); the last one
+        may be shorter. nan for a window without counted samples (past a scenario's end) and
+        for every window of a diverged scenario. None without window_samples.
+        """
+        if self._window_max is None:
+            return None
+        maxima = np.where(np.isneginf(self._window_max), np.nan, self._window_max).T.copy()
+        maxima[~np.isnan(self._diverged_time)] = np.nan
+        return maxima
 
 
 def _sequential_sum(total: FloatArray, values: FloatArray,
@@ -583,11 +621,14 @@ class BatchResult:
         metrics: STUDY_METRIC_NAMES -> values per scenario, shape (N,) (`diverged` bool).
         trajectories: Each scenario's `Trajectory` as `simulate` records it, with
             `record=True`; else None.
+        window_max_abs_error: With `window_samples` W, max_i |e_i(k)| over each window
+            w W <= k < (w + 1) W [rad], shape (N, windows) (`window_maxima`); else None.
 
     """
 
     metrics: dict[str, NDArray]
     trajectories: tuple[Trajectory, ...] | None = None
+    window_max_abs_error: FloatArray | None = None
 
     def scenario_metrics(self, index: int) -> dict[str, float | bool]:
         """Return the metrics of one scenario as Python values."""
@@ -602,7 +643,7 @@ def _column(values: Sequence[float]) -> FloatArray:
 def simulate_batch(
     plants: Sequence[PlantConfig], controllers: Sequence[ControllerConfig], *,
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND, record: bool = False,
-    progress: BatchProgress | None = None,
+    progress: BatchProgress | None = None, window_samples: int | None = None,
 ) -> BatchResult:
     """Run N closed loops together, as `simulate` runs each, and return their metrics.
 
@@ -612,13 +653,15 @@ def simulate_batch(
         divergence_bound: |e_i| beyond which a scenario counts as diverged [rad], > 0.
         record: Also return every scenario's trajectory (small batches only).
         progress: Called after each block of METRIC_BLOCK samples.
+        window_samples: Also return the worst |e| per window of this many samples (>= 1).
 
     Returns:
-        The metrics of STUDY_METRICS per scenario (and the trajectories with `record`).
+        The metrics of STUDY_METRICS per scenario (and the trajectories with `record`, the
+        per-window maxima with `window_samples`).
 
     Raises:
-        ValueError: On an empty or mismatched batch, several sample times or substeps, or a
-            recording larger than MAX_RECORDED_VALUES.
+        ValueError: On an empty or mismatched batch, several sample times or substeps, a
+            recording larger than MAX_RECORDED_VALUES, or window_samples < 1.
 
     """
     count = len(plants)
@@ -650,7 +693,7 @@ def simulate_batch(
         loop = _BatchLoop(plants, controllers, sample_time, total)
         accumulator = StudyMetricsAccumulator(
             sample_time, [c.gains.epsilon for c in controllers], sample_counts, changes,
-            divergence_bound)
+            divergence_bound, window_samples)
         step = BatchPlantStep(np.where(changes <= 0, after, before), sample_time, substeps)
         change_samples = {int(k) for k in changes if 0 < k < total}
         recorded = np.empty((total, 8, count)) if record else None
@@ -683,7 +726,8 @@ def simulate_batch(
     if recorded is not None:
         trajectories = tuple(_trajectory(plants[i], controllers[i], recorded[:, :, i])
                              for i in range(count))
-    return BatchResult(metrics=accumulator.result(), trajectories=trajectories)
+    return BatchResult(metrics=accumulator.result(), trajectories=trajectories,
+                       window_max_abs_error=accumulator.window_maxima())
 
 
 class _BatchLoop:

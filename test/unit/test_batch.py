@@ -11,7 +11,8 @@ import math
 
 from dsmc_ros.core.batch import (
     batch_dynamics_terms, batch_equivalent_control, batch_switching_torque, BatchPlantStep,
-    DEFAULT_DIVERGENCE_BOUND, MAX_RECORDED_VALUES, simulate_batch, STUDY_METRIC_NAMES)
+    DEFAULT_DIVERGENCE_BOUND, MAX_RECORDED_VALUES, simulate_batch, STUDY_METRIC_NAMES,
+    StudyMetricsAccumulator)
 from dsmc_ros.core.delay import DelayModel, miss_draws
 from dsmc_ros.core.integrator import make_plant_step
 from dsmc_ros.core.laws import equivalent_control, Law, switching_torque
@@ -311,3 +312,57 @@ def test_compute_metrics_keeps_its_keys_and_adds_the_study_metrics(scenarios):
         np.sum(trajectory.t[:, None] * np.abs(error)) * plant.sample_time, rel=1e-12)
     assert study['reaching_time'] == 0.0  # the paper's run starts on the reference
     assert study['diverged'] is False and study['diverged_time'] is None
+
+
+def window_maxima_of(trajectory, width, windows):
+    """Return max_i |e_i(k)| per window of `width` samples of a trajectory, nan past its end."""
+    largest = np.abs(trajectory.error).max(axis=1)
+    return np.array([largest[w * width:(w + 1) * width].max()
+                     if w * width < len(largest) else np.nan for w in range(windows)])
+
+
+def test_window_maxima_are_the_worst_error_of_each_window_of_the_run(scenarios):
+    # Windows of 70 samples over runs of 400, 250 and 130 samples (the last window shorter,
+    # the short runs' late windows empty), with a delay, misses and a payload change.
+    plant, controller = scenarios[1e-3]
+    plant = replace(plant, mass_change_time=0.1)
+    batch = [(replace(plant, duration=0.4), controller),
+             (replace(plant, duration=0.25, delay=DelayModel(delay=1, miss_probability=0.2,
+                                                             seed=3)), controller),
+             (replace(plant, duration=0.13),
+              replace(controller, gains=controller.gains.updated(lambdas=(-0.6, 0.2))))]
+    result = simulate_batch(*zip(*batch), record=True, window_samples=70)
+    windows = result.window_max_abs_error
+    assert windows.shape == (3, 6)  # ceil(400 / 70) windows
+    for index, trajectory in enumerate(result.trajectories):
+        np.testing.assert_array_equal(windows[index], window_maxima_of(trajectory, 70, 6))
+        # the worst window is the run's max |e|, and the accumulator over the recorded run
+        # (as compute_metrics feeds it) gives the same windows
+        assert np.nanmax(windows[index]) == result.metrics['max_abs_error'][index]
+        accumulator = StudyMetricsAccumulator(1e-3, [controller.gains.epsilon],
+                                              [len(trajectory.t)], [100], window_samples=70)
+        accumulator.add_runs(trajectory.error.T[:, np.newaxis],
+                             trajectory.sigma.T[:, np.newaxis], trajectory.tau.T[:, np.newaxis],
+                             trajectory.t)
+        count = -(-len(trajectory.t) // 70)
+        np.testing.assert_array_equal(accumulator.window_maxima()[0], windows[index, :count])
+    # the windows leave the other metrics as they are
+    plain = simulate_batch(*zip(*batch))
+    assert plain.window_max_abs_error is None
+    for name in STUDY_METRIC_NAMES:
+        assert np.array_equal(plain.metrics[name], result.metrics[name], equal_nan=True)
+
+
+def test_window_maxima_of_a_diverged_scenario_are_nan_and_bad_windows_are_refused(scenarios):
+    plant, controller = scenarios[1e-3]
+    plant = replace(plant, duration=0.3)
+    runaway = replace(controller, gains=controller.gains.updated(
+        law=Law.COMPUTED_TORQUE, torque_limit=math.inf),
+        nominal=replace(controller.nominal, m1=50.0, m2=50.0))
+    result = simulate_batch([plant, plant], [controller, runaway], window_samples=100)
+    assert result.metrics['diverged'].tolist() == [False, True]
+    assert np.all(np.isfinite(result.window_max_abs_error[0]))
+    assert np.all(np.isnan(result.window_max_abs_error[1]))
+    for bad in (0, -5, 2.5):
+        with pytest.raises(ValueError, match='window_samples'):
+            simulate_batch([plant], [controller], window_samples=bad)
