@@ -232,6 +232,23 @@ class RunPlan:
     overwrite: bool = False
 
 
+def recorder_reliability(params_file: Path) -> list[str]:
+    """Return the recorder's `reliable` override: best effort for a realtime plant.
+
+    A reliable writer resends what a stalled recorder missed, from the loop's own processes,
+    which makes a realtime plant miss its deadlines; lockstep keeps the recorder reliable (a
+    slow recorder slows the loop and loses nothing). A value the params file sets wins.
+    """
+    try:
+        nodes = load_params_file(params_file)
+    except ConfigError:
+        return []
+    if 'reliable' in nodes.get(RECORDER_NODE, {}):
+        return []
+    realtime = nodes.get(PLANT_NODE, {}).get('mode') == 'realtime'
+    return ['-p', 'reliable:=false'] if realtime else []
+
+
 def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     """Return the children in start order and whether any needs the package on PYTHONPATH."""
     params = ['--ros-args', '--params-file', str(plan.params_file)]
@@ -249,7 +266,7 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
             'recorder',
             command(RECORDER_EXECUTABLE, 'dsmc_ros.nodes.recorder') + params + [
                 '-p', f'bag_path:={ros_string_argument(str(plan.bag))}',
-                '-p', f'storage:={plan.storage}'],
+                '-p', f'storage:={plan.storage}'] + recorder_reliability(plan.params_file),
             ready_line=RECORDER_READY_PREFIX, ready_timeout=plan.ready_timeout,
             stop_timeout=plan.stop_timeout, error_marker=f'{RECORDER_NODE}: error'))
     # -p after --params-file: rcl lets the later assignment win. The plant waits for this

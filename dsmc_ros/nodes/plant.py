@@ -148,6 +148,7 @@ class DsmcPlant(CountedParametersNode):
             self._values['realtime_priority'])
         # Every entity exists now: the wait set holds the commands, services and timers.
         self._wait_set = WaitSet(self.context, [self.commands.handle], self)
+        self._command_wait_set = WaitSet(self.context, [self.commands.handle])
         self.get_logger().info(
             f'{self.config.mode} mode, Ts = {self.config.sample_time:g} s, duration '
             f'{self.config.duration:g} s ({self.config.sample_count} samples), command delay '
@@ -188,7 +189,11 @@ class DsmcPlant(CountedParametersNode):
             return True, False
         busy = False
         if not handled and timeout_ns > 0:
-            busy = self._wait_set.wait(timeout_ns)
+            # A timer or service that may not run now would wake the wait at once, again and
+            # again (a spin at real-time priority, which starves the process's own receive
+            # threads): close to a tick, wait for the commands alone.
+            wait_set = self._wait_set if self.executor_allowed() else self._command_wait_set
+            busy = wait_set.wait(timeout_ns)
             handled = self._take_commands()
         return handled, busy
 
@@ -196,13 +201,12 @@ class DsmcPlant(CountedParametersNode):
         """Return True if an executor round may run now (runner.spin asks before each).
 
         A realtime plant keeps the round (a few hundred us) away from its next tick: only with
-        `EXECUTOR_SLACK` of a period left, after the due answer has come.
+        `EXECUTOR_SLACK` of a period left. The answers keep arriving meanwhile (in the DDS
+        receive threads); they are taken right after the round.
         """
         if self.lockstep or self._phase != 'running':
             return True
-        left = self._next_tick - time.monotonic()
-        return left > EXECUTOR_SLACK * self.config.sample_time and (
-            self._answered >= self.plant.sample - self.config.delay.delay)
+        return self._next_tick - time.monotonic() > EXECUTOR_SLACK * self.config.sample_time
 
     def _take_commands(self) -> bool:
         if self._phase == 'finished':

@@ -99,6 +99,9 @@ DRAIN_QUIET_PERIOD: Final = 0.5
 DRAIN_TIMEOUT: Final = 10.0
 #: How often the recorder looks for an older live recorder of its name [s].
 PRESENCE_CHECK_PERIOD: Final = 0.2
+STAMPED_EVENTS: Final = TRANSIENT_LOCAL_TOPICS | {DIAGNOSTICS.name}
+"""Topics subscribed reliably whatever `reliable` says: few messages, and the recorder needs
+them (the payload changes, the nodes' final counts)."""
 _STAMP: Final = {0: struct.Struct('>iI'), 1: struct.Struct('<iI')}
 """builtin_interfaces/Time after the 4-byte CDR header, by the header's endianness byte."""
 
@@ -172,6 +175,7 @@ class Recorder(Node):
         storage = values['storage']
         self._queue_depth = values['queue_depth']
         self._flush_period = values['flush_period']
+        self._reliable = values['reliable']
         if storage not in STORAGE_PLUGINS:
             raise ValueError(
                 f'storage must be one of {sorted(STORAGE_PLUGINS)}, got {storage!r}.')
@@ -333,8 +337,13 @@ class Recorder(Node):
             return qos_profile_parameter_events
         durability = (DurabilityPolicy.TRANSIENT_LOCAL if key in TRANSIENT_LOCAL_TOPICS
                       else DurabilityPolicy.VOLATILE)
+        # Best effort for a realtime loop: a reliable writer resends what a stalled recorder
+        # missed, in the loop's own processes (a recorder paused for 2 s made the plant miss
+        # 47 % of its deadlines); the events stay reliable (they are few, and transient local).
+        reliability = (ReliabilityPolicy.RELIABLE if self._reliable or key in STAMPED_EVENTS
+                       else ReliabilityPolicy.BEST_EFFORT)
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._queue_depth,
-                          reliability=ReliabilityPolicy.RELIABLE, durability=durability)
+                          reliability=reliability, durability=durability)
 
     def _subscribe_known_or_defer(self, topic: str) -> None:
         known = self._known_type(topic)

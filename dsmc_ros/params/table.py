@@ -163,6 +163,10 @@ RECORDER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('flush_period', 0.2, 'Period of writing pending data to disk [s]: at most '
                   'this much recording is lost when the recorder is killed', minimum=0.01,
                   maximum=10.0, read_only=True),
+    ParameterSpec('reliable', True, 'Subscribe to the per-sample topics reliably (lockstep: a '
+                  'slow recorder slows the loop and loses nothing) or best effort (realtime: the '
+                  'loop never does work for the recorder; what it cannot take in time is lost '
+                  'and counted)', read_only=True),
 )
 """The recorder's parameters (docs/ros-interface.md documents them by hand)."""
 
