@@ -76,7 +76,7 @@ class ParameterSpec:
                 return f'{self.name} must be a number, got {value!r}'
             if kind == 'int' and not isinstance(value, int):
                 return f'{self.name} must be an integer, got {value!r}'
-            return self._check_number(float(value))
+            return self._check_number(value)
         if kind == 'str':
             if not isinstance(value, str):
                 return f'{self.name} must be a string, got {value!r}'
@@ -96,12 +96,13 @@ class ParameterSpec:
         for element in value:
             if isinstance(element, bool) or not isinstance(element, (int, float)):
                 return f'{self.name} must be a list of numbers, got {list(value)!r}'
-            reason = self._check_number(float(element))
+            reason = self._check_number(element)
             if reason:
                 return reason
         return None
 
     def _check_number(self, value: float) -> str | None:
+        # the value as given, so that a refused integer is reported as the user wrote it
         if not math.isfinite(value):
             return f'{self.name} must be finite, got {value!r}'
         if self.minimum is not None and (
