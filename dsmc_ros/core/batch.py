@@ -400,13 +400,16 @@ class StudyMetricsAccumulator:
         """Return max_k max_i |e_i(k)| per scenario and window [rad], shape (S, windows).
 
         Window w holds the samples w W <= k < (w + 1) W (W = window_samples); the last one
-        may be shorter. nan for a window without counted samples (past a scenario's end) and
-        for every window of a diverged scenario. None without window_samples.
+        may be shorter. nan for a window without counted samples (past a scenario's end) and,
+        for a diverged scenario, from the window of its first runaway sample on. None without
+        window_samples.
         """
         if self._window_max is None:
             return None
         maxima = np.where(np.isneginf(self._window_max), np.nan, self._window_max).T.copy()
-        maxima[~np.isnan(self._diverged_time)] = np.nan
+        for index in np.flatnonzero(~np.isnan(self._diverged_time)):
+            runaway = round(self._diverged_time[index] / self.sample_time)
+            maxima[index, runaway // self.window_samples:] = np.nan
         return maxima
 
 
@@ -622,7 +625,8 @@ class BatchResult:
         trajectories: Each scenario's `Trajectory` as `simulate` records it, with
             `record=True`; else None.
         window_max_abs_error: With `window_samples` W, max_i |e_i(k)| over each window
-            w W <= k < (w + 1) W [rad], shape (N, windows) (`window_maxima`); else None.
+            w W <= k < (w + 1) W [rad], shape (N, windows), nan from a diverged scenario's
+            first runaway window on (`window_maxima`); else None.
 
     """
 

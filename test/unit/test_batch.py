@@ -231,7 +231,9 @@ def test_a_scenario_does_not_depend_on_its_batch_mates(scenarios):
 
 def test_a_diverging_scenario_is_flagged_and_its_neighbours_run_on(scenarios):
     plant, controller = scenarios[1e-3]
-    plant = replace(plant, duration=0.5)
+    # without realtime.yaml's command delay: the runaway answer is applied at once, so the
+    # scalar run below reaches the flagged sample before its state overflows
+    plant = replace(plant, duration=0.5, delay=DelayModel())
     # Computed torque (13) with a nominal model 50 times too heavy and no torque limit: u_eq
     # overcorrects and the loop runs away within a few samples at Ts = 1 ms.
     runaway = replace(controller, gains=controller.gains.updated(
@@ -362,7 +364,16 @@ def test_window_maxima_of_a_diverged_scenario_are_nan_and_bad_windows_are_refuse
     result = simulate_batch([plant, plant], [controller, runaway], window_samples=100)
     assert result.metrics['diverged'].tolist() == [False, True]
     assert np.all(np.isfinite(result.window_max_abs_error[0]))
-    assert np.all(np.isnan(result.window_max_abs_error[1]))
+    assert np.all(np.isnan(result.window_max_abs_error[1]))  # runs away in the first window
+    # windows before the runaway's own keep their maxima: the same loop, windows of 2 samples
+    result = simulate_batch([plant], [runaway], record=True, window_samples=2)
+    runaway_sample = round(result.metrics['diverged_time'][0] / plant.sample_time)
+    assert runaway_sample >= 4
+    windows = result.window_max_abs_error[0]
+    first_nan = runaway_sample // 2
+    np.testing.assert_array_equal(
+        windows[:first_nan], window_maxima_of(result.trajectories[0], 2, first_nan))
+    assert np.all(np.isnan(windows[first_nan:]))
     for bad in (0, -5, 2.5):
         with pytest.raises(ValueError, match='window_samples'):
             simulate_batch([plant], [controller], window_samples=bad)
