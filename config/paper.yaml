@@ -28,7 +28,7 @@ dsmc_controller:
     eta_eq: 27.5                 # N m; eta_eq + eta_sm = 55 as in the paper
     eta_sm: 27.5                 # N m
     epsilon: 0.03                # rad
-    lambda: [0.5, 0.5]            # from the Lambda sweep at Ts = 0.1 ms (README)
+    lambda: [-0.4, -0.4]          # 120 s Lambda sweep at Ts = 0.1 ms (docs/paper-decisions.md)
     sample_time: 0.0001          # s
     reference_offset: [1.0, 1.0]                  # rad
     reference_amplitude: [0.2, 0.2]               # rad

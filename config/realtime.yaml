@@ -17,6 +17,7 @@ dsmc_plant:
     realtime_priority: 50        # SCHED_FIFO, as ros2_control's controller manager asks for
     lock_memory: true            # mlockall: no page faults in the loop
     command_timeout: 0.5         # s (wall)
+    command_delay: 1             # samples: the controller has two periods to answer
     mass_change_time: 6.0        # s
     mass_change_m1: 1.5          # kg
     mass_change_m2: 1.25         # kg
@@ -27,8 +28,8 @@ dsmc_controller:
     law: model_free_dsmc         # eq. (28)
     eta_eq: 27.5                 # N m; eta_eq + eta_sm = 55 as in the paper
     eta_sm: 27.5                 # N m
-    epsilon: 0.03                # rad
-    lambda: [-0.3, -0.3]          # from the Lambda sweep at Ts = 1 ms (README)
+    epsilon: 0.01                # rad; 120 s sweep at Ts = 1 ms, delay 1 (docs/paper-decisions.md)
+    lambda: [-0.7, -0.7]          # the same sweep: bounded with command_delay 0 and 1
     sample_time: 0.001           # s
     reference_offset: [1.0, 1.0]                  # rad
     reference_amplitude: [0.2, 0.2]               # rad

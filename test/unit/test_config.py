@@ -1,6 +1,7 @@
 """The one params format: ROS 2 params YAML, read by the offline tools like rcl reads it."""
 import math
 
+from dsmc_ros.core.delay import DelayModel
 from dsmc_ros.core.laws import Law
 from dsmc_ros.interface import CONTROLLER_NODE, PLANT_NODE
 from dsmc_ros.params import (
@@ -21,6 +22,9 @@ def test_paper_yaml_is_the_papers_scenario():
     gains = controller.gains
     assert gains.law is Law.MODEL_FREE_DSMC
     assert gains.eta_eq + gains.eta_sm == 55.0 and gains.epsilon == 0.03
+    # the paper gives no Lambda: the 120 s sweep of docs/paper-decisions.md chose it
+    assert gains.lambdas == (-0.4, -0.4)
+    assert plant.delay == DelayModel()  # the paper's loop: tau(k) held over [t_k, t_k+1)
     qd, dqd, _ = controller.reference.evaluate([0.0, 0.25])
     assert qd[0] == pytest.approx((1.0, 0.8))
     assert qd[1] == pytest.approx((1 + 0.2 * math.sin(math.pi * 0.25),
@@ -33,6 +37,13 @@ def test_realtime_yaml_has_its_own_sample_time_and_lambda():
     paper_plant, paper_controller = load_scenario(CONFIG / 'paper.yaml')
     assert plant.sample_time == 1e-3 and plant.mode == 'realtime'
     assert controller.gains.lambdas != paper_controller.gains.lambdas
+    # chosen by the 120 s sweeps at Ts = 1 ms (docs/paper-decisions.md): the controller has
+    # two periods to answer, and Lambda, epsilon keep the error bounded with delay 0 and 1
+    assert plant.delay == DelayModel(delay=1)
+    assert controller.gains.lambdas == (-0.7, -0.7) and controller.gains.epsilon == 0.01
+    gains, paper_gains = controller.gains, paper_controller.gains
+    assert (gains.law, gains.eta_eq, gains.eta_sm) == (paper_gains.law, paper_gains.eta_eq,
+                                                       paper_gains.eta_sm)
 
 
 def test_wildcard_and_namespaced_sections(tmp_path):

@@ -3,11 +3,12 @@ from dataclasses import replace
 import json
 
 from dsmc_ros.cli.sim import main as sim_main
+from dsmc_ros.core.delay import DelayModel
 from dsmc_ros.core.laws import Law
 from dsmc_ros.core.simulation import ArmPlant, simulate
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.files import CSV_COLUMNS, read_trajectory_csv
-from harness.paths import PAPER
+from harness.paths import PAPER, REALTIME
 import numpy as np
 import pytest
 
@@ -34,6 +35,55 @@ def test_paper_scenario_is_bounded_and_errors_grow_after_the_mass_change(paper_r
     assert np.allclose(trajectory.q[0], trajectory.qd[0], atol=1e-15)
     assert [e.values['source'] for e in trajectory.events] == ['initial', 'scheduled']
     assert trajectory.events[1].time == pytest.approx(6.0)
+
+
+def window_maxima(trajectory, window: float) -> np.ndarray:
+    """Return max |e| over both joints per window of `window` seconds of a run [rad]."""
+    largest = np.abs(trajectory.error).max(axis=1)
+    width = round(window / trajectory.sample_time)
+    return np.array([largest[k:k + width].max() for k in range(0, len(largest), width)])
+
+
+def stays_bounded(maxima: np.ndarray) -> bool:
+    """Return True if the worst |e| per window stopped growing, as the Lambda sweep judges it.
+
+    The last window is within 5 % of the middle one (the sweep's growth <= 1.05), and so are
+    the last three windows of each other.
+    """
+    last = maxima[-3:]
+    return bool(np.all(np.isfinite(maxima)) and maxima[-1] <= 1.05 * maxima[
+        (len(maxima) - 1) // 2] and last.max() <= 1.05 * last.min())
+
+
+@pytest.mark.parametrize('params, delays, bound', [(PAPER, (0,), 0.08),
+                                                   (REALTIME, (1, 0), 0.045)])
+def test_the_params_files_stay_bounded_over_120_s_offline(params, delays, bound):
+    # The paper's 12 s do not show it: Lambda = 0.5 (paper.yaml) and -0.3 (realtime.yaml)
+    # were smallest at 12 s and grow to 1.4 and 0.75 rad by 120 s. The chosen values keep the
+    # worst |e| per 12 s window flat; realtime.yaml's also with command_delay 0, so it does
+    # not hang on the loop's delay. The scalar simulator: 1.2 M samples in about 5 s.
+    plant, controller = load_scenario(params)
+    assert plant.delay.delay == delays[0]
+    for delay in delays:
+        trajectory = simulate(replace(plant, delay=DelayModel(delay=delay)), controller,
+                              duration=120.0).trajectory
+        maxima = window_maxima(trajectory, 12.0)
+        assert len(maxima) == 10
+        assert stays_bounded(maxima), (delay, maxima)
+        assert maxima.max() < bound, (delay, maxima)
+
+
+def test_the_old_realtime_lambda_grows_over_120_s():
+    # What the sweeps of 12 s missed: realtime.yaml's old Lambda = -0.3, epsilon = 0.03 (no
+    # delay) was the best at 12 s and grows from 0.06 to 0.75 rad by 120 s.
+    plant, controller = load_scenario(REALTIME)
+    controller = replace(controller, gains=controller.gains.updated(lambdas=(-0.3, -0.3),
+                                                                    epsilon=0.03))
+    trajectory = simulate(replace(plant, delay=DelayModel()), controller,
+                          duration=120.0).trajectory
+    maxima = window_maxima(trajectory, 12.0)
+    assert not stays_bounded(maxima)
+    assert maxima[0] < 0.06 and maxima[-1] > 0.7
 
 
 def test_computed_torque_with_exact_model_tracks_to_numerical_precision():
