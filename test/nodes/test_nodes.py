@@ -75,7 +75,7 @@ def test_live_retune_changes_torque_from_the_next_sample_and_rejects_bad_values(
         wrong = harness.call(client.set_parameters([Parameter('lambda', value=[1.5, 0.0])]))
         assert not wrong.results[0].successful and 'lambda' in wrong.results[0].reason
         assert controller.get_parameter('epsilon').value == 0.05
-        assert controller.controller.gains.lambdas == (0.5, 0.5)
+        assert controller.controller.gains.lambdas == load_scenario(PAPER)[1].gains.lambdas
         assert harness.spin_until(lambda: plant.finished, timeout=60.0)
         harness.spin_for(0.2)
     states = unique_states(tap.states)[:len(tap.commands)]
@@ -192,4 +192,4 @@ def test_dsmc_param_retunes_a_running_loop_from_the_next_sample(capsys):
     first_different = int(np.argmax(np.any(unchanged != commands, axis=1)))
     assert 200 < first_different < len(commands) - 100
     assert np.array_equal(replay(states, commands, old, new, first_different), commands)
-    assert controller.controller.gains.lambdas == (0.5, 0.5)
+    assert controller.controller.gains.lambdas == config.gains.lambdas

@@ -31,9 +31,9 @@ def test_bringup_runs_integers_where_floats_are_expected_as_those_floats(
     text = PAPER.read_text()
     ints = tmp_path / 'ints.yaml'
     ints.write_text(text.replace('    m1: 1.0 ', '    m1: 1 ', 1)
-                    .replace('    lambda: [0.5, 0.5]', '    lambda: [0, 0]', 1))
+                    .replace('    lambda: [-0.4, -0.4]', '    lambda: [0, 0]', 1))
     floats = tmp_path / 'floats.yaml'
-    floats.write_text(text.replace('    lambda: [0.5, 0.5]', '    lambda: [0.0, 0.0]', 1))
+    floats.write_text(text.replace('    lambda: [-0.4, -0.4]', '    lambda: [0.0, 0.0]', 1))
     run = tmp_path / 'run'
     completed = bringup(['--params', str(ints), '--duration', '0.1', '--domain-id',
                          str(fresh_domain_id), '--output', str(run)], node_env(ros_env), tmp_path)

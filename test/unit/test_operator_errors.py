@@ -130,8 +130,8 @@ def test_row_malformed_yaml(tmp_path, capsys, started):
 def test_row_an_integer_where_a_float_is_expected(tmp_path, capsys, started):
     """Accepted as that float by every entry point: the run is the run with 1.0."""
     params = variant(tmp_path, (PLANT_M1_LINE, '    m1: 1'),
-                     ('    lambda: [0.5, 0.5]', '    lambda: [0, 0]'))
-    floats = variant(tmp_path, ('    lambda: [0.5, 0.5]', '    lambda: [0.0, 0.0]'),
+                     ('    lambda: [-0.4, -0.4]', '    lambda: [0, 0]'))
+    floats = variant(tmp_path, ('    lambda: [-0.4, -0.4]', '    lambda: [0.0, 0.0]'),
                      name='floats.yaml')
     for path, output in ((params, tmp_path / 'ints'), (floats, tmp_path / 'floats')):
         assert sim_main(['--params', str(path), '--output', str(output), '--duration', '0.05',
@@ -146,7 +146,7 @@ def test_row_an_integer_where_a_float_is_expected(tmp_path, capsys, started):
     assert started.runs == 1
     # A list that mixes integers and doubles is one rcl itself refuses: so does everyone.
     started.runs = 0
-    mixed = variant(tmp_path, ('    lambda: [0.5, 0.5]', '    lambda: [0, 0.5]'),
+    mixed = variant(tmp_path, ('    lambda: [-0.4, -0.4]', '    lambda: [0, 0.5]'),
                     name='mixed.yaml')
     (tmp_path / 'mixed').mkdir()
     reason = refusals(mixed, tmp_path / 'mixed', capsys, started)
