@@ -2,7 +2,8 @@
 # Lambda by epsilon for the model-free DSMC (28), with the paper's switching gain
 # eta_eq + eta_sm = 55 N m and with 100 N m, each cell run with the same 30 payloads after
 # t = 6 s drawn over the range of payload_uncertainty.yaml. The heat maps show each cell's
-# worst case. docs/studies.md runs this study end to end.
+# worst case. docs/studies.md runs this study end to end. It runs the paper's loop, without
+# realtime.yaml's command_delay of 1 sample; without the `set` line it runs with it.
 #   dsmc_study config/studies/ts1ms_robustness.yaml --output out/ts1ms_robustness
 study: ts1ms_robustness
 description: >
@@ -10,6 +11,8 @@ description: >
   (m1 1 to 2.5 kg, m2 1 to 2 kg after t = 6 s) at Ts = 1 ms, with the paper's switching gain
   and with a larger one?
 base: ../realtime.yaml
+set:
+  dsmc_plant.command_delay: 0                                  # samples: the paper's loop
 grid:
   dsmc_controller.eta_sm: [27.5, 72.5]                         # N m: eta_eq + eta_sm = 55, 100
   dsmc_controller.lambda: [-0.9, -0.7, -0.5, -0.4, -0.3, -0.2, -0.1, 0.0, 0.2, 0.5]

@@ -14,6 +14,7 @@ from dsmc_ros.cli.study import main as study_main
 from dsmc_ros.core.batch import simulate_batch, STUDY_METRIC_NAMES
 from dsmc_ros.core.laws import Law
 from dsmc_ros.core.simulation import simulate
+from dsmc_ros.params import load_scenario
 from dsmc_ros.results.metrics import compute_metrics
 from dsmc_ros.studies.output import format_value, results_header
 from dsmc_ros.studies.runner import ChunkResult, collect, make_chunks, run_chunk, StudyRunError
@@ -130,7 +131,8 @@ grid:
     scenarios = generate(spec)
     assert [(s.plant.sample_time, s.controller.sample_time) for s in scenarios] == [
         (1e-4, 1e-4), (1e-4, 1e-4), (1e-3, 1e-3), (1e-3, 1e-3)]
-    assert [s.controller.gains.lambdas for s in scenarios[:2]] == [(0.5, 0.1), (0.5, 0.2)]
+    first = load_scenario(PAPER)[1].gains.lambdas[0]  # joint 1 keeps the base file's
+    assert [s.controller.gains.lambdas for s in scenarios[:2]] == [(first, 0.1), (first, 0.2)]
     chunks = make_chunks(scenarios, 10, 10.0)
     assert [c.indices for c in chunks] == [(0, 1), (2, 3)]  # one sample time per batch
 
