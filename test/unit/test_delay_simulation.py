@@ -11,8 +11,9 @@ import pytest
 
 @pytest.fixture(scope='module')
 def realtime_scenario():
+    """Return realtime.yaml's scenario for 0.5 s without its command delay (the tests set one)."""
     plant, controller = load_scenario(REALTIME)
-    return replace(plant, duration=0.5), controller
+    return replace(plant, duration=0.5, delay=DelayModel()), controller
 
 
 def reference_loop(plant_config, controller_config, model):
