@@ -164,7 +164,7 @@ class ControllerGains:
     eta_eq: float = 27.5
     eta_sm: float = 27.5
     epsilon: float = 0.03
-    lambdas: tuple[float, float] = (0.5, 0.5)
+    lambdas: tuple[float, float] = (-0.4, -0.4)
     torque_limit: float = math.inf
     switching_gain: float = field(init=False, repr=False, compare=False)
 

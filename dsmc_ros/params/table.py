@@ -101,7 +101,7 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('eta_sm', 27.5, 'eta_sm of eq. (17) [N m]', minimum=0.0, maximum=1e6),
     ParameterSpec('epsilon', 0.03, 'Boundary-layer width epsilon of eq. (17) [rad]',
                   minimum=0.0, maximum=100.0, exclusive_minimum=True),
-    ParameterSpec('lambda', [0.5, 0.5], 'Diagonal of Lambda in sigma(k) = e(k) + Lambda '
+    ParameterSpec('lambda', [-0.4, -0.4], 'Diagonal of Lambda in sigma(k) = e(k) + Lambda '
                   'e(k-1), eq. (8), per joint (dimensionless)', minimum=-1.0, maximum=1.0,
                   exclusive_minimum=True, exclusive_maximum=True, length=2),
     ParameterSpec('sample_time', 0.0001, "Sample time Ts [s]; must equal the plant's",
