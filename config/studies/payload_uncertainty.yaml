@@ -1,5 +1,5 @@
 # The paper's payload uncertainty (Section 6): the scenario of config/paper.yaml (law (28),
-# Ts = 0.1 ms, Lambda = 0.5), with the masses after the change at t = 6 s drawn over a range
+# Ts = 0.1 ms, Lambda = -0.4), with the masses after the change at t = 6 s drawn over a range
 # instead of the paper's single m1 = 1.5 kg, m2 = 1.25 kg.
 #   dsmc_study config/studies/payload_uncertainty.yaml --output out/payload_uncertainty
 study: payload_uncertainty
