@@ -21,9 +21,10 @@ stop the run the same way, plant first and recorder last so the bag holds everyt
 the stop; a second signal skips the waiting. Afterwards the bag is analyzed
 (`dsmc_analyze`) into DIR/analysis, and a summary is printed.
 
-Process handling (own sessions, PR_SET_PDEATHSIG, no zombies): dsmc_ros.cli.supervisor. A
-child that fails is reported with the cause it printed last (``dsmc_recorder: error No space
-left on device``), in the failure line and in the summary.
+The command line and the plan it makes: dsmc_ros.cli.run_plan. Process handling (own
+sessions, PR_SET_PDEATHSIG, no zombies): dsmc_ros.cli.supervisor. A child that fails is
+reported with the cause it printed last (``dsmc_recorder: error No space left on device``), in
+the failure line and in the summary (dsmc_ros.cli.run_report, with the progress display).
 
 Exit code: 0 when the plant completed and every child exited cleanly (0, or by the stop signal
 bringup sent); 1 when a child failed (non-zero exit, death by another signal, exit before it
@@ -35,52 +36,35 @@ No rclpy here: the children do the ROS part.
 """
 from __future__ import annotations
 
-import argparse
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 import importlib
-import json
 import os
 from pathlib import Path
 import shlex
 import shutil
 import signal
 import sys
-import time
 from typing import Final
 
+from .child_process import ChildSpec
 from .common import (
     EXIT_FAILED, EXIT_USAGE, OutputError, print_error, writable_folder)
-from .run_report import bag_shortfall, timing_lines
-from .supervisor import (
-    ChildSpec, DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT, OutputSink, RunResult, signal_name,
-    Supervisor)
+from .output_sink import OutputSink
+# The names marked F401 are re-exported: the tests use them as dsmc_ros.cli.bringup's.
+from .run_plan import build_parser, plan_from_arguments, PROG, RunPlan
+from .run_plan import DEFAULT_DOMAIN_ID, default_params_file, new_run_directory  # noqa: F401
+from .run_report import bag_shortfall, ProgressTracker, summary_lines
+from .run_report import format_progress, plant_sample_time  # noqa: F401
+from .supervisor import Supervisor
 from ..interface import (
-    CONTROLLER_EXECUTABLE, CONTROLLER_NODE, ControllerDone, PACKAGE,
-    parse_controller_done_line, parse_done_line, parse_progress_line, parse_recorded_line,
-    PLANT_EXECUTABLE, PLANT_NODE, PlantDone, Progress, RecordedTopic, RECORDER_EXECUTABLE,
-    RECORDER_NODE, RECORDER_READY_PREFIX)
-from ..params import (
-    check_node_arguments, ConfigError, load_params_file, load_scenario, SPECS)
+    CONTROLLER_EXECUTABLE, CONTROLLER_NODE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE,
+    RECORDER_EXECUTABLE, RECORDER_NODE, RECORDER_READY_PREFIX)
+from ..params import check_node_arguments, ConfigError, load_params_file, load_scenario
 
 PACKAGE_NAME: Final = PACKAGE
-PROG: Final = 'dsmc_bringup'
-DEFAULT_DOMAIN_ID: Final = 0
-DEFAULT_STORAGE: Final = 'mcap'
 #: The node each child runs.
 CHILD_NODES: Final = {'recorder': RECORDER_NODE, 'controller': CONTROLLER_NODE,
                       'plant': PLANT_NODE}
-#: What a bag folder of an earlier run may hold (--overwrite deletes only such a folder).
-BAG_FILE_PATTERNS: Final = ('metadata.yaml', 'metadata.yaml.tmp', '*.mcap', '*.db3',
-                            '*.db3-journal', '*.db3-wal', '*.db3-shm', '.dsmc_repair')
-#: What an analysis folder of an earlier run may hold.
-ANALYSIS_FILES: Final = ('trajectory.csv', 'metrics.json', 'figure2.png', '.dsmc_write_probe')
-
-
-def format_progress(progress: Progress) -> str:
-    """Return e.g. ``t = 1.20 / 12.00 s (10 %), 3100 samples/s``."""
-    return (f't = {progress.time:.2f} / {progress.total:.2f} s '
-            f'({100.0 * progress.fraction:.0f} %), {progress.samples_per_second:.0f} samples/s')
 
 
 def ros_string_argument(value: str) -> str:
@@ -109,14 +93,6 @@ def _ament_package_prefix() -> Path | None:
         return None
 
 
-def _ament_share_directory() -> Path | None:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return Path(get_package_share_directory(PACKAGE_NAME))
-    except (ImportError, LookupError, OSError, ValueError):
-        return None
-
-
 def _is_executable_file(path: Path) -> bool:
     return path.is_file() and os.access(path, os.X_OK)
 
@@ -140,96 +116,6 @@ def resolve_node_command(executable: str, module: str) -> tuple[list[str], bool]
     # -c instead of -m: works whether or not the module has a __main__ guard.
     return [sys.executable, '-c',
             f'import sys; from {module} import main; sys.exit(main())'], True
-
-
-def default_params_file() -> Path | None:
-    """Return config/paper.yaml of this package: source checkout, ament share or sys.prefix."""
-    candidates = [Path(__file__).resolve().parents[2] / 'config' / 'paper.yaml']
-    share = _ament_share_directory()
-    if share is not None:
-        candidates.append(share / 'config' / 'paper.yaml')
-    candidates.append(Path(sys.prefix) / 'share' / PACKAGE_NAME / 'config' / 'paper.yaml')
-    return next((path for path in candidates if path.is_file()), None)
-
-
-def plant_sample_time(params_file: Path) -> float | None:
-    """Return dsmc_plant's sample_time in a params file (the loader's reading), or None."""
-    try:
-        value = load_params_file(params_file)[PLANT_NODE].get('sample_time')
-    except ConfigError:
-        return None
-    if isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0:
-        return float(value)
-    return None
-
-
-def new_run_directory(root: Path, now: time.struct_time | None = None) -> Path:
-    """Return ``root/<YYYYmmdd_HHMMSS>`` (with _1, _2, ... if taken); does not create it."""
-    stamp = time.strftime('%Y%m%d_%H%M%S', now or time.localtime())
-    candidate = root / stamp
-    number = 0
-    while candidate.exists():
-        number += 1
-        candidate = root / f'{stamp}_{number}'
-    return candidate
-
-
-# --- the dsmc run ------------------------------------------------------------------------
-
-class ProgressTracker:
-    """Turn the plant's progress lines into the status line; keep the children's final reports.
-
-    The plant's final line, the controller's and the recorder's one line per recorded topic
-    (dsmc_ros.interface) are kept for the run's summary and the bag's completeness check.
-    """
-
-    def __init__(self, sink: OutputSink, plant_name: str = 'plant') -> None:
-        """Show progress of the child named `plant_name` on `sink`."""
-        self._sink = sink
-        self._plant_name = plant_name
-        self.last: Progress | None = None
-        self.done: PlantDone | None = None
-        self.controller_done: ControllerDone | None = None
-        self.recorded: dict[str, RecordedTopic] = {}
-
-    def handle_line(self, name: str, stream: str, line: str) -> bool:
-        """LineHandler: consume progress and recorded-topic lines, forward everything else."""
-        if name == 'controller':
-            self.controller_done = parse_controller_done_line(line) or self.controller_done
-            return False
-        if name == 'recorder':
-            recorded = parse_recorded_line(line)
-            if recorded is not None:
-                self.recorded[recorded.topic] = recorded
-                return True
-            return False
-        if name != self._plant_name:
-            return False
-        progress = parse_progress_line(line)
-        if progress is not None:
-            self.last = progress
-            self._sink.status(format_progress(progress))
-            return True
-        done = parse_done_line(line)
-        if done is not None:
-            self.done = done
-        return False
-
-
-@dataclass(frozen=True)
-class RunPlan:
-    """Everything one bringup run uses."""
-
-    params_file: Path
-    run_directory: Path
-    bag: Path | None
-    storage: str
-    duration: float | None
-    domain_id: int
-    analyze: bool
-    stop_timeout: float
-    ready_timeout: float
-    overwrite: bool = False
 
 
 def recorder_reliability(params_file: Path) -> list[str]:
@@ -298,11 +184,6 @@ def check_inputs(plan: RunPlan, specs: Sequence[ChildSpec]) -> None:
         check_node_arguments(spec.command, CHILD_NODES[spec.name])
 
 
-def _only_holds(folder: Path, patterns: Sequence[str]) -> bool:
-    """Return True if every entry of `folder` matches one of `patterns`."""
-    return all(any(entry.match(pattern) for pattern in patterns) for entry in folder.iterdir())
-
-
 def prepare_output(plan: RunPlan) -> None:
     """Create the run folder (with --overwrite: delete the earlier bag and analysis) and check it.
 
@@ -339,59 +220,6 @@ def run_analysis(bag: Path, output: Path, params: Path | None = None) -> tuple[i
     if not isinstance(code, int):  # sys.exit('message')
         return 1, str(code)
     return code, '' if code == 0 else f'dsmc_analyze exited {code}'
-
-
-def headline_metrics(analysis: Path) -> list[str]:
-    """Return a few summary lines from analysis/metrics.json, if it is there and readable."""
-    path = analysis / 'metrics.json'
-    try:
-        metrics = json.loads(path.read_text(encoding='utf-8'))
-    except (OSError, ValueError):
-        return []
-    try:
-        from ..results.outputs import summary_lines as metric_lines
-        return metric_lines(metrics)
-    except (ImportError, KeyError, TypeError, ValueError, AttributeError):
-        return [f'  metrics: {path}']
-
-
-def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
-                  analysis: Path | None, analysis_note: str,
-                  shortfall: Sequence[str] = ()) -> list[str]:
-    """Return the lines of the summary printed at the end of a run."""
-    lines = ['summary:', f'  wall time   {result.wall_time:.2f} s']
-    done = tracker.done
-    if done is not None:
-        rate = done.samples / done.wall_time if done.wall_time > 0 else float('nan')
-        lines.append(f'  samples     {done.samples} in {done.wall_time:.2f} s plant wall time, '
-                     f'{rate:.0f} samples/s')
-    elif tracker.last is not None:
-        sample_time = plant_sample_time(plan.params_file)
-        estimate = (f', about {round(tracker.last.time / sample_time)} samples'
-                    if sample_time else '')
-        lines.append(f'  simulated   t = {tracker.last.time:.4f} / {tracker.last.total:.4f} s'
-                     f'{estimate}, {tracker.last.samples_per_second:.0f} samples/s (last)')
-    for status in result.statuses:
-        mark = 'FAILED: ' if status.failed else ''
-        cause = f'; last error: {status.cause}' if status.cause else ''
-        lines.append(f'  {status.name:<11} {mark}{status.description}{cause}')
-    if result.failure:
-        lines.append(f'  failure     {result.failure}')
-    if result.interrupted_by is not None:
-        lines.append(f'  stopped by  {signal_name(result.interrupted_by)}')
-    lines.extend(timing_lines(done))
-    lines.append(f'  bag         {plan.bag if plan.bag is not None else "(not recorded)"}')
-    if plan.bag is not None and tracker.recorded:
-        messages = sum(report.messages for report in tracker.recorded.values())
-        state = ('INCOMPLETE: ' + '; '.join(shortfall)) if shortfall else (
-            'every sample the plant published and the controller answered')
-        lines.append(f'  recorded    {messages:,} messages; {state}')
-    if analysis is not None:
-        lines.append(f'  analysis    {analysis}')
-        lines.extend(headline_metrics(analysis))
-    if analysis_note:
-        lines.append(f'  analysis    {analysis_note}')
-    return lines
 
 
 def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
@@ -444,99 +272,6 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
     for line in summary_lines(plan, result, tracker, analysis, analysis_note, shortfall):
         sink.info(line)
     return code
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """Command-line interface of dsmc_bringup."""
-    parser = argparse.ArgumentParser(
-        prog=PROG, description='Run the DSMC plant, controller and recorder nodes as '
-        'processes, then analyze the bag.')
-    parser.add_argument('--params', type=Path, default=None, metavar='FILE',
-                        help="ROS 2 params file for all nodes (default: the package's "
-                        'config/paper.yaml)')
-    parser.add_argument('--duration', type=float, default=None, metavar='SECONDS',
-                        help="simulated time (default: the plant's duration parameter)")
-    parser.add_argument('--domain-id', type=int, default=None, metavar='N',
-                        help='ROS_DOMAIN_ID of the nodes (default: $ROS_DOMAIN_ID, else 0)')
-    record = parser.add_mutually_exclusive_group()
-    record.add_argument('--bag', type=Path, default=None, metavar='DIR',
-                        help='bag directory to create (default: OUTPUT/bag)')
-    record.add_argument('--no-record', action='store_true',
-                        help='no recorder (and so no analysis)')
-    parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default=DEFAULT_STORAGE,
-                        help='bag storage plugin (default %(default)s)')
-    parser.add_argument('--no-analyze', action='store_true', help='do not analyze the bag')
-    parser.add_argument('--output', type=Path, default=None, metavar='DIR',
-                        help='run directory for the bag and analysis/, which must not exist '
-                        '(default: runs/<YYYYmmdd_HHMMSS>)')
-    parser.add_argument('--overwrite', action='store_true',
-                        help='use an existing --output: its bag/ (or --bag) and analysis/ of '
-                        'an earlier run are deleted first, nothing else')
-    parser.add_argument('--stop-timeout', type=float, default=DEFAULT_STOP_TIMEOUT,
-                        metavar='SECONDS', help='time each stop signal (SIGINT, SIGTERM) is '
-                        'given before the next (default %(default)s)')
-    parser.add_argument('--ready-timeout', type=float, default=DEFAULT_READY_TIMEOUT,
-                        metavar='SECONDS', help="time to wait for the recorder's ready line "
-                        '(default %(default)s)')
-    return parser
-
-
-def plan_from_arguments(args: argparse.Namespace,
-                        environ: Mapping[str, str] = os.environ) -> RunPlan:
-    """Turn the command line into a RunPlan (creates nothing).
-
-    Raises:
-        ValueError: An argument (or $ROS_DOMAIN_ID) is invalid, the --output folder exists
-            (without --overwrite), or the bag path exists (with --overwrite: holds more than
-            a bag).
-    """
-    params_file = args.params if args.params is not None else default_params_file()
-    if params_file is None:
-        raise ValueError('no config/paper.yaml found; give --params FILE')
-    if not params_file.is_file():
-        raise ValueError(f'params file {params_file} does not exist')
-    if args.domain_id is not None:
-        domain_id = args.domain_id
-    else:
-        text = environ.get('ROS_DOMAIN_ID', '').strip()
-        try:
-            domain_id = int(text) if text else DEFAULT_DOMAIN_ID
-        except ValueError:
-            raise ValueError(f'ROS_DOMAIN_ID={text!r} is not an integer') from None
-    if not 0 <= domain_id <= 232:
-        raise ValueError(f'domain id {domain_id} is outside 0..232')
-    reason = None if args.duration is None else SPECS[PLANT_NODE]['duration'].check(
-        args.duration)
-    if reason:
-        raise ValueError(f'--duration: {reason}')
-    if args.overwrite and args.output is None:
-        raise ValueError('--overwrite needs --output')
-    run_directory = (args.output if args.output is not None
-                     else new_run_directory(Path('runs'))).resolve()
-    if run_directory.exists() and not args.overwrite:
-        raise ValueError(f'output folder {run_directory} exists; choose another --output, or '
-                         'give --overwrite to replace the bag and analysis in it')
-    if run_directory.exists() and not run_directory.is_dir():
-        raise ValueError(f'output {run_directory} is not a folder')
-    analysis = run_directory / 'analysis'
-    if args.overwrite and analysis.exists() and not (
-            analysis.is_dir() and _only_holds(analysis, ANALYSIS_FILES)):
-        raise ValueError(f'{analysis} holds more than an analysis; --overwrite does not '
-                         'delete it')
-    bag = None
-    if not args.no_record:
-        bag = (args.bag if args.bag is not None else run_directory / 'bag').resolve()
-        if bag.exists() and not args.overwrite:
-            raise ValueError(f'bag path {bag} exists (the recorder creates it); choose '
-                             'another --bag or --output')
-        if bag.exists() and not (bag.is_dir() and _only_holds(bag, BAG_FILE_PATTERNS)):
-            raise ValueError(f'bag path {bag} holds more than a bag; --overwrite does not '
-                             'delete it')
-    return RunPlan(
-        params_file=params_file.resolve(), run_directory=run_directory, bag=bag,
-        storage=args.storage, duration=args.duration, domain_id=domain_id,
-        analyze=bag is not None and not args.no_analyze, stop_timeout=args.stop_timeout,
-        ready_timeout=args.ready_timeout, overwrite=args.overwrite)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,18 +1,84 @@
-"""What a dsmc run reports at its end: the bag's completeness and the loop's timing.
+"""What a dsmc run reports: its progress, the children's final lines, and the summary at the end.
 
-`dsmc_bringup` reads the final lines of its children (dsmc_ros.interface): the plant says how
-many distinct states it published, the controller how many states it answered, the recorder
-how many distinct stamps it wrote per topic. `bag_shortfall` compares them: a bag that lacks a
-sample of a per-sample topic is a failed run (exit 1, one line per topic with the exact
-shortfall), whatever the reason (a recorder too slow in realtime mode, a transport loss).
-`timing_lines` turns the plant's timing fields into the summary's lines.
+`ProgressTracker` reads the lines of bringup's children (dsmc_ros.interface): the plant's
+progress becomes the status line; the plant's final line says how many distinct states it
+published, the controller's how many states it answered, the recorder's how many distinct
+stamps it wrote per topic. `bag_shortfall` compares them: a bag that lacks a sample of a
+per-sample topic is a failed run (exit 1, one line per topic with the exact shortfall),
+whatever the reason (a recorder too slow in realtime mode, a transport loss). `timing_lines`
+turns the plant's timing fields into the summary's lines, `summary_lines` is the whole summary.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+import json
+from pathlib import Path
 
+from .output_sink import OutputSink
+from .run_plan import RunPlan
+from .supervisor import RunResult, signal_name
 from ..interface import (
-    CONTROLLER_SAMPLE_TOPICS, ControllerDone, PLANT_SAMPLE_TOPICS, PlantDone, RecordedTopic)
+    CONTROLLER_SAMPLE_TOPICS, ControllerDone, parse_controller_done_line, parse_done_line,
+    parse_progress_line, parse_recorded_line, PLANT_NODE, PLANT_SAMPLE_TOPICS, PlantDone,
+    Progress, RecordedTopic)
+from ..params import ConfigError, load_params_file
+
+
+def format_progress(progress: Progress) -> str:
+    """Return e.g. ``t = 1.20 / 12.00 s (10 %), 3100 samples/s``."""
+    return (f't = {progress.time:.2f} / {progress.total:.2f} s '
+            f'({100.0 * progress.fraction:.0f} %), {progress.samples_per_second:.0f} samples/s')
+
+
+def plant_sample_time(params_file: Path) -> float | None:
+    """Return dsmc_plant's sample_time in a params file (the loader's reading), or None."""
+    try:
+        value = load_params_file(params_file)[PLANT_NODE].get('sample_time')
+    except ConfigError:
+        return None
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0:
+        return float(value)
+    return None
+
+
+class ProgressTracker:
+    """Turn the plant's progress lines into the status line; keep the children's final reports.
+
+    The plant's final line, the controller's and the recorder's one line per recorded topic
+    (dsmc_ros.interface) are kept for the run's summary and the bag's completeness check.
+    """
+
+    def __init__(self, sink: OutputSink, plant_name: str = 'plant') -> None:
+        """Show progress of the child named `plant_name` on `sink`."""
+        self._sink = sink
+        self._plant_name = plant_name
+        self.last: Progress | None = None
+        self.done: PlantDone | None = None
+        self.controller_done: ControllerDone | None = None
+        self.recorded: dict[str, RecordedTopic] = {}
+
+    def handle_line(self, name: str, stream: str, line: str) -> bool:
+        """LineHandler: consume progress and recorded-topic lines, forward everything else."""
+        if name == 'controller':
+            self.controller_done = parse_controller_done_line(line) or self.controller_done
+            return False
+        if name == 'recorder':
+            recorded = parse_recorded_line(line)
+            if recorded is not None:
+                self.recorded[recorded.topic] = recorded
+                return True
+            return False
+        if name != self._plant_name:
+            return False
+        progress = parse_progress_line(line)
+        if progress is not None:
+            self.last = progress
+            self._sink.status(format_progress(progress))
+            return True
+        done = parse_done_line(line)
+        if done is not None:
+            self.done = done
+        return False
 
 
 def _absolute(topic: str) -> str:
@@ -71,3 +137,56 @@ def timing_lines(plant: PlantDone | None) -> list[str]:
         f'modelled misses, {plant.count("command_timeouts")} command timeouts',
         f'  real-time   scheduling {fields.get("realtime")}, memory {fields.get("memory")}',
     ]
+
+
+def headline_metrics(analysis: Path) -> list[str]:
+    """Return a few summary lines from analysis/metrics.json, if it is there and readable."""
+    path = analysis / 'metrics.json'
+    try:
+        metrics = json.loads(path.read_text(encoding='utf-8'))
+    except (OSError, ValueError):
+        return []
+    try:
+        from ..results.outputs import summary_lines as metric_lines
+        return metric_lines(metrics)
+    except (ImportError, KeyError, TypeError, ValueError, AttributeError):
+        return [f'  metrics: {path}']
+
+
+def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
+                  analysis: Path | None, analysis_note: str,
+                  shortfall: Sequence[str] = ()) -> list[str]:
+    """Return the lines of the summary printed at the end of a run."""
+    lines = ['summary:', f'  wall time   {result.wall_time:.2f} s']
+    done = tracker.done
+    if done is not None:
+        rate = done.samples / done.wall_time if done.wall_time > 0 else float('nan')
+        lines.append(f'  samples     {done.samples} in {done.wall_time:.2f} s plant wall time, '
+                     f'{rate:.0f} samples/s')
+    elif tracker.last is not None:
+        sample_time = plant_sample_time(plan.params_file)
+        estimate = (f', about {round(tracker.last.time / sample_time)} samples'
+                    if sample_time else '')
+        lines.append(f'  simulated   t = {tracker.last.time:.4f} / {tracker.last.total:.4f} s'
+                     f'{estimate}, {tracker.last.samples_per_second:.0f} samples/s (last)')
+    for status in result.statuses:
+        mark = 'FAILED: ' if status.failed else ''
+        cause = f'; last error: {status.cause}' if status.cause else ''
+        lines.append(f'  {status.name:<11} {mark}{status.description}{cause}')
+    if result.failure:
+        lines.append(f'  failure     {result.failure}')
+    if result.interrupted_by is not None:
+        lines.append(f'  stopped by  {signal_name(result.interrupted_by)}')
+    lines.extend(timing_lines(done))
+    lines.append(f'  bag         {plan.bag if plan.bag is not None else "(not recorded)"}')
+    if plan.bag is not None and tracker.recorded:
+        messages = sum(report.messages for report in tracker.recorded.values())
+        state = ('INCOMPLETE: ' + '; '.join(shortfall)) if shortfall else (
+            'every sample the plant published and the controller answered')
+        lines.append(f'  recorded    {messages:,} messages; {state}')
+    if analysis is not None:
+        lines.append(f'  analysis    {analysis}')
+        lines.extend(headline_metrics(analysis))
+    if analysis_note:
+        lines.append(f'  analysis    {analysis_note}')
+    return lines
