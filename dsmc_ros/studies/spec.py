@@ -29,7 +29,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-import difflib
 import math
 from pathlib import Path
 import re
@@ -37,31 +36,19 @@ from typing import Any
 
 import yaml
 
+from .parameters import apply_value  # noqa: F401 (re-exported: scenarios imports it from here)
+from .parameters import (
+    check_value, did_you_mean, Distribution, parse_distribution, parse_parameter, study_error,
+    StudyError, StudyParameter)
 from ..core.batch import DEFAULT_DIVERGENCE_BOUND, STUDY_METRIC_NAMES
 from ..interface import CONTROLLER_NODE, PLANT_NODE
 from ..params import ConfigError, controller_config, defaults, load_params_file, plant_config
-from ..params import SPECS, validate
+from ..params import validate
 
 DEFAULT_CHUNK_SIZE = 250
 """Scenarios per task when the file does not say: big enough for the batch's speed."""
 MAX_SCENARIOS = 10_000_000
 """Most scenarios a study may have (grid points x draws)."""
-
-OFFLINE_PARAMETERS: dict[str, tuple[str, ...]] = {
-    PLANT_NODE: ('m1', 'm2', 'l1', 'l2', 'g', 'sample_time', 'substeps', 'initial_position',
-                 'initial_velocity', 'duration', 'mass_change_time', 'mass_change_m1',
-                 'mass_change_m2', 'command_delay', 'command_miss_probability',
-                 'command_miss_seed'),
-    CONTROLLER_NODE: ('law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'sample_time',
-                      'reference_offset', 'reference_amplitude', 'reference_frequency',
-                      'reference_phase', 'nominal_m1', 'nominal_m2', 'nominal_l1',
-                      'nominal_l2', 'nominal_g', 'torque_limit'),
-}
-"""The parameters that change an offline run (the others are about ROS, wall time, names)."""
-
-DISTRIBUTIONS = ('uniform', 'normal', 'loguniform', 'integers', 'choice')
-"""uniform [low, high], normal [mean, std], loguniform [low, high], integers [low, high]
-(both included), choice [value, ...]."""
 
 FIGURE_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     'heatmap': (('metric', 'x', 'y'), ('panels', 'reduce', 'file', 'title')),
@@ -75,47 +62,6 @@ REDUCTIONS = ('max', 'mean', 'min')
 
 _TOP_LEVEL = ('study', 'description', 'base', 'set', 'grid', 'monte_carlo', 'metrics',
               'divergence_bound', 'chunk_size', 'figures')
-_NAME = re.compile(r'^([A-Za-z_]\w*)\.([A-Za-z_]\w*)(?:\[(\d+)\])?$')
-
-
-class StudyError(ValueError):
-    """A study file that cannot be run; the message is one line naming the file and key."""
-
-
-@dataclass(frozen=True)
-class StudyParameter:
-    """A parameter a study sets: `node.name` or one element `node.name[index]`.
-
-    Attributes:
-        text: As written in the study file, the column name in results.csv.
-        node: Node name (dsmc_plant or dsmc_controller).
-        name: The node's parameter name.
-        index: The list element, or None for the whole parameter.
-
-    """
-
-    text: str
-    node: str
-    name: str
-    index: int | None = None
-
-    def nodes(self) -> tuple[str, ...]:
-        """Return the nodes this parameter sets (both for sample_time)."""
-        return (PLANT_NODE, CONTROLLER_NODE) if self.name == 'sample_time' else (self.node,)
-
-
-@dataclass(frozen=True)
-class Distribution:
-    """A Monte Carlo distribution of one parameter.
-
-    Attributes:
-        kind: One of DISTRIBUTIONS.
-        arguments: Its arguments as written (two numbers, or the choices).
-
-    """
-
-    kind: str
-    arguments: tuple[Any, ...]
 
 
 @dataclass(frozen=True)
@@ -189,135 +135,20 @@ class StudySpec:
         return self.grid_points * self.draws
 
 
-def _fail(path: Path, where: str, message: str) -> StudyError:
-    return StudyError(f'{path}: {where}: {message}')
-
-
-def _did_you_mean(word: str, choices: Sequence[str]) -> str:
-    close = difflib.get_close_matches(word, list(choices), n=1)
-    return f' (did you mean {close[0]!r}?)' if close else ''
-
-
-def parse_parameter(text: Any, path: Path, where: str) -> StudyParameter:
-    """Return the StudyParameter a name of a study file stands for, checked against the table.
-
-    Raises:
-        StudyError: If the name is not `node.parameter` of an offline parameter.
-
-    """
-    match = _NAME.match(text) if isinstance(text, str) else None
-    if match is None:
-        raise _fail(path, where, f'{text!r} is not a parameter name: write node.parameter '
-                    f'(e.g. {CONTROLLER_NODE}.epsilon) or node.parameter[index]')
-    node, name, index = match.group(1), match.group(2), match.group(3)
-    if node not in OFFLINE_PARAMETERS:
-        hint = _did_you_mean(node, list(OFFLINE_PARAMETERS))
-        raise _fail(path, where, f'{text}: no node {node!r} in an offline run; the nodes are '
-                    f'{PLANT_NODE} and {CONTROLLER_NODE}{hint}')
-    specs = SPECS[node]
-    if name not in specs:
-        raise _fail(path, where, f'{text}: {node} has no parameter {name!r}'
-                    f'{_did_you_mean(name, list(specs))}')
-    if name not in OFFLINE_PARAMETERS[node]:
-        raise _fail(path, where, f'{text} does not change an offline run (it is about ROS or '
-                    'wall time), so a study cannot vary it')
-    spec = specs[name]
-    if index is not None:
-        if spec.kind != 'float_list':
-            raise _fail(path, where, f'{text}: {node}.{name} is not a list parameter')
-        if spec.length is not None and int(index) >= spec.length:
-            raise _fail(path, where, f'{text}: {node}.{name} has {spec.length} elements')
-    return StudyParameter(text=text, node=node, name=name,
-                          index=None if index is None else int(index))
-
-
-def check_value(parameter: StudyParameter, value: Any, base: Mapping[str, Any]) -> Any:
-    """Return `value` as the node holds it (ints widened to floats), or raise ValueError.
-
-    Args:
-        parameter: The parameter.
-        value: Its value in the study (a number for a whole list sets every element).
-        base: The node's values it replaces an element of, for an indexed parameter.
-
-    """
-    spec = SPECS[parameter.node][parameter.name]
-    if spec.kind == 'float_list':
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f'{parameter.text} must be a number, got {value!r}')
-        if parameter.index is None:
-            whole = [value] * (spec.length or 2)
-        else:
-            whole = list(base[parameter.name])
-            whole[parameter.index] = value
-        reason = spec.check(whole)
-        if reason:
-            raise ValueError(reason)
-        return float(value)
-    reason = spec.check(value)
-    if reason:
-        raise ValueError(reason)
-    return float(value) if spec.kind == 'float' else value
-
-
-def apply_value(values: dict[str, dict[str, Any]], parameter: StudyParameter,
-                value: Any) -> None:
-    """Set a checked value in {node: {name: value}} (both nodes for sample_time)."""
-    for node in parameter.nodes():
-        if parameter.index is None and SPECS[node][parameter.name].kind == 'float_list':
-            length = SPECS[node][parameter.name].length or 2
-            values[node][parameter.name] = [value] * length
-        elif parameter.index is None:
-            values[node][parameter.name] = value
-        else:
-            whole = list(values[node][parameter.name])
-            whole[parameter.index] = value
-            values[node][parameter.name] = whole
-
-
 def _mapping(document: Mapping[str, Any], key: str, path: Path) -> dict[str, Any]:
     value = document.get(key, {})
     if value is None:
         return {}
     if not isinstance(value, Mapping):
-        raise _fail(path, key, f'must be a mapping of parameter names, got {type(value).__name__}')
+        raise study_error(path, key,
+                          f'must be a mapping of parameter names, got {type(value).__name__}')
     return dict(value)
 
 
 def _positive_int(value: Any, path: Path, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise _fail(path, where, f'must be an integer >= 1, got {value!r}')
+        raise study_error(path, where, f'must be an integer >= 1, got {value!r}')
     return value
-
-
-def _distribution(parameter: StudyParameter, value: Any, path: Path,
-                  where: str) -> Distribution:
-    if not isinstance(value, Mapping) or len(value) != 1:
-        raise _fail(path, where, 'must be one distribution, e.g. {uniform: [1.0, 2.0]}; '
-                    f'the kinds are {", ".join(DISTRIBUTIONS)}')
-    (kind, arguments), = value.items()
-    if kind not in DISTRIBUTIONS:
-        hint = _did_you_mean(str(kind), DISTRIBUTIONS)
-        raise _fail(path, where, f'unknown distribution {kind!r}{hint}; the kinds are '
-                    f'{", ".join(DISTRIBUTIONS)}')
-    if not isinstance(arguments, list) or not arguments:
-        raise _fail(path, where, f'{kind} needs a list of arguments')
-    if kind == 'choice':
-        return Distribution(kind, tuple(arguments))
-    if len(arguments) != 2 or not all(
-            isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
-            for a in arguments):
-        raise _fail(path, where, f'{kind} needs two finite numbers, got {arguments!r}')
-    low, high = arguments
-    if kind == 'normal':
-        if high < 0:
-            raise _fail(path, where, f'normal needs [mean, std] with std >= 0, got {arguments!r}')
-    elif high < low:
-        raise _fail(path, where, f'{kind} needs [low, high] with low <= high, got {arguments!r}')
-    if kind == 'loguniform' and low <= 0:
-        raise _fail(path, where, f'loguniform needs low > 0, got {arguments!r}')
-    if kind == 'integers' and not all(isinstance(a, int) for a in arguments):
-        raise _fail(path, where, f'integers needs two integers, got {arguments!r}')
-    return Distribution(kind, (low, high))
 
 
 def _figure(entry: Any, index: int, path: Path, parameters: Mapping[str, StudyParameter],
@@ -325,39 +156,40 @@ def _figure(entry: Any, index: int, path: Path, parameters: Mapping[str, StudyPa
     where = f'figures[{index}]'
     if not isinstance(entry, Mapping) or entry.get('kind') not in FIGURE_KINDS:
         kind = entry.get('kind') if isinstance(entry, Mapping) else entry
-        raise _fail(path, where, f'needs a kind, one of {", ".join(FIGURE_KINDS)}; got '
-                    f'{kind!r}')
+        raise study_error(path, where, f'needs a kind, one of {", ".join(FIGURE_KINDS)}; got '
+                          f'{kind!r}')
     kind = entry['kind']
     required, optional = FIGURE_KINDS[kind]
     for key in entry:
         if key != 'kind' and key not in required + optional:
-            raise _fail(path, f'{where}.{key}', f'a {kind} has no setting {key!r}; it takes '
-                        f'{", ".join(required + optional)}')
+            raise study_error(path, f'{where}.{key}', f'a {kind} has no setting {key!r}; it takes '
+                              f'{", ".join(required + optional)}')
     for key in required:
         if key not in entry:
-            raise _fail(path, where, f'a {kind} needs {", ".join(required)}')
+            raise study_error(path, where, f'a {kind} needs {", ".join(required)}')
     settings: dict[str, Any] = {'kind': kind}
     for key, value in entry.items():
         if key in ('x', 'y', 'by', 'panels'):
             if value not in parameters:
-                raise _fail(path, f'{where}.{key}', f'{value!r} is not a parameter the study '
-                            f'varies; those are {", ".join(parameters) or "none"}')
+                raise study_error(path, f'{where}.{key}', f'{value!r} is not a parameter the '
+                                  f'study varies; those are {", ".join(parameters) or "none"}')
             settings[key] = parameters[value]
         elif key == 'metric':
             if value not in metrics:
-                raise _fail(path, f'{where}.metric', f'{value!r} is not a reported metric'
-                            f'{_did_you_mean(str(value), metrics)}')
+                raise study_error(path, f'{where}.metric', f'{value!r} is not a reported metric'
+                                  f'{did_you_mean(str(value), metrics)}')
             settings[key] = value
         elif key == 'reduce':
             if value not in REDUCTIONS:
-                raise _fail(path, f'{where}.reduce', f'must be one of {", ".join(REDUCTIONS)}')
+                raise study_error(path, f'{where}.reduce',
+                                  f'must be one of {", ".join(REDUCTIONS)}')
             settings[key] = value
         elif key == 'bins':
             settings[key] = _positive_int(value, path, f'{where}.bins')
         elif key in ('file', 'title'):
             if not isinstance(value, str) or (key == 'file' and not re.fullmatch(
                     r'[\w.-]+\.png', value)):
-                raise _fail(path, f'{where}.{key}', 'must be a string' + (
+                raise study_error(path, f'{where}.{key}', 'must be a string' + (
                     ' naming a .png file (no folders)' if key == 'file' else ''))
             settings[key] = value
     figure = FigureSpec(**settings)
@@ -365,11 +197,11 @@ def _figure(entry: Any, index: int, path: Path, parameters: Mapping[str, StudyPa
     for key in grid_only:
         value = getattr(figure, key)
         if value is not None and value.text not in grid:
-            raise _fail(path, f'{where}.{key}', f'{value.text} must be a grid parameter (a '
-                        f'{kind} groups the scenarios by its values)')
+            raise study_error(path, f'{where}.{key}', f'{value.text} must be a grid parameter (a '
+                              f'{kind} groups the scenarios by its values)')
     axes = [p for p in (figure.x, figure.y, figure.panels) if p is not None]
     if len({p.text for p in axes}) != len(axes):
-        raise _fail(path, where, 'x, y and panels must be different parameters')
+        raise study_error(path, where, 'x, y and panels must be different parameters')
     return figure
 
 
@@ -390,18 +222,18 @@ def load_study(path: str | Path) -> StudySpec:
         raise StudyError(f'{path}: a study file is a mapping (study, base, grid, ...)')
     for key in document:
         if key not in _TOP_LEVEL:
-            raise _fail(path, str(key), f'unknown key{_did_you_mean(str(key), _TOP_LEVEL)}; '
-                        f'a study file has {", ".join(_TOP_LEVEL)}')
+            raise study_error(path, str(key), f'unknown key{did_you_mean(str(key), _TOP_LEVEL)}; '
+                              f'a study file has {", ".join(_TOP_LEVEL)}')
     name = document.get('study')
     if not isinstance(name, str) or not re.fullmatch(r'[\w.-]+', name):
-        raise _fail(path, 'study', f'needs a name of letters, digits, _ . -, got {name!r}')
+        raise study_error(path, 'study', f'needs a name of letters, digits, _ . -, got {name!r}')
     description = document.get('description') or ''
     if not isinstance(description, str):
-        raise _fail(path, 'description', 'must be a string')
+        raise study_error(path, 'description', 'must be a string')
     base_text = document.get('base')
     if not isinstance(base_text, str):
-        raise _fail(path, 'base', 'needs the params file the study starts from, e.g. '
-                    '../paper.yaml (relative to the study file)')
+        raise study_error(path, 'base', 'needs the params file the study starts from, e.g. '
+                          '../paper.yaml (relative to the study file)')
     base = (path.parent / base_text).resolve()
     base_values = _base_values(base, path)
 
@@ -411,15 +243,15 @@ def load_study(path: str | Path) -> StudySpec:
     def claim(text: Any, where: str) -> StudyParameter:
         parameter = parse_parameter(text, path, where)
         if parameter.text in seen:
-            raise _fail(path, where, f'{parameter.text} is also in {seen[parameter.text]}; '
-                        'a parameter is set in one place')
+            raise study_error(path, where, f'{parameter.text} is also in {seen[parameter.text]}; '
+                              'a parameter is set in one place')
         for other in parameters.values():
             if other.name == parameter.name == 'sample_time':
-                raise _fail(path, where, f'{parameter.text} and {other.text} are the same '
-                            'value: sample_time is one value for both nodes')
+                raise study_error(path, where, f'{parameter.text} and {other.text} are the same '
+                                  'value: sample_time is one value for both nodes')
             same_list = (other.node, other.name) == (parameter.node, parameter.name)
             if same_list and (other.index is None or parameter.index is None):
-                raise _fail(path, where, f'{parameter.text} overlaps {other.text}')
+                raise study_error(path, where, f'{parameter.text} overlaps {other.text}')
         seen[parameter.text] = where.split('.')[0].split('[')[0]
         parameters[parameter.text] = parameter
         return parameter
@@ -428,7 +260,7 @@ def load_study(path: str | Path) -> StudySpec:
         try:
             return check_value(parameter, value, base_values[parameter.node])
         except ValueError as error:
-            raise _fail(path, where, str(error)) from None
+            raise study_error(path, where, str(error)) from None
 
     fixed = {}
     for text, value in _mapping(document, 'set', path).items():
@@ -438,33 +270,34 @@ def load_study(path: str | Path) -> StudySpec:
     for text, values in _mapping(document, 'grid', path).items():
         parameter = claim(text, f'grid.{text}')
         if not isinstance(values, list) or not values:
-            raise _fail(path, f'grid.{text}', 'needs a non-empty list of values')
+            raise study_error(path, f'grid.{text}', 'needs a non-empty list of values')
         checked_values = tuple(checked(parameter, v, f'grid.{text}') for v in values)
         if len(set(map(repr, checked_values))) != len(checked_values):
-            raise _fail(path, f'grid.{text}', 'repeats a value')
+            raise study_error(path, f'grid.{text}', 'repeats a value')
         grid[parameter] = checked_values
     draws, seed, distributions = 1, None, {}
     monte_carlo = document.get('monte_carlo')
     if monte_carlo is not None:
         if not isinstance(monte_carlo, Mapping):
-            raise _fail(path, 'monte_carlo', 'must be a mapping with draws, seed, parameters')
+            raise study_error(path, 'monte_carlo',
+                              'must be a mapping with draws, seed, parameters')
         for key in monte_carlo:
             if key not in ('draws', 'seed', 'parameters'):
-                raise _fail(path, f'monte_carlo.{key}', 'unknown key; monte_carlo has '
-                            'draws, seed, parameters')
+                raise study_error(path, f'monte_carlo.{key}', 'unknown key; monte_carlo has '
+                                  'draws, seed, parameters')
         draws = _positive_int(monte_carlo.get('draws'), path, 'monte_carlo.draws')
         seed = monte_carlo.get('seed')
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise _fail(path, 'monte_carlo.seed', f'needs an integer >= 0 (the draws are '
-                        f'reproducible from it), got {seed!r}')
+            raise study_error(path, 'monte_carlo.seed', f'needs an integer >= 0 (the draws are '
+                              f'reproducible from it), got {seed!r}')
         entries = _mapping(monte_carlo, 'parameters', path)
         if not entries:
-            raise _fail(path, 'monte_carlo.parameters', 'needs at least one parameter and '
-                        'its distribution')
+            raise study_error(path, 'monte_carlo.parameters', 'needs at least one parameter and '
+                              'its distribution')
         for text, value in entries.items():
             where = f'monte_carlo.parameters.{text}'
             parameter = claim(text, where)
-            distribution = _distribution(parameter, value, path, where)
+            distribution = parse_distribution(parameter, value, path, where)
             if distribution.kind == 'choice':
                 distribution = Distribution('choice', tuple(
                     checked(parameter, v, where) for v in distribution.arguments))
@@ -474,32 +307,33 @@ def load_study(path: str | Path) -> StudySpec:
             distributions[parameter] = distribution
     count = math.prod(len(v) for v in grid.values()) * draws
     if count > MAX_SCENARIOS:
-        raise _fail(path, 'grid', f'{count:,} scenarios, more than {MAX_SCENARIOS:,}')
+        raise study_error(path, 'grid', f'{count:,} scenarios, more than {MAX_SCENARIOS:,}')
     metrics_value = document.get('metrics', list(STUDY_METRIC_NAMES))
     if not isinstance(metrics_value, list) or not metrics_value:
-        raise _fail(path, 'metrics', 'needs a non-empty list of metric names')
+        raise study_error(path, 'metrics', 'needs a non-empty list of metric names')
     for metric in metrics_value:
         if metric not in STUDY_METRIC_NAMES:
-            raise _fail(path, 'metrics', f'unknown metric {metric!r}'
-                        f'{_did_you_mean(str(metric), STUDY_METRIC_NAMES)}')
+            raise study_error(path, 'metrics', f'unknown metric {metric!r}'
+                              f'{did_you_mean(str(metric), STUDY_METRIC_NAMES)}')
     if len(set(metrics_value)) != len(metrics_value):
-        raise _fail(path, 'metrics', 'repeats a metric')
+        raise study_error(path, 'metrics', 'repeats a metric')
     metrics = tuple(metrics_value) + (() if 'diverged' in metrics_value else ('diverged',))
     bound = document.get('divergence_bound', DEFAULT_DIVERGENCE_BOUND)
     if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not (
             math.isfinite(bound) and bound > 0):
-        raise _fail(path, 'divergence_bound', f'must be a number > 0 [rad], got {bound!r}')
+        raise study_error(path, 'divergence_bound', f'must be a number > 0 [rad], got {bound!r}')
     chunk_size = _positive_int(document.get('chunk_size', DEFAULT_CHUNK_SIZE), path,
                                'chunk_size')
     figures_value = document.get('figures') or []
     if not isinstance(figures_value, list):
-        raise _fail(path, 'figures', 'must be a list of figures')
+        raise study_error(path, 'figures', 'must be a list of figures')
     varied = {p.text: p for p in list(grid) + list(distributions)}
     figures = tuple(_figure(entry, index, path, varied, [p.text for p in grid], metrics)
                     for index, entry in enumerate(figures_value))
     files = [f.file or default_figure_file(f) for f in figures]
     if len(set(files)) != len(files):
-        raise _fail(path, 'figures', 'two figures would write the same file; give one a file')
+        raise study_error(path, 'figures',
+                          'two figures would write the same file; give one a file')
     return StudySpec(
         path=path, name=name, description=' '.join(description.split()), base=base,
         base_text=base_text, base_values=base_values, fixed=fixed, grid=grid, draws=draws,
@@ -529,5 +363,5 @@ def _base_values(base: Path, path: Path) -> dict[str, dict[str, Any]]:
         plant_config(values[PLANT_NODE])
         controller_config(values[CONTROLLER_NODE])
     except (ConfigError, ValueError) as error:
-        raise _fail(path, 'base', ' '.join(str(error).split())) from None
+        raise study_error(path, 'base', ' '.join(str(error).split())) from None
     return values
