@@ -15,7 +15,7 @@ Modes (parameter `mode`):
   answer within `command_timeout` (wall time) the state is re-published and simulation time is
   held (a restarted controller resumes at the same sample). A slow subscriber (a recorder)
   slows the loop and loses nothing: once a subscriber is `ACK_BACKLOG` samples behind in
-  acknowledging, the plant waits for it.
+  acknowledging, the plant waits for it (dsmc_ros.nodes.backpressure).
 - `realtime`: the clock starts once sample 0 is published and answered (within
   `start_timeout`, else exit 4). Then a tick every Ts of wall time on absolute deadlines
   (T_k = T_1 + (k - 1) Ts, no drift): at T_k+1 the plant integrates [t_k, t_k+1) with the
@@ -27,12 +27,13 @@ Modes (parameter `mode`):
 
 Timing on /diagnostics (1 Hz, every counter from the start) and in the final line: tick jitter
 (how late each state was published) and answer latency (state published to its answer taken),
-p50 / p99 / max, deadline misses, late answers, overruns.
+p50 / p99 / max, deadline misses, late answers, overruns. The tick schedule and these figures:
+dsmc_ros.nodes.plant_timing.
 
 Payload: m1, m2 are live parameters; `~/apply_mass_change` (std_srvs/Trigger) applies
 `mass_change_m1`, `mass_change_m2` now, and the scheduled change at `mass_change_time` goes
-through the same path. Every change is logged, appears on /parameter_events and is published
-on `~/mass_change` (diagnostic_msgs/DiagnosticArray, stamp = simulation time).
+through the same path (dsmc_ros.nodes.payload). Every change is logged, appears on
+/parameter_events and is published on `~/mass_change`.
 """
 from __future__ import annotations
 
@@ -40,7 +41,6 @@ import math
 import time
 from typing import Any, Final
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
@@ -48,10 +48,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from .backpressure import ACK_CHECK_PERIOD, Backpressure
 from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
 from .glue import (
-    check_parameters, CountedParametersNode, Diagnostics, EVENT_QOS, plain_value,
-    seconds_to_stamp, STREAM_QOS)
+    check_parameters, CountedParametersNode, Diagnostics, plain_value, seconds_to_stamp,
+    STREAM_QOS)
+from .payload import Payload
+from .plant_timing import PlantTiming
 from .presence import Presence
 from .process import apply_realtime
 from .runner import run_node
@@ -60,9 +63,8 @@ from ..core.delay import Applied, CommandPipeline
 from ..core.simulation import ArmPlant
 from ..interface import (
     APPLY_MASS_CHANGE_SERVICE, CLOCK, EXIT_DIVERGED, EXIT_OK, EXIT_START_TIMEOUT,
-    format_done_line, format_progress_line, JOINT_STATES, MASS_CHANGE, PLANT_NODE)
+    format_done_line, format_progress_line, JOINT_STATES, PLANT_NODE)
 from ..params import plant_config, PLANT_PARAMETERS
-from ..results.timing import DurationHistogram
 
 DIVERGENCE_VELOCITY: Final = 1e4
 """|dq| [rad/s] beyond which the simulation is declared diverged and the plant stops."""
@@ -70,20 +72,10 @@ COUNTERS: Final = COMMAND_COUNTERS + (
     'late_answers', 'deadline_misses', 'injected_misses', 'overruns', 'command_timeouts',
     'republished_states', 'diverged')
 """Every counter of the plant's /diagnostics status, zeros included."""
-ACK_CHECK_PERIOD: Final = 500
-"""lockstep: samples between two looks at the subscribers' acknowledgements."""
-ACK_BACKLOG: Final = 5000
-"""lockstep: samples a subscriber may be behind before the plant waits for it (the writers keep
-10,000: a reliable writer resends only what its history still holds)."""
-ACK_WAIT: Final = Duration(seconds=0.02)
-"""One slice of that wait; the loop stays responsive in between."""
-NO_WAIT: Final = Duration(seconds=0)
 ACK_TIMEOUT: Final = 5.0
 """Longest wait at the end for subscribers to acknowledge the last states [s]."""
 START_REPUBLISH_PERIOD: Final = 0.5
 """realtime: re-publish state 0 this often [s] until it is answered."""
-EXECUTOR_SLACK: Final = 0.4
-"""realtime: run the executor only with this much of a period left before the next tick."""
 
 
 class DsmcPlant(CountedParametersNode):
@@ -97,21 +89,19 @@ class DsmcPlant(CountedParametersNode):
         self.realtime = apply_realtime(self._values['realtime_priority'],
                                        self._values['lock_memory'])
         self.lockstep = self.config.mode == 'lockstep'
-        self._mass_source = 'parameter'
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._clock_publisher = self.create_publisher(Clock, CLOCK.name, STREAM_QOS)
         self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name,
                                                       STREAM_QOS)
-        self._mass_publisher = self.create_publisher(DiagnosticArray,
-                                                     MASS_CHANGE.published_as, EVENT_QOS)
+        self.payload = Payload(self, self.plant, self._values)
         self.commands = CommandInput(
             self, self._values['command_interface'], self.config.joints,
             self._values['controller_name'], self.config.sample_time, self.diagnostics,
             lambda: self._values['torque_limit'])
         self._service = self.create_service(Trigger, APPLY_MASS_CHANGE_SERVICE,
-                                            self._on_apply_mass_change)
+                                            self.payload.on_apply_mass_change)
 
         self._state_message = JointState(name=list(self.config.joints), position=[0.0, 0.0],
                                          velocity=[0.0, 0.0], effort=[0.0, 0.0])
@@ -120,24 +110,18 @@ class DsmcPlant(CountedParametersNode):
         self._exit_code = EXIT_OK
         self._finish_message = ''
         self._answered = -1  # the last sample an answer was received for
-        self._published_wall: dict[int, float] = {}
         self._awaiting_since = 0.0  # wall time state k was last (re)published
         self._last_answer_wall = 0.0
         self._watchdog_tripped = False
-        self._held_for_acks = False
-        self._acknowledged_at = 0  # the last sample every subscriber had acknowledged
-        self._held_since = 0.0
-        self._slow_subscriber_logged = False
+        self.backpressure = Backpressure((self._state_publisher, self._clock_publisher),
+                                         self.get_logger())
         self._start_wall = self._progress_wall = time.monotonic()
         self._progress_sample = 0
-        self._next_tick = math.inf
         self._start_deadline = math.inf
-        self._slip = 0.0
         self._foreign_reported = 0
         self.states_published = 0
-        self.jitter = DurationHistogram()
-        self.latency = DurationHistogram()
-        self._publish_mass_event('initial')
+        self.timing = PlantTiming(self.config.sample_time, ACK_CHECK_PERIOD)
+        self.payload.publish_event('initial')
 
         self.presence = Presence(self)
         self._start_timer = self.create_timer(0.02, self._try_start)
@@ -179,12 +163,11 @@ class DsmcPlant(CountedParametersNode):
         handled = self._take_commands()
         if self._phase == 'running' and not self.lockstep:
             now = time.monotonic()
-            if now >= self._next_tick:
+            if self.timing.due(now):
                 self._tick(now)
                 return True, False
-            left = self._next_tick - now
-            timeout_ns = min(timeout_ns, int(left * 1e9))
-        elif self._held_for_acks:
+            timeout_ns = min(timeout_ns, self.timing.nanoseconds_left(now))
+        elif self.backpressure.held:
             self._release_held_state()
             return True, False
         busy = False
@@ -206,7 +189,7 @@ class DsmcPlant(CountedParametersNode):
         """
         if self.lockstep or self._phase != 'running':
             return True
-        return self._next_tick - time.monotonic() > EXECUTOR_SLACK * self.config.sample_time
+        return self.timing.executor_allowed(time.monotonic())
 
     def _take_commands(self) -> bool:
         if self._phase == 'finished':
@@ -222,9 +205,8 @@ class DsmcPlant(CountedParametersNode):
             self.diagnostics.state['bound_controller'] = self.commands.binding.bound_name
         self._answered = answer.sample
         self._last_answer_wall = answer.received
-        published = self._published_wall.get(answer.sample)
-        if published is not None and (self._phase == 'running' or self.lockstep):
-            self.latency.add(answer.received - published)  # not sample 0's wait at the start
+        if self._phase == 'running' or self.lockstep:  # not sample 0's wait at the start
+            self.timing.answered(answer.sample, answer.received)
         if self._watchdog_tripped:
             self._watchdog_tripped = False
             self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
@@ -237,7 +219,7 @@ class DsmcPlant(CountedParametersNode):
             # Some threads of the process start with the first samples: switch them too.
             self.realtime = apply_realtime(self._values['realtime_priority'],
                                            self._values['lock_memory'])
-            self._next_tick = answer.received  # T_1: state 1 is due at once
+            self.timing.start(answer.received)  # T_1: state 1 is due at once
             self._start_wall = self._progress_wall = time.monotonic()
             self.get_logger().info('sample 0 answered: realtime clock started')
         elif self.lockstep and self._phase == 'running' and answer.sample == self.plant.sample:
@@ -250,45 +232,16 @@ class DsmcPlant(CountedParametersNode):
             self.diagnostics.counts['injected_misses'] += 1
         if not self._advance(torque):
             return
-        sample = self.plant.sample
-        if sample % ACK_CHECK_PERIOD == 0:
-            if self._acknowledged(NO_WAIT):
-                self._acknowledged_at = sample
-            elif sample - self._acknowledged_at >= ACK_BACKLOG:
-                # A writer always has unacknowledged samples while the loop runs (a reader
-                # acknowledges a writer's heartbeat, every 50 ms): wait for one round, longer
-                # only for a subscriber that is really behind (a paused recorder).
-                self._held_for_acks = True
-                self._held_since = time.monotonic()
-                return
-        self._publish_state()
-
-    def _acknowledged(self, wait: Duration) -> bool:
-        """Return True if every subscriber has acknowledged the states published so far."""
-        return (self._state_publisher.wait_for_all_acked(wait)
-                and self._clock_publisher.wait_for_all_acked(wait))
+        if not self.backpressure.hold(self.plant.sample):
+            self._publish_state()
 
     def _release_held_state(self) -> None:
-        if self._acknowledged(ACK_WAIT):
-            self._held_for_acks = False
-            self._acknowledged_at = self.plant.sample
+        if self.backpressure.release(self.plant.sample):
             self._publish_state()
-        elif time.monotonic() - self._held_since > 1.0 and not self._slow_subscriber_logged:
-            self._slow_subscriber_logged = True
-            self.get_logger().warning(
-                f'a subscriber has not acknowledged the last {ACK_BACKLOG} samples for 1 s: '
-                'holding the loop until it does (lockstep loses nothing)')
 
     def _tick(self, now: float) -> None:
         """realtime: integrate [t_k, t_k+1) with the due answer, publish state k+1."""
-        sample_time = self.config.sample_time
-        late = now - self._next_tick
-        if late > sample_time:
-            missed_periods = int(late / sample_time)
-            self.diagnostics.counts['overruns'] += missed_periods
-            self._slip += missed_periods * sample_time
-            self._next_tick += missed_periods * sample_time
-        self._next_tick += sample_time
+        self.diagnostics.counts['overruns'] += self.timing.advance(now)
         torque, source = self.pipeline.apply(self.plant.sample)
         if source is Applied.HOLD_MISSED:
             self.diagnostics.counts['deadline_misses'] += 1
@@ -304,13 +257,13 @@ class DsmcPlant(CountedParametersNode):
                 self.get_logger().warning('no valid command within command_timeout: applying '
                                           'zero torque until answers return')
         if self._advance(torque):
-            self.jitter.add(time.monotonic() - (self._next_tick - sample_time))
+            self.timing.ticked(time.monotonic())
             self._publish_state()
 
     def _advance(self, torque: tuple[float, float]) -> bool:
         """Integrate one sample with `torque`; False (and finished) once the run has ended."""
         if self.plant.mass_change_due:
-            self._change_masses(self.config.mass_change_m1, self.config.mass_change_m2,
+            self.payload.change(self.config.mass_change_m1, self.config.mass_change_m2,
                                 'scheduled')
         q1, q2, dq1, dq2 = self.plant.advance(*torque)
         self._state_message.effort[0], self._state_message.effort[1] = torque
@@ -337,7 +290,7 @@ class DsmcPlant(CountedParametersNode):
         if (self._state_publisher.get_subscription_count() < wanted
                 or self.commands.subscription.get_publisher_count() < 1
                 or self._clock_publisher.get_subscription_count() < others
-                or self._mass_publisher.get_subscription_count() < others):
+                or self.payload.publisher.get_subscription_count() < others):
             return
         self._start_timer.cancel()
         self._start_wall = self._progress_wall = time.monotonic()
@@ -372,19 +325,8 @@ class DsmcPlant(CountedParametersNode):
 
     def timing_fields(self) -> dict[str, str]:
         """Return the timing figures (also of the final line and /diagnostics) as text."""
-        counts = self.diagnostics.counts
-        fields = {'mode': self.config.mode, 'states': str(self.states_published)}
-        for name in ('deadline_misses', 'late_answers', 'injected_misses', 'command_timeouts',
-                     'republished_states'):
-            fields[name] = str(counts[name])
-        for prefix, histogram in (('jitter', self.jitter), ('latency', self.latency)):
-            summary = histogram.summary()
-            for key in ('p50_us', 'p99_us', 'max_us'):
-                fields[f'{prefix}_{key}'] = f'{summary[key]:.1f}'
-        fields['slip_s'] = f'{self._slip:.6f}'
-        fields['realtime'] = self.realtime.scheduling.split(':')[0]
-        fields['memory'] = self.realtime.memory.split(':')[0]
-        return fields
+        return self.timing.fields(self.config.mode, self.states_published,
+                                  self.diagnostics.counts, self.realtime)
 
     def wrap_up(self, reason: str) -> None:
         """Publish the final status, wait for the last states to be acknowledged, report."""
@@ -392,7 +334,7 @@ class DsmcPlant(CountedParametersNode):
             self._finish(EXIT_OK, f'{reason} at sample {self.plant.sample}')
         self.diagnostics.publish()
         deadline = time.monotonic() + ACK_TIMEOUT
-        for publisher in (self._state_publisher, self._clock_publisher, self._mass_publisher):
+        for publisher in (self._state_publisher, self._clock_publisher, self.payload.publisher):
             remaining = max(deadline - time.monotonic(), 0.0)
             if not publisher.wait_for_all_acked(Duration(seconds=remaining)):
                 self.get_logger().warning(
@@ -425,13 +367,10 @@ class DsmcPlant(CountedParametersNode):
         position, velocity = message.position, message.velocity
         position[0], position[1] = q1, q2
         velocity[0], velocity[1] = dq1, dq2
-        sample = self.plant.sample
         now = time.monotonic()
         self._awaiting_since = now
-        if sample not in self._published_wall:
+        if self.timing.published(self.plant.sample, now):
             self.states_published += 1
-            self._published_wall[sample] = now
-            self._published_wall.pop(sample - ACK_CHECK_PERIOD, None)
         self._state_publisher.publish(message)
 
     def _watch(self) -> None:
@@ -447,7 +386,7 @@ class DsmcPlant(CountedParametersNode):
                 self.diagnostics.counts['republished_states'] += 1
                 self._publish_state()
             return
-        if not self.lockstep or self._phase != 'running' or self._held_for_acks:
+        if not self.lockstep or self._phase != 'running' or self.backpressure.held:
             return
         if self._answered >= self.plant.sample:
             return
@@ -469,8 +408,8 @@ class DsmcPlant(CountedParametersNode):
         """Put the timing figures and the arm's speed on /diagnostics."""
         state = self.diagnostics.state
         state.update(self.timing_fields())
-        state['latency_histogram'] = self.latency.to_text()
-        state['jitter_histogram'] = self.jitter.to_text()
+        state['latency_histogram'] = self.timing.latency.to_text()
+        state['jitter_histogram'] = self.timing.jitter.to_text()
         state['sample'] = str(self.plant.sample)
         speed = max(abs(self.plant.state[2]), abs(self.plant.state[3]))
         bound = self._values['velocity_warn_bound']
@@ -488,42 +427,6 @@ class DsmcPlant(CountedParametersNode):
             else:
                 self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
 
-    # -- payload ----------------------------------------------------------------------------
-
-    def _on_apply_mass_change(self, request: Trigger.Request,
-                              response: Trigger.Response) -> Trigger.Response:
-        result = self._change_masses(self._values['mass_change_m1'],
-                                     self._values['mass_change_m2'], 'service')
-        response.success = result.successful
-        response.message = (
-            f'm1 = {self.plant.arm.m1:g} kg, m2 = {self.plant.arm.m2:g} kg from sample '
-            f'{self.plant.sample} (t = {self.plant.time:.4f} s)' if result.successful
-            else result.reason)
-        return response
-
-    def _change_masses(self, m1: float, m2: float, source: str) -> SetParametersResult:
-        """Change the payload (the one path of all changes): parameters, plant, event, log."""
-        self._mass_source = source
-        try:
-            return self.set_parameters_atomically(
-                [Parameter('m1', value=m1), Parameter('m2', value=m2)])
-        finally:
-            self._mass_source = 'parameter'
-
-    def _publish_mass_event(self, source: str) -> None:
-        arm = self.plant.arm
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f'{PLANT_NODE}/payload',
-            message=f'mass change ({source})', hardware_id='dsmc_ros',
-            values=[KeyValue(key='m1', value=repr(arm.m1)),
-                    KeyValue(key='m2', value=repr(arm.m2)),
-                    KeyValue(key='source', value=source),
-                    KeyValue(key='sample', value=str(self.plant.sample)),
-                    KeyValue(key='sim_time', value=repr(self.plant.time))])
-        event = DiagnosticArray(status=[status])
-        event.header.stamp = seconds_to_stamp(self.plant.time)
-        self._mass_publisher.publish(event)
-
     # -- parameters -------------------------------------------------------------------------
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
@@ -534,12 +437,7 @@ class DsmcPlant(CountedParametersNode):
                              if p.name in self._specs})
         names = {p.name for p in parameters}
         if names & {'m1', 'm2'}:
-            self.plant.set_masses(self._values['m1'], self._values['m2'])
-            self._publish_mass_event(self._mass_source)
-            self.get_logger().info(
-                f'payload changed ({self._mass_source}): m1 = {self.plant.arm.m1:g} kg, '
-                f'm2 = {self.plant.arm.m2:g} kg from sample {self.plant.sample} '
-                f'(t = {self.plant.time:.4f} s)')
+            self.payload.changed()
 
 
 def main(args: list[str] | None = None) -> int:
