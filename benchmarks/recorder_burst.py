@@ -75,7 +75,7 @@ def one_run(env: dict[str, str], workdir: Path, messages: int) -> tuple[dict[str
     from std_msgs.msg import Float64MultiArray
 
     from dsmc_ros import bag
-    from dsmc_ros.nodes import recorder as recorder_node
+    from dsmc_ros import interface
 
     bag_path = workdir / 'bag'
     with open(workdir / 'recorder.log', 'w') as log:
@@ -87,13 +87,13 @@ def one_run(env: dict[str, str], workdir: Path, messages: int) -> tuple[dict[str
     context = Context()
     rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
     try:
-        wait_for_lines(recorder.stdout, {recorder_node.READY_LINE})
+        wait_for_lines(recorder.stdout, {interface.RECORDER_READY_PREFIX})
         node = rclpy.create_node('burst_publisher', context=context)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=messages,
                          reliability=ReliabilityPolicy.RELIABLE)
         states = node.create_publisher(JointState, 'joint_states', qos)
         commands = node.create_publisher(Float64MultiArray, 'effort_controller/commands', qos)
-        wait_for_lines(recorder.stdout, {f'{recorder_node.MATCHED_LINE} {topic} publishers=1'
+        wait_for_lines(recorder.stdout, {interface.format_matched_line(topic, 1)
                                          for topic in TOPICS})
         while states.get_subscription_count() < 1 or commands.get_subscription_count() < 1:
             time.sleep(0.01)

@@ -73,3 +73,18 @@ def ros_env(fresh_domain_id: int) -> dict[str, str]:
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     return env
+
+
+@pytest.fixture(autouse=True)
+def _test_process_keeps_normal_scheduling():
+    """Fail the test that left this process real-time (SCHED_FIFO, locked memory).
+
+    Every process a later test starts (busy loops, nodes, bringup) would inherit the policy
+    and starve the machine: the suite would hang instead of failing. Nodes made in-process
+    must leave process settings alone (`dsmc_ros.nodes.process.ProcessOwner`).
+    """
+    yield
+    policy = os.sched_getscheduler(0)
+    if policy != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        pytest.fail(f'the test left the test process with scheduling policy {policy}')

@@ -118,21 +118,27 @@ def resolve_node_command(executable: str, module: str) -> tuple[list[str], bool]
             f'import sys; from {module} import main; sys.exit(main())'], True
 
 
-def recorder_reliability(params_file: Path) -> list[str]:
-    """Return the recorder's `reliable` override: best effort for a realtime plant.
+REALTIME_RECORDER: Final = {'reliable': 'false'}
+"""The recorder's overrides beside a realtime plant (docs/realtime.md).
 
-    A reliable writer resends what a stalled recorder missed, from the loop's own processes,
-    which makes a realtime plant miss its deadlines; lockstep keeps the recorder reliable (a
-    slow recorder slows the loop and loses nothing). A value the params file sets wins.
-    """
+Best effort: a reliable writer resends what a stalled recorder missed, from the loop's own
+processes (a paused recorder made the plant miss 47 % of its deadlines). Lockstep keeps it
+reliable: a slow recorder slows the loop and loses nothing. (The recorder shares no
+shared-memory port with the loop in either mode: parameter `shared_memory`.)
+"""
+
+
+def recorder_overrides(params_file: Path) -> list[str]:
+    """Return the recorder's `-p` overrides for the plant's mode; the params file's values win."""
     try:
         nodes = load_params_file(params_file)
     except ConfigError:
         return []
-    if 'reliable' in nodes.get(RECORDER_NODE, {}):
+    if nodes.get(PLANT_NODE, {}).get('mode') != 'realtime':
         return []
-    realtime = nodes.get(PLANT_NODE, {}).get('mode') == 'realtime'
-    return ['-p', 'reliable:=false'] if realtime else []
+    recorder = nodes.get(RECORDER_NODE, {})
+    return [argument for name, value in REALTIME_RECORDER.items() if name not in recorder
+            for argument in ('-p', f'{name}:={value}')]
 
 
 def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
@@ -152,7 +158,7 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
             'recorder',
             command(RECORDER_EXECUTABLE, 'dsmc_ros.nodes.recorder') + params + [
                 '-p', f'bag_path:={ros_string_argument(str(plan.bag))}',
-                '-p', f'storage:={plan.storage}'] + recorder_reliability(plan.params_file),
+                '-p', f'storage:={plan.storage}'] + recorder_overrides(plan.params_file),
             ready_line=RECORDER_READY_PREFIX, ready_timeout=plan.ready_timeout,
             stop_timeout=plan.stop_timeout, error_marker=f'{RECORDER_NODE}: error'))
     # -p after --params-file: rcl lets the later assignment win. The plant waits for this

@@ -153,6 +153,11 @@ class DsmcPlant(CountedParametersNode):
         """The process exit code of the ended run."""
         return self._exit_code
 
+    @property
+    def finish_message(self) -> str:
+        """Why the run ended ('' while it runs)."""
+        return self._finish_message
+
     def serve(self, timeout_ns: int) -> tuple[bool, bool]:
         """Take commands, run the loop's next step, or wait up to timeout_ns for either.
 
@@ -219,6 +224,8 @@ class DsmcPlant(CountedParametersNode):
             # Some threads of the process start with the first samples: switch them too.
             self.realtime = apply_realtime(self._values['realtime_priority'],
                                            self._values['lock_memory'])
+            self.diagnostics.state['realtime'] = self.realtime.describe(
+                self._values['realtime_priority'])
             self.timing.start(answer.received)  # T_1: state 1 is due at once
             self._start_wall = self._progress_wall = time.monotonic()
             self.get_logger().info('sample 0 answered: realtime clock started')
@@ -407,7 +414,11 @@ class DsmcPlant(CountedParametersNode):
     def _update_status(self) -> None:
         """Put the timing figures and the arm's speed on /diagnostics."""
         state = self.diagnostics.state
-        state.update(self.timing_fields())
+        fields = self.timing_fields()
+        # counters are on /diagnostics already, and the full real-time description stays
+        for key in ('realtime', 'memory', *self.diagnostics.counts):
+            fields.pop(key, None)
+        state.update(fields)
         state['latency_histogram'] = self.timing.latency.to_text()
         state['jitter_histogram'] = self.timing.jitter.to_text()
         state['sample'] = str(self.plant.sample)

@@ -18,6 +18,10 @@ from typing import Final
 
 #: Fast DDS profile of the dsmc node processes: deeper queues, 50 ms writer heartbeats.
 FASTDDS_PROFILE: Final = Path(__file__).with_name('fastdds_nodes.xml')
+#: Profile of a recorder that must never hold up a realtime loop: UDP on the loopback only.
+FASTDDS_RECORDER_UDP_PROFILE: Final = Path(__file__).with_name('fastdds_recorder_udp.xml')
+#: Where a recorder without shared memory looks for its peers under LOCALHOST discovery.
+LOOPBACK_PEER: Final = '127.0.0.1'
 #: RMW implementations that read Fast DDS profiles.
 FASTDDS_RMW_IMPLEMENTATIONS: Final = ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
 #: Environment variables through which a user configures Fast DDS themselves.
@@ -65,6 +69,41 @@ def use_fastdds_profile(environ: dict[str, str], working_directory: Path) -> str
     return note
 
 
+def use_recorder_transport(environ: dict[str, str], working_directory: Path,
+                           shared_memory: bool) -> str:
+    """Choose the recorder process's Fast DDS transport (before rclpy.init); return why.
+
+    With shared memory the recorder loads the nodes' profile. Without it (the default), it
+    receives over UDP only (fastdds_recorder_udp.xml explains why a realtime loop needs
+    that): under LOCALHOST discovery, where rmw_fastrtps would add its own shared-memory
+    transport, the process runs as SUBNET with a loopback-only interface whitelist and
+    127.0.0.1 as static peer, so that nothing leaves the host; under SUBNET it uses Fast DDS's
+    built-in UDPv4 transport. The user's own Fast DDS configuration still wins.
+    """
+    if shared_memory:
+        return use_fastdds_profile(environ, working_directory)
+    profile, note = fastdds_profile_to_use(environ, working_directory,
+                                           FASTDDS_RECORDER_UDP_PROFILE)
+    if profile is None:
+        return f'shared_memory is false but not applied: {note}'
+    discovery = environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or 'LOCALHOST'
+    if discovery == 'LOCALHOST':
+        environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)
+        environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'SUBNET'
+        environ.pop('ROS_LOCALHOST_ONLY', None)  # it would force LOCALHOST back
+        peers = [peer for peer in environ.get('ROS_STATIC_PEERS', '').split(';') if peer]
+        environ['ROS_STATIC_PEERS'] = ';'.join(peers + [LOOPBACK_PEER] * (
+            LOOPBACK_PEER not in peers))
+        return (f'Fast DDS profile {profile}: UDP on the loopback only, no shared memory (a '
+                'stalled recorder cannot hold up the loop it records).')
+    if discovery in ('SUBNET', 'SYSTEM_DEFAULT'):
+        environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
+        return ('FASTDDS_BUILTIN_TRANSPORTS=UDPv4: no shared memory (a stalled recorder '
+                'cannot hold up the loop it records).')
+    return ('shared_memory is false but not applied: ROS_AUTOMATIC_DISCOVERY_RANGE is '
+            f'{discovery}.')
+
+
 class StopRequest:
     """Set by SIGINT, SIGTERM or SIGHUP; the handler only counts (no I/O, no exception)."""
 
@@ -108,9 +147,9 @@ class RealtimeReport:
     """What the OS granted of the real-time settings a node asked for."""
 
     scheduling: str
-    """'off' (not asked for), 'granted' (SCHED_FIFO) or 'denied: <reason>'."""
+    """'off' (not asked for), 'granted' (SCHED_FIFO), 'denied: <reason>' or NOT_OWN_PROCESS."""
     memory: str
-    """'off', 'locked' or 'denied: <reason>'."""
+    """'off', 'locked', 'denied: <reason>' or NOT_OWN_PROCESS."""
 
     @property
     def granted(self) -> bool:
@@ -130,22 +169,49 @@ _MCL_CURRENT: Final = 1
 _MCL_FUTURE: Final = 2
 
 
+class ProcessOwner:
+    """Whether a node runs alone in its process (its executable), so may set process settings.
+
+    Scheduling and locked memory belong to the whole process. A node that shares its process
+    (a test, a composition of nodes) must not switch it: the process's other work, and every
+    process it starts, would run at the node's priority. `run_node` claims the process before
+    it makes the node.
+    """
+
+    claimed = False
+
+    @classmethod
+    def claim(cls) -> None:
+        """Mark this process as a node's own (only node executables call this)."""
+        cls.claimed = True
+
+
+NOT_OWN_PROCESS: Final = ('skipped: the node shares its process (the settings apply to '
+                          'plant_node and controller_node processes)')
+
+
 def apply_realtime(priority: int, lock_memory: bool) -> RealtimeReport:
     """Ask for SCHED_FIFO at `priority` (0: leave the scheduling) for every thread, and mlockall.
 
     Every thread of the process is switched, not only the caller: the DDS receive threads that
     deliver the loop's messages exist by the time a node has read its parameters. Threads
-    started later inherit the policy of the thread that starts them. Call it again later to
-    catch threads started meanwhile; it is idempotent.
+    started later inherit the policy of the thread that starts them; processes started later do
+    not (SCHED_RESET_ON_FORK). Call it again later to catch threads started meanwhile; it is
+    idempotent. Nothing changes unless the node owns its process (`ProcessOwner`).
     """
+    if not ProcessOwner.claimed:
+        return RealtimeReport(NOT_OWN_PROCESS if priority > 0 else 'off',
+                              NOT_OWN_PROCESS if lock_memory else 'off')
     scheduling = 'off'
     if priority > 0:
         scheduling = 'granted'
         try:
             parameters = os.sched_param(priority)
+            # a child process (a tool the node starts) must not inherit the real-time policy
+            policy = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
             for task in os.listdir('/proc/self/task'):
                 try:
-                    os.sched_setscheduler(int(task), os.SCHED_FIFO, parameters)
+                    os.sched_setscheduler(int(task), policy, parameters)
                 except ProcessLookupError:  # the thread ended meanwhile
                     continue
         except (OSError, AttributeError, ValueError) as error:

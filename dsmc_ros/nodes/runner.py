@@ -40,8 +40,9 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .presence import Presence
-from .process import StopRequest, use_fastdds_profile
-from ..interface import EXIT_CONFIG, EXIT_DUPLICATE_NODE, EXIT_FAILURE, format_error_line
+from .process import ProcessOwner, StopRequest, use_fastdds_profile
+from ..interface import (
+    EXIT_CONFIG, EXIT_DUPLICATE_NODE, EXIT_FAILURE, EXIT_OK, format_error_line)
 from ..params import check_node_arguments, ConfigError
 
 PRESENCE_CHECK_PERIOD: Final = 0.2
@@ -132,6 +133,7 @@ def run_node(make_node: Callable[[], Any], node_name: str,
     stop.install()
     node = None
     code = 0
+    ProcessOwner.claim()  # the node may set the process's scheduling and memory locking
     try:
         try:
             node = make_node()
@@ -157,6 +159,9 @@ def run_node(make_node: Callable[[], Any], node_name: str,
         elif node.finished:
             code = node.exit_code
             node.wrap_up('done')
+            if code != EXIT_OK:  # diverged, start timeout: the cause in the one error line
+                print(format_error_line(node_name, node.finish_message), file=sys.stderr,
+                      flush=True)
         else:
             reason = (f'stopped by {stop.signal_name}' if stop.requested
                       else 'the context was shut down')

@@ -167,6 +167,10 @@ RECORDER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'slow recorder slows the loop and loses nothing) or best effort (realtime: the '
                   'loop never does work for the recorder; what it cannot take in time is lost '
                   'and counted)', read_only=True),
+    ParameterSpec('shared_memory', False, 'Receive over Fast DDS shared memory, or over UDP on '
+                  'the loopback only (false): a frozen or starved recorder holding the lock of a '
+                  'shared-memory port stalls its publishers, and Fast DDS may not resume sending '
+                  'to a port it found frozen', read_only=True),
 )
 """The recorder's parameters (docs/ros-interface.md documents them by hand)."""
 

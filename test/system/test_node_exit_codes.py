@@ -84,7 +84,8 @@ def test_a_realtime_plant_whose_sample_0_is_never_answered_exits_4(
         plant.stop()
     output = plant.output()
     assert code == EXIT_START_TIMEOUT, output
-    assert '[dsmc_plant]: sample 0 was not answered within start_timeout (1 s)' in output
+    assert ('dsmc_plant: error sample 0 was not answered within start_timeout (1 s): is the '
+            'controller running with the same sample_time?') in output.splitlines()
     assert interface.parse_done_line(output).count('states') >= 1
     assert [state.header.stamp.sec * 10**9 + state.header.stamp.nanosec
             for state in states][:1] == [0], 'sample 0 was published'

@@ -1,0 +1,138 @@
+"""The realtime loop as a user runs it: a stalled recorder never costs the plant its deadlines.
+
+Beside a realtime plant dsmc_bringup subscribes the recorder best effort and over UDP on the
+loopback (parameters `reliable`, `shared_memory`): the loop's processes never resend for it,
+and share no shared-memory port lock with it. A recorder frozen (SIGSTOP) or starved of CPU
+loses what it cannot take; that is counted exactly and the run fails loudly, while the plant
+keeps its deadlines. Each run has two busy loops beside it.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+import contextlib
+import os
+from pathlib import Path
+import re
+import signal
+import time
+
+from dsmc_ros.bag import header_stamp_ns, read_bag
+from dsmc_ros.interface import parse_done_line
+from harness.load import busy_loops
+from harness.paths import REALTIME
+from harness.processes import BringupProcess
+import pytest
+
+RUN_TIMEOUT = 240.0
+CPU_CGROUPS = Path('/sys/fs/cgroup/cpu')
+"""The cgroup v1 cpu controller (a cgroup v2 machine has cpu.max in /sys/fs/cgroup instead)."""
+MISS_LIMIT = 0.01
+"""Deadline misses allowed while the recorder stalls: 1 % (measured 0.16 to 0.39 % here)."""
+
+
+def wait_for(condition: Callable[[], bool], timeout: float = RUN_TIMEOUT) -> bool:
+    """Poll condition() until it is true or timeout [s] passes; return condition()."""
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return condition()
+
+
+@contextlib.contextmanager
+def frozen(pid: int) -> Iterator[None]:
+    """Stop process `pid` (SIGSTOP) for the block, as a debugger or Ctrl-Z would."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
+@contextlib.contextmanager
+def starved(pid: int, share: float = 0.03) -> Iterator[None]:
+    """Limit every thread of process `pid` to `share` of one core for the block."""
+    group = CPU_CGROUPS / f'dsmc_starved_{os.getpid()}_{pid}'
+    group.mkdir()
+    try:
+        (group / 'cpu.cfs_period_us').write_text('100000')
+        (group / 'cpu.cfs_quota_us').write_text(str(int(share * 100000)))
+        for thread in os.listdir(f'/proc/{pid}/task'):
+            (group / 'tasks').write_text(thread)
+        yield
+    finally:
+        (group / 'cpu.cfs_quota_us').write_text('-1')
+        for thread in (group / 'tasks').read_text().split():
+            with contextlib.suppress(OSError):  # a thread that ended meanwhile
+                (CPU_CGROUPS / 'tasks').write_text(thread)
+        group.rmdir()
+
+
+def can_starve() -> str | None:
+    """Return why a process cannot be limited in CPU here, or None if it can."""
+    probe = CPU_CGROUPS / f'dsmc_probe_{os.getpid()}'
+    try:
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as error:
+        return f'cannot create a cpu cgroup under {CPU_CGROUPS}: {error}'
+    return None
+
+
+def run_with_a_stalled_recorder(tmp_path: Path, ros_env: dict[str, str], duration: float,
+                                stall: Callable[[int], contextlib.AbstractContextManager[None]],
+                                seconds: float) -> tuple[int, str, Path]:
+    """Run realtime.yaml through dsmc_bringup; stall the recorder `seconds` from t = 2 s."""
+    output = tmp_path / 'run'
+    with busy_loops():
+        bringup = BringupProcess(['--params', str(REALTIME), '--duration', str(duration),
+                                  '--output', str(output), '--no-analyze'], ros_env,
+                                 tmp_path / 'bringup.log')
+        try:
+            assert wait_for(lambda: 'ready pid=' in bringup.output()), bringup.output()
+            match = re.search(r'dsmc_recorder: ready pid=(\d+)', bringup.output())
+            assert match is not None
+            assert wait_for(lambda: re.search(r't = [2-9]\.', bringup.output()) is not None), (
+                bringup.output())
+            with stall(int(match[1])):
+                time.sleep(seconds)
+            assert wait_for(lambda: bringup.process.poll() is not None), bringup.output()
+        finally:
+            code = bringup.stop(signal.SIGKILL)
+    return code, bringup.output(), output
+
+
+def check_shortfall_is_exact_and_deadlines_kept(code: int, log: str, output: Path,
+                                                samples: int) -> None:
+    """Check that the run failed naming each topic's exact loss and kept its deadlines."""
+    assert code == 1, log[-4000:]
+    shortfall = re.search(r'dsmc_bringup: error: the bag \S+ is incomplete: (.*)', log)
+    assert shortfall is not None, log[-4000:]
+    missing = {topic: int(count.replace(',', '')) for topic, count in re.findall(
+        r'(/[a-z_/]+): [0-9,]+ of [0-9,]+ samples in the bag \(([0-9,]+) missing\)',
+        shortfall[1])}
+    assert missing.get('/joint_states', 0) > 0, shortfall[1]
+    # exact: published (the plant's count) minus what the bag holds
+    done = parse_done_line(log)
+    stamps = {header_stamp_ns(message)
+              for _, message in read_bag(output / 'bag', ['/joint_states'])['/joint_states']}
+    assert missing['/joint_states'] == done.count('states') - len(stamps)
+    assert done.count('states') == samples + 1
+    assert done.count('deadline_misses') <= MISS_LIMIT * samples, log[-3000:]
+    assert done.count('command_timeouts') == 0, log[-3000:]
+
+
+def test_a_frozen_recorder_costs_the_realtime_loop_nothing_and_its_loss_is_exact(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    # 6 s of the loop (some 36,000 messages) are more than the recorder's socket holds:
+    # those beyond it are lost, never resent, and the plant does not wait for them
+    code, log, output = run_with_a_stalled_recorder(tmp_path, ros_env, 12.0, frozen, 6.0)
+    check_shortfall_is_exact_and_deadlines_kept(code, log, output, 12_000)
+
+
+def test_a_starved_recorder_costs_the_realtime_loop_nothing_and_its_loss_is_exact(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    reason = can_starve()
+    if reason is not None:
+        pytest.skip(reason)
+    code, log, output = run_with_a_stalled_recorder(tmp_path, ros_env, 8.0, starved, 3.0)
+    check_shortfall_is_exact_and_deadlines_kept(code, log, output, 8_000)
