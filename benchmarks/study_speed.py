@@ -29,9 +29,10 @@ import tracemalloc
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from dsmc_ros.core.batch import simulate_batch, STUDY_METRIC_NAMES  # noqa: E402
+from dsmc_ros.core.batch import simulate_batch  # noqa: E402
 from dsmc_ros.core.laws import Law  # noqa: E402
 from dsmc_ros.core.simulation import simulate  # noqa: E402
+from dsmc_ros.core.study_metrics import STUDY_METRIC_NAMES  # noqa: E402
 from dsmc_ros.params import load_scenario  # noqa: E402
 from dsmc_ros.results.metrics import compute_metrics  # noqa: E402
 

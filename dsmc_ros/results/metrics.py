@@ -1,8 +1,8 @@
 """Tracking, sliding and effort metrics of a closed-loop run (the figures of metrics.json).
 
 `study_metrics` are the per-scenario metrics of a study (docs/studies.md). They are computed
-by the batch simulator's own accumulator (`dsmc_ros.core.batch.StudyMetricsAccumulator`), fed
-the whole trajectory, so a scenario of `dsmc_study` and the metrics.json of the same run by
+by the batch simulator's own accumulator (`dsmc_ros.core.study_metrics.StudyMetricsAccumulator`),
+fed the whole trajectory, so a scenario of `dsmc_study` and the metrics.json of the same run by
 `dsmc_sim` carry the same numbers under the same names.
 """
 from __future__ import annotations
@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.batch import (
-    DEFAULT_DIVERGENCE_BOUND, NO_CHANGE, STUDY_METRICS, StudyMetricsAccumulator)
 from ..core.record import Trajectory
+from ..core.study_metrics import (
+    DEFAULT_DIVERGENCE_BOUND, NO_CHANGE, STUDY_METRICS, StudyMetricsAccumulator)
 
 DEFAULT_TRANSIENT_TIME = 1.0
 """Seconds after the start excluded from the max ||sigma|| metric (the reaching phase)."""
@@ -32,7 +32,7 @@ def _max_abs(values: NDArray[np.float64]) -> float | None:
 def study_metrics(
     trajectory: Trajectory, divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
 ) -> dict[str, float | bool | None]:
-    """Return the study metrics of a run (STUDY_METRICS of dsmc_ros.core.batch).
+    """Return the study metrics of a run (STUDY_METRICS of dsmc_ros.core.study_metrics).
 
     The payload change counts from sample k_c = round(mass_change_time / Ts), as the plant
     applies it; without a change every sample counts as before it. A value that is nan or inf

@@ -26,7 +26,7 @@ from numpy.typing import NDArray  # noqa: E402
 
 from .scenarios import Scenario  # noqa: E402
 from .spec import default_figure_file, FigureSpec, StudyParameter, StudySpec  # noqa: E402
-from ..core.batch import STUDY_METRICS  # noqa: E402
+from ..core.study_metrics import STUDY_METRICS  # noqa: E402
 
 _UNITS = {metric.name: metric.unit for metric in STUDY_METRICS}
 _DPI = 90

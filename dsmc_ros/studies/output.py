@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from .scenarios import Scenario
 from .spec import StudySpec
-from ..core.batch import STUDY_METRICS
+from ..core.study_metrics import STUDY_METRICS
 
 RESULTS_FILE = 'results.csv'
 SUMMARY_FILE = 'summary.json'

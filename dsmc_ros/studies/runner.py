@@ -28,8 +28,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .scenarios import Scenario
-from ..core.batch import simulate_batch, STUDY_METRIC_NAMES
+from ..core.batch import simulate_batch
 from ..core.scenario import ControllerConfig, PlantConfig
+from ..core.study_metrics import STUDY_METRIC_NAMES
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from .parameters import apply_value  # noqa: F401 (re-exported: scenarios import
 from .parameters import (
     check_value, did_you_mean, Distribution, parse_distribution, parse_parameter, study_error,
     StudyError, StudyParameter)
-from ..core.batch import DEFAULT_DIVERGENCE_BOUND, STUDY_METRIC_NAMES
+from ..core.study_metrics import DEFAULT_DIVERGENCE_BOUND, STUDY_METRIC_NAMES
 from ..interface import CONTROLLER_NODE, PLANT_NODE
 from ..params import ConfigError, controller_config, defaults, load_params_file, plant_config
 from ..params import validate

@@ -9,16 +9,17 @@ touching its neighbours.
 from dataclasses import replace
 import math
 
-from dsmc_ros.core.batch import (
-    batch_dynamics_terms, batch_equivalent_control, batch_switching_torque, BatchPlantStep,
-    DEFAULT_DIVERGENCE_BOUND, MAX_RECORDED_VALUES, simulate_batch, STUDY_METRIC_NAMES,
-    StudyMetricsAccumulator)
+from dsmc_ros.core.batch import MAX_RECORDED_VALUES, simulate_batch
+from dsmc_ros.core.batch_step import (
+    batch_dynamics_terms, batch_equivalent_control, batch_switching_torque, BatchPlantStep)
 from dsmc_ros.core.delay import DelayModel, miss_draws
 from dsmc_ros.core.integrator import make_plant_step
 from dsmc_ros.core.laws import equivalent_control, Law, switching_torque
 from dsmc_ros.core.model import arm_coefficients, ArmParameters, make_dynamics_terms
 from dsmc_ros.core.reference import SinusoidReference
 from dsmc_ros.core.simulation import simulate
+from dsmc_ros.core.study_metrics import (
+    DEFAULT_DIVERGENCE_BOUND, STUDY_METRIC_NAMES, StudyMetricsAccumulator)
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.metrics import compute_metrics
 from harness.paths import PAPER, REALTIME

@@ -11,9 +11,10 @@ import math
 from pathlib import Path
 
 from dsmc_ros.cli.study import main as study_main
-from dsmc_ros.core.batch import simulate_batch, STUDY_METRIC_NAMES
+from dsmc_ros.core.batch import simulate_batch
 from dsmc_ros.core.laws import Law
 from dsmc_ros.core.simulation import simulate
+from dsmc_ros.core.study_metrics import STUDY_METRIC_NAMES
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.metrics import compute_metrics
 from dsmc_ros.studies.output import format_value, results_header
