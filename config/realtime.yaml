@@ -1,5 +1,6 @@
 # The paper's scenario at Ts = 1 ms in realtime mode (a wall-clock 1 kHz loop, as a ros2_control
-# hardware loop runs), with its own Lambda from a sweep at Ts = 1 ms (README).
+# hardware loop runs), with its own Lambda from a 120 s sweep at Ts = 1 ms with a one-sample
+# command delay (docs/paper-decisions.md#choosing-lambda).
 dsmc_plant:
   ros__parameters:
     joints: [joint1, joint2]

@@ -811,6 +811,8 @@ def test_plant_divergence_stops_it_with_exit_code_3_and_publishes_nothing_non_fi
         assert harness.spin_until(lambda: node.finished, timeout=TIMEOUT)
         assert node.exit_code == EXIT_DIVERGED == 3
         assert node.diagnostics.counts['diverged'] == 1
+        # the error line names the diverged (unpublished) sample, the one after the last state
+        assert node.finish_message.startswith('state diverged at sample 4 ')
         # the diverged state was not published; nothing is published after the stop (the
         # watchdog, 0.05 s, would have re-published the held state many times in 1 s)
         published = len(rig.states)
