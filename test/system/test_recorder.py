@@ -159,9 +159,9 @@ def test_unknown_storage_is_a_parameter_error_exit_code_2(tmp_path: Path,
     assert not (tmp_path / 'x').exists()
 
 
-def recorder_start_output(env: dict[str, str], cwd: Path) -> tuple[str, str]:
+def recorder_start_output(env: dict[str, str], cwd: Path, *arguments: str) -> tuple[str, str]:
     """Start a recorder, stop it with SIGINT; return its (stdout, stderr)."""
-    with recorder_process(env, cwd, '-p', f'bag_path:={cwd / "bag"}') as recorder:
+    with recorder_process(env, cwd, '-p', f'bag_path:={cwd / "bag"}', *arguments) as recorder:
         recorder.wait_for_line(interface.RECORDER_READY_PREFIX)
         assert recorder.stop(signal.SIGINT) == 0
         stderr = recorder.stderr()  # joins the reader threads
@@ -170,15 +170,23 @@ def recorder_start_output(env: dict[str, str], cwd: Path) -> tuple[str, str]:
 
 def test_recorder_process_loads_its_fastdds_profile_unless_the_user_has_one(
         tmp_path: Path, ros_env: dict[str, str]) -> None:
-    """Fast DDS parses the packaged profile without error; a user's profile is used instead.
+    """Fast DDS parses the packaged profiles without error; a user's profile is used instead.
+
+    The recorder's default is the UDP-only profile (shared_memory false), the nodes' profile
+    with shared_memory true.
 
     (Fast DDS prints XML errors, e.g. an element it does not know, on stdout as XMLPARSER
     errors and goes on with its defaults.)
     """
     for variable in node_process.FASTDDS_USER_VARIABLES:
         ros_env.pop(variable, None)
-    (tmp_path / 'ours').mkdir()
-    stdout, stderr = recorder_start_output(ros_env, tmp_path / 'ours')
+    (tmp_path / 'udp').mkdir()
+    stdout, stderr = recorder_start_output(ros_env, tmp_path / 'udp')
+    assert f'Fast DDS profile {node_process.FASTDDS_RECORDER_UDP_PROFILE}: UDP' in stderr
+    assert 'XMLPARSER' not in stdout + stderr, stdout
+    (tmp_path / 'shm').mkdir()
+    stdout, stderr = recorder_start_output(ros_env, tmp_path / 'shm',
+                                           '-p', 'shared_memory:=true')
     assert f'Fast DDS profile {node_process.FASTDDS_PROFILE}' in stderr
     assert 'XMLPARSER' not in stdout + stderr, stdout
 
