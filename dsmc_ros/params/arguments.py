@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
-from .files import controller_config, node_values, plant_config
+from .files import check_nodes_agree, controller_config, node_values, plant_config
 from .rcl_params import ConfigError, is_wildcard, ParameterSet, parse_override
 from .rcl_params import read_params_file
 from ..interface import CONTROLLER_NODE, PLANT_NODE
@@ -135,14 +135,7 @@ def _check_loop_peer(arguments: NodeArguments, node: str, values: dict[str, Any]
     plant = plant_config(configs[PLANT_NODE])
     controller = controller_config(configs[CONTROLLER_NODE])
     path = _file_of(arguments.parameters.first_origin[own_sections[0]])
-    if plant.sample_time != controller.sample_time:
-        raise ConfigError(
-            f'{path}: sample_time differs between {PLANT_NODE} ({plant.sample_time}) and '
-            f'{CONTROLLER_NODE} ({controller.sample_time})')
-    if plant.joints != controller.joints:
-        raise ConfigError(
-            f'{path}: joints differ between {PLANT_NODE} ({", ".join(plant.joints)}) and '
-            f'{CONTROLLER_NODE} ({", ".join(controller.joints)})')
+    check_nodes_agree(path, plant, controller)
 
 
 def check_node_arguments(argv: Sequence[str], node: str) -> dict[str, Any]:

@@ -234,6 +234,22 @@ def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
     )
 
 
+def check_nodes_agree(where: str | Path, plant: PlantConfig,
+                      controller: ControllerConfig) -> None:
+    """Raise ConfigError (naming `where`) unless both nodes have one sample time and joint list.
+
+    A plant and a controller on different Ts or joints would never pair a command with a state.
+    """
+    if plant.sample_time != controller.sample_time:
+        raise ConfigError(
+            f'{where}: sample_time differs between {PLANT_NODE} ({plant.sample_time}) and '
+            f'{CONTROLLER_NODE} ({controller.sample_time})')
+    if plant.joints != controller.joints:
+        raise ConfigError(
+            f'{where}: joints differ between {PLANT_NODE} ({", ".join(plant.joints)}) and '
+            f'{CONTROLLER_NODE} ({", ".join(controller.joints)})')
+
+
 def load_scenario(path: str | Path) -> tuple[PlantConfig, ControllerConfig]:
     """Read and check a params file; return the plant and controller configurations.
 
@@ -251,12 +267,5 @@ def load_scenario(path: str | Path) -> tuple[PlantConfig, ControllerConfig]:
     values = {node: node_values(parameters, node) for node in NODES}
     plant = plant_config(values[PLANT_NODE])
     controller = controller_config(values[CONTROLLER_NODE])
-    if plant.sample_time != controller.sample_time:
-        raise ConfigError(
-            f'{path}: sample_time differs between {PLANT_NODE} ({plant.sample_time}) and '
-            f'{CONTROLLER_NODE} ({controller.sample_time})')
-    if plant.joints != controller.joints:
-        raise ConfigError(
-            f'{path}: joints differ between {PLANT_NODE} ({", ".join(plant.joints)}) and '
-            f'{CONTROLLER_NODE} ({", ".join(controller.joints)})')
+    check_nodes_agree(path, plant, controller)
     return plant, controller

@@ -37,8 +37,8 @@ def read_trajectory_csv(path: str | Path) -> NDArray[np.float64]:
         return np.loadtxt(stream, delimiter=',', ndmin=2)
 
 
-def write_metrics_json(path: str | Path, metrics: Mapping[str, Any]) -> None:
-    """Write metrics.json (NaN/inf are written as null: the file stays strict JSON)."""
+def write_strict_json(path: str | Path, data: Mapping[str, Any]) -> None:
+    """Write `data` as indented JSON, NaN and inf as null: strict JSON that every parser reads."""
     def clean(value: Any) -> Any:
         if isinstance(value, float) and not math.isfinite(value):
             return None
@@ -47,4 +47,9 @@ def write_metrics_json(path: str | Path, metrics: Mapping[str, Any]) -> None:
         if isinstance(value, (list, tuple)):
             return [clean(v) for v in value]
         return value
-    Path(path).write_text(json.dumps(clean(metrics), indent=2) + '\n', encoding='utf-8')
+    Path(path).write_text(json.dumps(clean(data), indent=2) + '\n', encoding='utf-8')
+
+
+def write_metrics_json(path: str | Path, metrics: Mapping[str, Any]) -> None:
+    """Write metrics.json (NaN/inf are written as null: the file stays strict JSON)."""
+    write_strict_json(path, metrics)

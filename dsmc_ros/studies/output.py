@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 import itertools
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ from numpy.typing import NDArray
 from .scenarios import Scenario
 from .spec import StudySpec
 from ..core.study_metrics import STUDY_METRICS
+from ..results.files import write_strict_json
 
 RESULTS_FILE = 'results.csv'
 SUMMARY_FILE = 'summary.json'
@@ -133,12 +133,4 @@ def grid_groups(spec: StudySpec) -> list[tuple[dict[str, Any], NDArray]]:
 
 def write_summary_json(path: Path, summary: Mapping[str, Any]) -> None:
     """Write summary.json (NaN and inf as null: strict JSON)."""
-    def clean(value: Any) -> Any:
-        if isinstance(value, float) and not math.isfinite(value):
-            return None
-        if isinstance(value, Mapping):
-            return {k: clean(v) for k, v in value.items()}
-        if isinstance(value, (list, tuple)):
-            return [clean(v) for v in value]
-        return value
-    path.write_text(json.dumps(clean(summary), indent=2) + '\n', encoding='utf-8')
+    write_strict_json(path, summary)

@@ -15,12 +15,10 @@ import json
 import os
 from pathlib import Path
 import shutil
-import signal
 import subprocess
 import time
-from typing import IO
 
-from harness.processes import STOP_TIMEOUT
+from harness.processes import LoggedProcess
 
 IP_TIMEOUT = 30.0
 """Longest wait for one `ip` command [s] (a loaded machine)."""
@@ -212,29 +210,13 @@ class TwoHosts:
             raise RuntimeError(f'network namespaces left: {left}; errors: {errors}')
 
 
-class NamespacedProcess:
+class NamespacedProcess(LoggedProcess):
     """A program run inside a host's namespace, output to a file; stopped and reaped in `stop`."""
 
     def __init__(self, name: str, host: Host, program: Sequence[str], env: dict[str, str],
                  log_dir: Path) -> None:
-        self.name = name
+        super().__init__(name, host.command(program), log_dir, env, log_dir)
         self.host = host
-        self.log_path = log_dir / f'{name}.log'
-        self._log: IO[bytes] = open(self.log_path, 'wb')  # a pipe nobody reads could block it
-        self.process = subprocess.Popen(
-            host.command(program), cwd=log_dir, env=env, stdout=self._log,
-            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
-
-    @property
-    def pid(self) -> int:
-        return self.process.pid
-
-    @property
-    def running(self) -> bool:
-        return self.process.poll() is None
-
-    def output(self) -> str:
-        return self.log_path.read_text(errors='replace')
 
     def wait_for_output(self, text: str, timeout: float) -> bool:
         """Wait until `text` is in the output; return False on timeout or if the program ended."""
@@ -246,18 +228,6 @@ class NamespacedProcess:
                 return text in self.output()
             time.sleep(0.05)
         return False
-
-    def stop(self, signal_number: int = signal.SIGINT) -> int:
-        """Stop with `signal_number` (SIGKILL after STOP_TIMEOUT); reap; return the code."""
-        if self.process.poll() is None:
-            self.process.send_signal(signal_number)
-            try:
-                self.process.wait(STOP_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-        code = self.process.wait()
-        self._log.close()
-        return code
 
 
 FASTDDS_SHARED_MEMORY = '/dev/shm/fast'

@@ -77,22 +77,24 @@ def descendants(pid: int) -> set[int]:
 
 # --- node processes and dsmc_bringup ------------------------------------------------------
 
-class NodeProcess:
-    """A node started as `python -m MODULE --ros-args --params-file config/paper.yaml ...`.
+class LoggedProcess:
+    """A program in its own session, output to log_dir/NAME.log; stopped and reaped in `stop`.
 
-    Output goes to a file (a pipe nobody reads could fill up and block the node).
+    Output goes to a file: a pipe nobody reads could fill up and block the program.
     """
 
-    def __init__(self, name: str, module: str, arguments: Sequence[str],
-                 env: dict[str, str], log_dir: Path) -> None:
+    def __init__(self, name: str, command: Sequence[str], cwd: Path, env: dict[str, str],
+                 log_dir: Path) -> None:
         self.name = name
         self.log_path = log_dir / f'{name}.log'
         self._log: IO[bytes] = open(self.log_path, 'wb')
-        command = [sys.executable, '-m', module, '--ros-args', '--params-file', str(PAPER),
-                   *arguments]
-        self.process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=self._log,
+        self.process = subprocess.Popen(list(command), cwd=cwd, env=env, stdout=self._log,
                                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                         start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.process.pid
 
     @property
     def running(self) -> bool:
@@ -117,6 +119,15 @@ class NodeProcess:
         code = self.process.wait()
         self._log.close()
         return code
+
+
+class NodeProcess(LoggedProcess):
+    """A node started as `python -m MODULE --ros-args --params-file config/paper.yaml ...`."""
+
+    def __init__(self, name: str, module: str, arguments: Sequence[str],
+                 env: dict[str, str], log_dir: Path) -> None:
+        super().__init__(name, [sys.executable, '-m', module, '--ros-args', '--params-file',
+                                str(PAPER), *arguments], ROOT, env, log_dir)
 
 
 class BringupProcess:
