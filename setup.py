@@ -16,7 +16,7 @@ setup(
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
     # The recorder hands Fast DDS this file by path, so the package is installed unzipped.
-    package_data={PACKAGE_NAME + '.nodes': ['fastdds_nodes.xml', 'fastdds_recorder_udp.xml']},
+    package_data={PACKAGE_NAME + '.nodes': ['fastdds_nodes.xml', 'fastdds_udp.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),

@@ -53,7 +53,7 @@ from std_msgs.msg import Float64MultiArray
 from .binding import PeerBinding
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, INPUT_QOS, JointMatcher, plain_value,
-    sample_of, STREAM_QOS)
+    sample_of, stream_qos)
 from .presence import Presence
 from .process import apply_realtime
 from .publisher_take import PublisherTake
@@ -100,15 +100,16 @@ class DsmcController(CountedParametersNode):
 
         self._command_matches = 0  # command subscriptions matched so far (DDS total count)
         self._matches_answered = 0  # ... when the last state was answered
+        stream = stream_qos(self._values['publish_history'])
         self._joint_command_publisher = self.create_publisher(
-            JointState, JOINT_COMMANDS.name, STREAM_QOS,
+            JointState, JOINT_COMMANDS.name, stream,
             event_callbacks=PublisherEventCallbacks(matched=self._on_command_matched))
         self._effort_publisher = self.create_publisher(
-            Float64MultiArray, EFFORT_COMMANDS.name, STREAM_QOS)
+            Float64MultiArray, EFFORT_COMMANDS.name, stream)
         self._reference_publisher = self.create_publisher(
-            JointState, REFERENCE.published_as, STREAM_QOS)
+            JointState, REFERENCE.published_as, stream)
         self._sigma_publisher = self.create_publisher(
-            JointState, SLIDING_SURFACE.published_as, STREAM_QOS)
+            JointState, SLIDING_SURFACE.published_as, stream)
         self._subscription = self.create_subscription(
             JointState, JOINT_STATES.name, lambda message: None, INPUT_QOS,
             callback_group=ManualCallbackGroup())

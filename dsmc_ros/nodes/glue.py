@@ -35,13 +35,19 @@ cannot push the peer's message out (a stranger's message costs a take and a GID 
 deserialization: some 10 us). Bounded, so a flood cannot grow the memory without end (1,000
 small messages: a few hundred kB)."""
 
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-"""Publishers of the per-sample topics: reliable, with a history deep enough (about 3 s at
-3,000 samples/s) that a subscriber stalled for a while (a recorder on a loaded machine; a 1.2 s
-stall was seen) still gets every sample: a reliable writer re-sends only what its history
-still holds."""
+
+def stream_qos(history: int) -> QoSProfile:
+    """Return the QoS of the per-sample publishers: reliable, the last `history` samples.
+
+    The default history (parameter publish_history, 10,000: about 3 s at 3,000 samples/s) lets
+    a subscriber stalled for a while (a recorder on a loaded machine; a 1.2 s stall was seen)
+    still get every sample: a reliable writer re-sends only what its history still holds. In
+    realtime a shallow one bounds what a paused reliable subscriber's catch-up costs the loop.
+    """
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=history,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
 
 EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE,

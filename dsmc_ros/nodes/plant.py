@@ -14,7 +14,7 @@ Modes (parameter `mode`):
   repeat. Deterministic: equal to `dsmc_sim` to the last bit, delay model included. With no
   answer within `command_timeout` (wall time) the state is re-published and simulation time is
   held (a restarted controller resumes at the same sample). A slow subscriber (a recorder)
-  slows the loop and loses nothing: once a subscriber is `ACK_BACKLOG` samples behind in
+  slows the loop and loses nothing: once a subscriber is half of `publish_history` behind in
   acknowledging, the plant waits for it (dsmc_ros.nodes.backpressure).
 - `realtime`: the clock starts once sample 0 is published and answered (within
   `start_timeout`, else exit 4). Then a tick every Ts of wall time on absolute deadlines
@@ -52,7 +52,7 @@ from .backpressure import ACK_CHECK_PERIOD, Backpressure
 from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, plain_value, seconds_to_stamp,
-    STREAM_QOS)
+    stream_qos)
 from .payload import Payload
 from .plant_timing import PlantTiming
 from .presence import Presence
@@ -92,9 +92,9 @@ class DsmcPlant(CountedParametersNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
-        self._clock_publisher = self.create_publisher(Clock, CLOCK.name, STREAM_QOS)
-        self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name,
-                                                      STREAM_QOS)
+        stream = stream_qos(self._values['publish_history'])
+        self._clock_publisher = self.create_publisher(Clock, CLOCK.name, stream)
+        self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name, stream)
         self.payload = Payload(self, self.plant, self._values)
         self.commands = CommandInput(
             self, self._values['command_interface'], self.config.joints,
@@ -114,7 +114,7 @@ class DsmcPlant(CountedParametersNode):
         self._last_answer_wall = 0.0
         self._watchdog_tripped = False
         self.backpressure = Backpressure((self._state_publisher, self._clock_publisher),
-                                         self.get_logger())
+                                         self.get_logger(), self._values['publish_history'])
         self._start_wall = self._progress_wall = time.monotonic()
         self._progress_sample = 0
         self._start_deadline = math.inf

@@ -18,9 +18,9 @@ from typing import Final
 
 #: Fast DDS profile of the dsmc node processes: deeper queues, 50 ms writer heartbeats.
 FASTDDS_PROFILE: Final = Path(__file__).with_name('fastdds_nodes.xml')
-#: Profile of a recorder that must never hold up a realtime loop: UDP on the loopback only.
-FASTDDS_RECORDER_UDP_PROFILE: Final = Path(__file__).with_name('fastdds_recorder_udp.xml')
-#: Where a recorder without shared memory looks for its peers under LOCALHOST discovery.
+#: Profile of a node without shared memory (parameter shared_memory false): UDP on the loopback.
+FASTDDS_UDP_PROFILE: Final = Path(__file__).with_name('fastdds_udp.xml')
+#: Where a node without shared memory looks for its peers under LOCALHOST discovery.
 LOOPBACK_PEER: Final = '127.0.0.1'
 #: RMW implementations that read Fast DDS profiles.
 FASTDDS_RMW_IMPLEMENTATIONS: Final = ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
@@ -69,21 +69,20 @@ def use_fastdds_profile(environ: dict[str, str], working_directory: Path) -> str
     return note
 
 
-def use_recorder_transport(environ: dict[str, str], working_directory: Path,
-                           shared_memory: bool) -> str:
-    """Choose the recorder process's Fast DDS transport (before rclpy.init); return why.
+def use_transport(environ: dict[str, str], working_directory: Path,
+                  shared_memory: bool) -> str:
+    """Choose a node process's Fast DDS transport (before rclpy.init); return why.
 
-    With shared memory the recorder loads the nodes' profile. Without it (the default), it
-    receives over UDP only (fastdds_recorder_udp.xml explains why a realtime loop needs
-    that): under LOCALHOST discovery, where rmw_fastrtps would add its own shared-memory
-    transport, the process runs as SUBNET with a loopback-only interface whitelist and
-    127.0.0.1 as static peer, so that nothing leaves the host; under SUBNET it uses Fast DDS's
-    built-in UDPv4 transport. The user's own Fast DDS configuration still wins.
+    With shared memory the node loads the nodes' profile. Without it (the default), it talks
+    over UDP only (fastdds_udp.xml explains why a realtime loop needs that): under LOCALHOST
+    discovery, where rmw_fastrtps would add its own shared-memory transport, the process runs
+    as SUBNET with a loopback-only interface whitelist and 127.0.0.1 as static peer, so that
+    nothing leaves the host; under SUBNET it uses Fast DDS's built-in UDPv4 transport. The
+    user's own Fast DDS configuration still wins.
     """
     if shared_memory:
         return use_fastdds_profile(environ, working_directory)
-    profile, note = fastdds_profile_to_use(environ, working_directory,
-                                           FASTDDS_RECORDER_UDP_PROFILE)
+    profile, note = fastdds_profile_to_use(environ, working_directory, FASTDDS_UDP_PROFILE)
     if profile is None:
         return f'shared_memory is false but not applied: {note}'
     discovery = environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') or 'LOCALHOST'
@@ -95,11 +94,11 @@ def use_recorder_transport(environ: dict[str, str], working_directory: Path,
         environ['ROS_STATIC_PEERS'] = ';'.join(peers + [LOOPBACK_PEER] * (
             LOOPBACK_PEER not in peers))
         return (f'Fast DDS profile {profile}: UDP on the loopback only, no shared memory (a '
-                'stalled recorder cannot hold up the loop it records).')
+                'stalled subscriber cannot hold up this process).')
     if discovery in ('SUBNET', 'SYSTEM_DEFAULT'):
         environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
-        return ('FASTDDS_BUILTIN_TRANSPORTS=UDPv4: no shared memory (a stalled recorder '
-                'cannot hold up the loop it records).')
+        return ('FASTDDS_BUILTIN_TRANSPORTS=UDPv4: no shared memory (a stalled subscriber '
+                'cannot hold up this process).')
     return ('shared_memory is false but not applied: ROS_AUTOMATIC_DISCOVERY_RANGE is '
             f'{discovery}.')
 

@@ -50,7 +50,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from .process import StopRequest, use_recorder_transport
+from .process import StopRequest, use_transport
 # Re-exported (F401): the tests and benchmarks use them as dsmc_ros.nodes.recorder's.
 from .recording import bag_qos, default_bag_path, DEFAULT_TOPICS  # noqa: F401
 from .recording import NODE_NAME, NS_PER_S, Recorder
@@ -141,7 +141,7 @@ def main(args: Sequence[str] | None = None) -> int:
         print(format_error_line(NODE_NAME, str(error)), file=sys.stderr, flush=True)
         return EXIT_CONFIG
     shared_memory = values.get('shared_memory', SPECS[NODE_NAME]['shared_memory'].default)
-    profile_note = use_recorder_transport(os.environ, Path.cwd(), shared_memory)  # this process
+    profile_note = use_transport(os.environ, Path.cwd(), shared_memory)  # this process
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()

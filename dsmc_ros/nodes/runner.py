@@ -40,10 +40,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from .presence import Presence
-from .process import ProcessOwner, StopRequest, use_fastdds_profile
+from .process import ProcessOwner, StopRequest, use_transport
 from ..interface import (
     EXIT_CONFIG, EXIT_DUPLICATE_NODE, EXIT_FAILURE, EXIT_OK, format_error_line)
-from ..params import check_node_arguments, ConfigError
+from ..params import check_node_arguments, ConfigError, SPECS
 
 PRESENCE_CHECK_PERIOD: Final = 0.2
 """How often a running node looks for an older live node of its name [s]."""
@@ -123,11 +123,12 @@ def run_node(make_node: Callable[[], Any], node_name: str,
     """Run one node process to its end; return the exit code (docs/exit-codes.md)."""
     argv = list(sys.argv if args is None else args)
     try:  # the params files and overrides, as dsmc_sim and dsmc_bringup check them
-        check_node_arguments(argv, node_name)
+        values = check_node_arguments(argv, node_name)
     except ConfigError as error:
         print(format_error_line(node_name, str(error)), file=sys.stderr, flush=True)
         return EXIT_CONFIG
-    profile_note = use_fastdds_profile(os.environ, Path.cwd())  # this process only
+    shared_memory = values.get('shared_memory', SPECS[node_name]['shared_memory'].default)
+    profile_note = use_transport(os.environ, Path.cwd(), shared_memory)  # this process only
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()

@@ -26,6 +26,25 @@ PAPER_INITIAL_VELOCITY = (0.2 * math.pi, 0.0)
 _MASS = {'minimum': 0.001, 'maximum': 1000.0}
 _LENGTH = {'minimum': 0.001, 'maximum': 100.0}
 
+LOOP_PROCESS_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: normal '
+                  'scheduling); the log says whether the OS granted it', minimum=0, maximum=99,
+                  read_only=True),
+    ParameterSpec('lock_memory', False, 'Lock the process memory (mlockall) so the loop never '
+                  'waits for a page; the log says whether the OS granted it', read_only=True),
+    ParameterSpec('shared_memory', False, 'Exchange messages over Fast DDS shared memory, or '
+                  'over UDP on the loopback only (false): a subscriber that is frozen (Ctrl-Z, '
+                  'SIGSTOP) while it holds the lock of its shared-memory port stalls every '
+                  'publisher that sends to it, this node among them', read_only=True),
+    ParameterSpec('publish_history', 10000, 'Samples each per-sample publisher keeps to resend '
+                  'to a reliable subscriber that missed them: deep for a reliable recorder in '
+                  'lockstep, shallow in realtime, where a paused subscriber catching up would '
+                  'cost the loop that many resends per topic [samples]', minimum=1,
+                  maximum=100000, read_only=True),
+)
+"""The process settings of the loop's nodes (plant and controller): scheduling, memory,
+transport, resend history (docs/realtime.md)."""
+
 PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('joints', list(DEFAULT_JOINTS), 'Joint names, in the order of q1, q2',
                   read_only=True, length=2),
@@ -70,11 +89,7 @@ PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
                   maximum=3600.0, read_only=True),
     ParameterSpec('velocity_warn_bound', 50.0, 'Joint speed |dq| beyond which the status '
                   'turns WARN [rad/s]', minimum=0.0, maximum=1e4, exclusive_minimum=True),
-    ParameterSpec('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: normal '
-                  'scheduling); the log says whether the OS granted it', minimum=0, maximum=99,
-                  read_only=True),
-    ParameterSpec('lock_memory', False, 'Lock the process memory (mlockall) so the loop never '
-                  'waits for a page; the log says whether the OS granted it', read_only=True),
+    *LOOP_PROCESS_PARAMETERS,
     ParameterSpec('command_timeout', 0.5, 'Wall time without a valid command before the '
                   'watchdog applies zero torque (realtime) or re-publishes the state and '
                   'holds simulation time (lockstep) [s]', minimum=0.001, maximum=3600.0),
@@ -140,11 +155,7 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'WARN [rad]', minimum=0.0, maximum=1000.0, exclusive_minimum=True),
     ParameterSpec('sigma_warn_bound', 0.1, 'Sliding surface ||sigma|| beyond which the status '
                   'turns WARN [rad]', minimum=0.0, maximum=1000.0, exclusive_minimum=True),
-    ParameterSpec('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: normal '
-                  'scheduling); the log says whether the OS granted it', minimum=0, maximum=99,
-                  read_only=True),
-    ParameterSpec('lock_memory', False, 'Lock the process memory (mlockall) so the loop never '
-                  'waits for a page; the log says whether the OS granted it', read_only=True),
+    *LOOP_PROCESS_PARAMETERS,
 )
 
 STORAGES = ('mcap', 'sqlite3')

@@ -1,10 +1,13 @@
-"""The realtime loop as a user runs it: a stalled recorder never costs the plant its deadlines.
+"""The realtime loop as a user runs it: a stalled subscriber never costs the plant its deadlines.
 
-Beside a realtime plant dsmc_bringup subscribes the recorder best effort and over UDP on the
-loopback (parameters `reliable`, `shared_memory`): the loop's processes never resend for it,
-and share no shared-memory port lock with it. A recorder frozen (SIGSTOP) or starved of CPU
-loses what it cannot take; that is counted exactly and the run fails loudly, while the plant
-keeps its deadlines. Each run has two busy loops beside it.
+Beside a realtime plant dsmc_bringup subscribes the recorder best effort, and every dsmc node
+talks over UDP on the loopback (parameter `shared_memory`, default false): the loop's processes
+never resend for the recorder, and share no shared-memory port lock with any subscriber. A
+recorder frozen (SIGSTOP) or starved of CPU loses what it cannot take; that is counted exactly
+and the run fails loudly, while the plant keeps its deadlines. A stranger's topic echo
+suspended with Ctrl-Z costs the loop nothing either: it holds no lock of the loop's, and its
+catch-up after the pause is bounded by the writers' short history (`publish_history` 10 in
+realtime.yaml). Each run has two busy loops beside it.
 """
 from __future__ import annotations
 
@@ -14,20 +17,22 @@ import os
 from pathlib import Path
 import re
 import signal
+import sys
 import time
 
 from dsmc_ros.bag import header_stamp_ns, read_bag
 from dsmc_ros.interface import parse_done_line
 from harness.load import busy_loops
-from harness.paths import REALTIME
-from harness.processes import BringupProcess
+from harness.paths import REALTIME, ROOT
+from harness.processes import BringupProcess, LoggedProcess
 import pytest
 
 RUN_TIMEOUT = 240.0
 CPU_CGROUPS = Path('/sys/fs/cgroup/cpu')
 """The cgroup v1 cpu controller (a cgroup v2 machine has cpu.max in /sys/fs/cgroup instead)."""
 MISS_LIMIT = 0.01
-"""Deadline misses allowed while the recorder stalls: 1 % (measured 0.16 to 0.39 % here)."""
+"""Deadline misses allowed while a subscriber stalls: 1 % (measured 0.017 to 0.025 % here)."""
+TOPIC_ECHO = ROOT / 'test' / 'harness' / 'topic_echo.py'
 
 
 def wait_for(condition: Callable[[], bool], timeout: float = RUN_TIMEOUT) -> bool:
@@ -136,3 +141,45 @@ def test_a_starved_recorder_costs_the_realtime_loop_nothing_and_its_loss_is_exac
         pytest.skip(reason)
     code, log, output = run_with_a_stalled_recorder(tmp_path, ros_env, 8.0, starved, 3.0)
     check_shortfall_is_exact_and_deadlines_kept(code, log, output, 8_000)
+
+
+def echo_count(echo: LoggedProcess) -> int:
+    """Return how many messages the topic echo has reported so far."""
+    counts = re.findall(r'^received (\d+)$', echo.output(), re.MULTILINE)
+    return int(counts[-1]) if counts else 0
+
+
+def test_a_strangers_frozen_topic_echo_costs_the_realtime_loop_nothing(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """Ctrl-Z on someone's `ros2 topic echo /joint_states` for 5 s of a 12 s realtime run.
+
+    Measured on a quiet machine: over shared memory the same suspended subscriber stalled the
+    loop about 2 s (26 deadline misses, 2 command timeouts: zero torque on the arm); over UDP
+    with the default history of 10,000 the writers then resent its backlog from the loop's
+    processes (116 misses, 0.97 %).
+    """
+    with busy_loops():
+        echo = LoggedProcess('topic_echo', [sys.executable, str(TOPIC_ECHO)], ROOT, ros_env,
+                             tmp_path)
+        bringup = BringupProcess(['--params', str(REALTIME), '--duration', '12.0', '--output',
+                                  str(tmp_path / 'run'), '--no-record'], ros_env,
+                                 tmp_path / 'bringup.log')
+        try:
+            assert wait_for(lambda: re.search(r't = [2-9]\.', bringup.output()) is not None
+                            and echo_count(echo) >= 1000), bringup.output() + echo.output()
+            with frozen(echo.pid):
+                time.sleep(5.0)
+            thawed_at = echo_count(echo)
+            assert wait_for(lambda: bringup.process.poll() is not None), bringup.output()
+            # it was subscribed all along, and takes messages again once resumed
+            resumed = wait_for(lambda: echo_count(echo) > thawed_at, timeout=10.0)
+        finally:
+            code = bringup.stop(signal.SIGKILL)
+            echo.stop(signal.SIGINT)
+    log = bringup.output()
+    assert code == 0, log[-4000:]
+    done = parse_done_line(log)
+    assert done.count('states') == 12_001
+    assert done.count('deadline_misses') <= MISS_LIMIT * 12_000, log[-3000:]
+    assert done.count('command_timeouts') == 0, log[-3000:]
+    assert resumed, echo.output()  # over shared memory Fast DDS never sent to it again

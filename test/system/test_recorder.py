@@ -182,7 +182,7 @@ def test_recorder_process_loads_its_fastdds_profile_unless_the_user_has_one(
         ros_env.pop(variable, None)
     (tmp_path / 'udp').mkdir()
     stdout, stderr = recorder_start_output(ros_env, tmp_path / 'udp')
-    assert f'Fast DDS profile {node_process.FASTDDS_RECORDER_UDP_PROFILE}: UDP' in stderr
+    assert f'Fast DDS profile {node_process.FASTDDS_UDP_PROFILE}: UDP' in stderr
     assert 'XMLPARSER' not in stdout + stderr, stdout
     (tmp_path / 'shm').mkdir()
     stdout, stderr = recorder_start_output(ros_env, tmp_path / 'shm',

@@ -1,4 +1,4 @@
-"""dsmc_ros.nodes.process: which Fast DDS profile the recorder process loads (no ROS)."""
+"""dsmc_ros.nodes.process: which Fast DDS profile and transport a node process loads (no ROS)."""
 import os
 from pathlib import Path
 from xml.etree import ElementTree
@@ -48,11 +48,11 @@ def test_fastdds_profile_only_for_fastdds_and_when_installed(tmp_path: Path) -> 
     assert profile is None and 'missing' in note
 
 
-def test_a_recorder_without_shared_memory_receives_over_loopback_udp_under_localhost() -> None:
+def test_a_node_without_shared_memory_talks_over_loopback_udp_under_localhost() -> None:
     environ = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_LOCALHOST_ONLY': '1',
                'ROS_STATIC_PEERS': '10.0.0.2'}
-    note = node_process.use_recorder_transport(environ, Path('/nonexistent'), False)
-    profile = node_process.FASTDDS_RECORDER_UDP_PROFILE
+    note = node_process.use_transport(environ, Path('/nonexistent'), False)
+    profile = node_process.FASTDDS_UDP_PROFILE
     assert environ == {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
                        'ROS_STATIC_PEERS': '10.0.0.2;127.0.0.1',
                        'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)}
@@ -67,21 +67,21 @@ def test_a_recorder_without_shared_memory_receives_over_loopback_udp_under_local
     assert addresses == ['127.0.0.1']  # LOCALHOST's promise: nothing leaves the host
     # an unset range is Jazzy's default, LOCALHOST
     environ = {}
-    node_process.use_recorder_transport(environ, Path('/nonexistent'), False)
+    node_process.use_transport(environ, Path('/nonexistent'), False)
     assert environ['ROS_STATIC_PEERS'] == '127.0.0.1'
 
 
-def test_a_recorder_without_shared_memory_under_subnet_uses_builtin_udp_and_yields() -> None:
+def test_a_node_without_shared_memory_under_subnet_uses_builtin_udp_and_yields() -> None:
     environ = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
-    node_process.use_recorder_transport(environ, Path('/nonexistent'), False)
+    node_process.use_transport(environ, Path('/nonexistent'), False)
     assert environ == {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
                        'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
     environ = {'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml'}
-    note = node_process.use_recorder_transport(environ, Path('/nonexistent'), False)
+    note = node_process.use_transport(environ, Path('/nonexistent'), False)
     assert environ == {'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml'}
     assert note.startswith('shared_memory is false but not applied')
     environ = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    node_process.use_recorder_transport(environ, Path('/nonexistent'), True)
+    node_process.use_transport(environ, Path('/nonexistent'), True)
     assert environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(node_process.FASTDDS_PROFILE)
     assert environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
 
