@@ -1,7 +1,8 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS (rmw_fastrtps_cpp) profile of the dsmc node processes (plant, controller, recorder).
-  They use it only when the user has no Fast DDS configuration of their own (see
+  Fast DDS (rmw_fastrtps_cpp) profile of a dsmc node process (plant, controller, recorder)
+  started with parameter shared_memory true; by default they load fastdds_udp.xml instead (it
+  says why). Either is used only when the user has no Fast DDS configuration of their own (see
   dsmc_ros.nodes.process.fastdds_profile_to_use). The same transports as Fast DDS's built-in set
   (shared memory and UDPv4); what differs:
 

@@ -16,7 +16,7 @@ import signal
 from types import FrameType
 from typing import Final
 
-#: Fast DDS profile of the dsmc node processes: deeper queues, 50 ms writer heartbeats.
+#: Fast DDS profile of a dsmc node with shared_memory true: deeper queues, 50 ms heartbeats.
 FASTDDS_PROFILE: Final = Path(__file__).with_name('fastdds_nodes.xml')
 #: Profile of a node without shared memory (parameter shared_memory false): UDP on the loopback.
 FASTDDS_UDP_PROFILE: Final = Path(__file__).with_name('fastdds_udp.xml')
