@@ -13,7 +13,7 @@
   the controller's topics to its shared-memory port at all. A UDP socket shares nothing: what a
   stalled subscriber cannot take is dropped by the kernel, and resent (within the writer's
   history, parameter publish_history) only if the subscriber is reliable and asks for it.
-  Cost in lockstep: 2,373 against 2,559 samples/s (-7 %, 40,000 samples, no recorder).
+  Cost in lockstep: 7 to 18 % fewer samples/s without the recorder (docs/performance.md).
 
   dsmc_ros.nodes.process.use_transport loads it under ROS_AUTOMATIC_DISCOVERY_RANGE LOCALHOST
   (rmw_fastrtps adds its own shared-memory transport there, so the process runs as SUBNET with
