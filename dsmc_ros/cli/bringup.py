@@ -128,16 +128,26 @@ shared-memory port with the loop in either mode: parameter `shared_memory`.)
 """
 
 
-def recorder_overrides(params_file: Path) -> list[str]:
-    """Return the recorder's `-p` overrides for the plant's mode; the params file's values win."""
+REALTIME_LOOP: Final = {'publish_history': '10'}
+"""The plant's and the controller's overrides beside a realtime plant (docs/realtime.md).
+
+A short writer history: a reliable subscriber that was suspended (someone's topic echo) asks
+for what it missed once it resumes, and the loop's writers resend it in the loop's processes;
+with 10,000 samples that cost 0.97 % deadline misses, with 10 nothing. In realtime no dsmc
+subscriber needs older samples.
+"""
+
+
+def realtime_overrides(params_file: Path, node: str, overrides: dict[str, str]) -> list[str]:
+    """Return `node`'s `-p` overrides for a realtime plant; the params file's values win."""
     try:
         nodes = load_params_file(params_file)
     except ConfigError:
         return []
     if nodes.get(PLANT_NODE, {}).get('mode') != 'realtime':
         return []
-    recorder = nodes.get(RECORDER_NODE, {})
-    return [argument for name, value in REALTIME_RECORDER.items() if name not in recorder
+    own = nodes.get(node, {})
+    return [argument for name, value in overrides.items() if name not in own
             for argument in ('-p', f'{name}:={value}')]
 
 
@@ -158,7 +168,8 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
             'recorder',
             command(RECORDER_EXECUTABLE, 'dsmc_ros.nodes.recorder') + params + [
                 '-p', f'bag_path:={ros_string_argument(str(plan.bag))}',
-                '-p', f'storage:={plan.storage}'] + recorder_overrides(plan.params_file),
+                '-p', f'storage:={plan.storage}']
+            + realtime_overrides(plan.params_file, RECORDER_NODE, REALTIME_RECORDER),
             ready_line=RECORDER_READY_PREFIX, ready_timeout=plan.ready_timeout,
             stop_timeout=plan.stop_timeout, error_marker=f'{RECORDER_NODE}: error'))
     # -p after --params-file: rcl lets the later assignment win. The plant waits for this
@@ -168,9 +179,11 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     subscribers = ['-p', f'start_subscribers:={2 if plan.bag is not None else 1}']
     specs.append(ChildSpec(
         'controller',
-        command(CONTROLLER_EXECUTABLE, 'dsmc_ros.nodes.controller') + params + subscribers,
+        command(CONTROLLER_EXECUTABLE, 'dsmc_ros.nodes.controller') + params + subscribers
+        + realtime_overrides(plan.params_file, CONTROLLER_NODE, REALTIME_LOOP),
         stop_timeout=plan.stop_timeout, error_marker=f'{CONTROLLER_NODE}: error'))
-    plant_overrides = list(subscribers)
+    plant_overrides = subscribers + realtime_overrides(plan.params_file, PLANT_NODE,
+                                                       REALTIME_LOOP)
     if plan.duration is not None:
         plant_overrides += ['-p', f'duration:={float(plan.duration)!r}']
     specs.append(ChildSpec(

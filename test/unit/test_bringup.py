@@ -11,7 +11,7 @@ import types
 from dsmc_ros import interface
 from dsmc_ros.cli import bringup
 from harness.dummy_children import DUMMY
-from harness.paths import PAPER
+from harness.paths import PAPER, REALTIME
 import pytest
 
 
@@ -97,6 +97,35 @@ def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> N
     specs, _ = bringup.build_child_specs(plan)
     assert [spec.name for spec in specs] == ['controller', 'plant']
     assert list(specs[1].command)[-2:] == ['-p', 'start_subscribers:=1']
+
+
+def test_a_realtime_plant_gets_a_best_effort_recorder_and_short_writer_histories(
+        tmp_path: Path) -> None:
+    """Beside a realtime plant the children get their realtime overrides.
+
+    The recorder reliable false, plant and controller publish_history 10, each unless the
+    params file sets it; a lockstep file gets none of these.
+    """
+    lines = REALTIME.read_text().splitlines()
+    unset = tmp_path / 'realtime_unset.yaml'
+    unset.write_text('\n'.join(line for line in lines if 'publish_history' not in line) + '\n')
+    plan = bringup.plan_from_arguments(parse(['--params', str(unset), '--output',
+                                              str(tmp_path / 'a')]), {})
+    specs, _ = bringup.build_child_specs(plan)
+    bringup.check_inputs(plan, specs)
+    commands = {spec.name: ' '.join(spec.command) for spec in specs}
+    assert '-p reliable:=false' in commands['recorder']
+    for name in ('controller', 'plant'):
+        assert commands[name].count('-p publish_history:=10') == 1
+    # the file's own values win (realtime.yaml sets publish_history itself)
+    plan = bringup.plan_from_arguments(parse(['--params', str(REALTIME), '--output',
+                                              str(tmp_path / 'b')]), {})
+    specs, _ = bringup.build_child_specs(plan)
+    assert all('publish_history:=' not in ' '.join(spec.command) for spec in specs)
+    plan = bringup.plan_from_arguments(parse(['--output', str(tmp_path / 'c')]), {})
+    specs, _ = bringup.build_child_specs(plan)
+    assert all('publish_history:=' not in ' '.join(spec.command)
+               and 'reliable:=' not in ' '.join(spec.command) for spec in specs)
 
 
 def test_resolve_node_command_falls_back_to_the_module() -> None:
