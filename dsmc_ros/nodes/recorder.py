@@ -41,7 +41,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import os
-from pathlib import Path
 import sys
 import time
 from typing import Any, Final
@@ -50,15 +49,16 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
-from .process import StopRequest, use_transport
+from .process import StopRequest
 # Re-exported (F401): the tests and benchmarks use them as dsmc_ros.nodes.recorder's.
 from .recording import bag_qos, default_bag_path, DEFAULT_TOPICS  # noqa: F401
 from .recording import NODE_NAME, NS_PER_S, Recorder
+from .runner import configure_process
 from .waitset import WaitSet
 from ..bag import BagError, BagWriteError, error_text
 from ..interface import (
     EXIT_CONFIG, EXIT_DUPLICATE_NODE, EXIT_FAILURE, format_error_line, format_ready_line)
-from ..params import check_node_arguments, ConfigError, SPECS
+from ..params import ConfigError
 
 #: Longest wait for messages [s]: bounds the reaction time to a stop signal.
 WAIT_TIMEOUT: Final = 0.02
@@ -136,12 +136,10 @@ def main(args: Sequence[str] | None = None) -> int:
     """Run the recorder until SIGINT or SIGTERM; return the process exit code."""
     argv = list(sys.argv if args is None else args)
     try:
-        values = check_node_arguments(argv, NODE_NAME)
+        profile_note = configure_process(argv, NODE_NAME)
     except ConfigError as error:
         print(format_error_line(NODE_NAME, str(error)), file=sys.stderr, flush=True)
         return EXIT_CONFIG
-    shared_memory = values.get('shared_memory', SPECS[NODE_NAME]['shared_memory'].default)
-    profile_note = use_transport(os.environ, Path.cwd(), shared_memory)  # this process
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()

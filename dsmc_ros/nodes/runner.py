@@ -118,17 +118,30 @@ def spin(node: Node, serve: Callable[[int], tuple[bool, bool]], done: Callable[[
         executor.shutdown(timeout_sec=1.0)
 
 
+def configure_process(argv: Sequence[str], node_name: str) -> str:
+    """Check a node process's arguments and choose its Fast DDS transport; return the note.
+
+    The params files and overrides are checked as dsmc_sim and dsmc_bringup check them. Call
+    before rclpy.init: Fast DDS reads its configuration once per process.
+
+    Raises:
+        ConfigError: One line naming the bad file, override or value.
+
+    """
+    values = check_node_arguments(argv, node_name)
+    shared_memory = values.get('shared_memory', SPECS[node_name]['shared_memory'].default)
+    return use_transport(os.environ, Path.cwd(), shared_memory)  # this process only
+
+
 def run_node(make_node: Callable[[], Any], node_name: str,
              args: Sequence[str] | None = None) -> int:
     """Run one node process to its end; return the exit code (docs/exit-codes.md)."""
     argv = list(sys.argv if args is None else args)
-    try:  # the params files and overrides, as dsmc_sim and dsmc_bringup check them
-        values = check_node_arguments(argv, node_name)
+    try:
+        profile_note = configure_process(argv, node_name)
     except ConfigError as error:
         print(format_error_line(node_name, str(error)), file=sys.stderr, flush=True)
         return EXIT_CONFIG
-    shared_memory = values.get('shared_memory', SPECS[node_name]['shared_memory'].default)
-    profile_note = use_transport(os.environ, Path.cwd(), shared_memory)  # this process only
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = StopRequest()
     stop.install()
