@@ -44,7 +44,7 @@ import shlex
 import shutil
 import signal
 import sys
-from typing import Final
+from typing import Any, Final
 
 from .child_process import ChildSpec
 from .common import (
@@ -138,12 +138,16 @@ subscriber needs older samples.
 """
 
 
-def realtime_overrides(params_file: Path, node: str, overrides: dict[str, str]) -> list[str]:
-    """Return `node`'s `-p` overrides for a realtime plant; the params file's values win."""
-    try:
-        nodes = load_params_file(params_file)
-    except ConfigError:
-        return []
+def realtime_overrides(nodes: Mapping[str, Mapping[str, Any]], node: str,
+                       overrides: dict[str, str]) -> list[str]:
+    """Return `node`'s `-p` overrides for a realtime plant; the params file's values win.
+
+    Args:
+        nodes: The params file's values per node (`load_params_file`).
+        node: The node to override.
+        overrides: Parameter name -> value as `-p` takes it.
+
+    """
     if nodes.get(PLANT_NODE, {}).get('mode') != 'realtime':
         return []
     own = nodes.get(node, {})
@@ -154,6 +158,10 @@ def realtime_overrides(params_file: Path, node: str, overrides: dict[str, str]) 
 def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     """Return the children in start order and whether any needs the package on PYTHONPATH."""
     params = ['--ros-args', '--params-file', str(plan.params_file)]
+    try:
+        file_values = load_params_file(plan.params_file)
+    except ConfigError:  # check_inputs reports it before anything starts
+        file_values = {}
     specs = []
     needs_python_path = False
 
@@ -169,7 +177,7 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
             command(RECORDER_EXECUTABLE, 'dsmc_ros.nodes.recorder') + params + [
                 '-p', f'bag_path:={ros_string_argument(str(plan.bag))}',
                 '-p', f'storage:={plan.storage}']
-            + realtime_overrides(plan.params_file, RECORDER_NODE, REALTIME_RECORDER),
+            + realtime_overrides(file_values, RECORDER_NODE, REALTIME_RECORDER),
             ready_line=RECORDER_READY_PREFIX, ready_timeout=plan.ready_timeout,
             stop_timeout=plan.stop_timeout, error_marker=f'{RECORDER_NODE}: error'))
     # -p after --params-file: rcl lets the later assignment win. The plant waits for this
@@ -180,9 +188,9 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     specs.append(ChildSpec(
         'controller',
         command(CONTROLLER_EXECUTABLE, 'dsmc_ros.nodes.controller') + params + subscribers
-        + realtime_overrides(plan.params_file, CONTROLLER_NODE, REALTIME_LOOP),
+        + realtime_overrides(file_values, CONTROLLER_NODE, REALTIME_LOOP),
         stop_timeout=plan.stop_timeout, error_marker=f'{CONTROLLER_NODE}: error'))
-    plant_overrides = subscribers + realtime_overrides(plan.params_file, PLANT_NODE,
+    plant_overrides = subscribers + realtime_overrides(file_values, PLANT_NODE,
                                                        REALTIME_LOOP)
     if plan.duration is not None:
         plant_overrides += ['-p', f'duration:={float(plan.duration)!r}']
