@@ -18,6 +18,7 @@ dsmc_plant:
     realtime_priority: 50        # SCHED_FIFO, as ros2_control's controller manager asks for
     lock_memory: true            # mlockall: no page faults in the loop
     publish_history: 10          # samples kept to resend: a paused subscriber costs at most 10
+    shared_memory: false         # UDP: a frozen subscriber holds no lock the loop needs
     command_timeout: 0.5         # s (wall)
     command_delay: 1             # samples: the controller has two periods to answer
     mass_change_time: 6.0        # s
@@ -47,3 +48,4 @@ dsmc_controller:
     realtime_priority: 50        # SCHED_FIFO
     lock_memory: true
     publish_history: 10          # samples
+    shared_memory: false

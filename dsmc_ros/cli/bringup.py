@@ -128,13 +128,14 @@ shared-memory port with the loop in either mode: parameter `shared_memory`.)
 """
 
 
-REALTIME_LOOP: Final = {'publish_history': '10'}
+REALTIME_LOOP: Final = {'publish_history': '10', 'shared_memory': 'false'}
 """The plant's and the controller's overrides beside a realtime plant (docs/realtime.md).
 
-A short writer history: a reliable subscriber that was suspended (someone's topic echo) asks
-for what it missed once it resumes, and the loop's writers resend it in the loop's processes;
-with 10,000 samples that cost 0.97 % deadline misses, with 10 nothing. In realtime no dsmc
-subscriber needs older samples.
+UDP, no shared memory: a subscriber frozen while it holds the lock of a shared-memory port
+(someone's topic echo suspended with Ctrl-Z) stalled the loop 2 s. A short writer history: a
+reliable subscriber that was suspended asks for what it missed once it resumes, and the loop's
+writers resend it in the loop's processes; with 10,000 samples that cost 0.97 % deadline
+misses, with 10 nothing. In realtime no dsmc subscriber needs older samples.
 """
 
 

@@ -1,8 +1,8 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
   Fast DDS (rmw_fastrtps_cpp) profile of a dsmc node process (plant, controller, recorder)
-  started with parameter shared_memory true; by default they load fastdds_udp.xml instead (it
-  says why). Either is used only when the user has no Fast DDS configuration of their own (see
+  started with parameter shared_memory true (the plant's and the controller's default); the
+  recorder, and in realtime the plant and the controller, load fastdds_udp.xml (it says why). Either is used only when the user has no Fast DDS configuration of their own (see
   dsmc_ros.nodes.process.fastdds_profile_to_use). The same transports as Fast DDS's built-in set
   (shared memory and UDPv4); what differs:
 

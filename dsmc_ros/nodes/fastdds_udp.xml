@@ -1,7 +1,8 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS profile of a dsmc node with parameter shared_memory false (the default of the plant,
-  the controller and the recorder): UDPv4 on the loopback interface only, no shared memory.
+  Fast DDS profile of a dsmc node with parameter shared_memory false (the recorder's default;
+  the plant's and the controller's in realtime, set by config/realtime.yaml and by dsmc_bringup
+  for a realtime plant): UDPv4 on the loopback interface only, no shared memory.
 
   Why: a Fast DDS shared-memory port is guarded by a mutex that lives in shared memory and is
   taken by the port's readers and its writers alike. A subscriber that is frozen (SIGSTOP,
@@ -13,7 +14,9 @@
   the controller's topics to its shared-memory port at all. A UDP socket shares nothing: what a
   stalled subscriber cannot take is dropped by the kernel, and resent (within the writer's
   history, parameter publish_history) only if the subscriber is reliable and asks for it.
-  Cost in lockstep: 7 to 18 % fewer samples/s without the recorder (docs/performance.md).
+  Cost: the lockstep loop ran 7 to 18 % slower over UDP (docs/performance.md), and a flood of
+  strangers' messages can overflow a socket where a shared-memory port queues 16,384: so
+  lockstep keeps shared memory for the plant and the controller.
 
   dsmc_ros.nodes.process.use_transport loads it under ROS_AUTOMATIC_DISCOVERY_RANGE LOCALHOST
   (rmw_fastrtps adds its own shared-memory transport there, so the process runs as SUBNET with

@@ -73,12 +73,13 @@ def use_transport(environ: dict[str, str], working_directory: Path,
                   shared_memory: bool) -> str:
     """Choose a node process's Fast DDS transport (before rclpy.init); return why.
 
-    With shared memory the node loads the nodes' profile. Without it (the default), it talks
-    over UDP only (fastdds_udp.xml explains why a realtime loop needs that): under LOCALHOST
-    discovery, where rmw_fastrtps would add its own shared-memory transport, the process runs
-    as SUBNET with a loopback-only interface whitelist and 127.0.0.1 as static peer, so that
-    nothing leaves the host; under SUBNET it uses Fast DDS's built-in UDPv4 transport. The
-    user's own Fast DDS configuration still wins.
+    With shared memory the node loads the nodes' profile. Without it (the recorder's default,
+    the plant's and the controller's in realtime), it talks over UDP only (fastdds_udp.xml
+    explains why a realtime loop needs that): under LOCALHOST discovery, where rmw_fastrtps
+    would add its own shared-memory transport, the process runs as SUBNET with a loopback-only
+    interface whitelist and 127.0.0.1 as static peer, so that nothing leaves the host; under
+    SUBNET it uses Fast DDS's built-in UDPv4 transport. The user's own Fast DDS configuration
+    still wins.
     """
     if shared_memory:
         return use_fastdds_profile(environ, working_directory)

@@ -32,10 +32,11 @@ LOOP_PROCESS_PARAMETERS: tuple[ParameterSpec, ...] = (
                   read_only=True),
     ParameterSpec('lock_memory', False, 'Lock the process memory (mlockall) so the loop never '
                   'waits for a page; the log says whether the OS granted it', read_only=True),
-    ParameterSpec('shared_memory', False, 'Exchange messages over Fast DDS shared memory, or '
-                  'over UDP on the loopback only (false): a subscriber that is frozen (Ctrl-Z, '
-                  'SIGSTOP) while it holds the lock of its shared-memory port stalls every '
-                  'publisher that sends to it, this node among them', read_only=True),
+    ParameterSpec('shared_memory', True, 'Exchange messages over Fast DDS shared memory '
+                  '(fastest, a deep queue for floods), or over UDP on the loopback only (false, '
+                  'for realtime): a subscriber that is frozen (Ctrl-Z, SIGSTOP) while it holds '
+                  'the lock of its shared-memory port stalls every publisher that sends to it, '
+                  'this node among them', read_only=True),
     ParameterSpec('publish_history', 10000, 'Samples each per-sample publisher keeps to resend '
                   'to a reliable subscriber that missed them: deep for a reliable recorder in '
                   'lockstep, shallow in realtime, where a paused subscriber catching up would '

@@ -178,7 +178,7 @@ def test_dsmc_param_retunes_a_running_loop_from_the_next_sample(capsys):
             assert 'lambda' in ''.join(capsys.readouterr())
             assert dsmc_param(['get', '/dsmc_controller', 'epsilon']) == 0
             assert '0.05' in capsys.readouterr().out
-            spinner.join(timeout=60.0)
+            spinner.join(timeout=180.0)  # 10,000 samples in this process, on a loaded machine
         finally:
             stop.set()
             spinner.join(timeout=10.0)

@@ -1,8 +1,9 @@
 """The realtime loop as a user runs it: a stalled subscriber never costs the plant its deadlines.
 
 Beside a realtime plant dsmc_bringup subscribes the recorder best effort, and every dsmc node
-talks over UDP on the loopback (parameter `shared_memory`, default false): the loop's processes
-never resend for the recorder, and share no shared-memory port lock with any subscriber. A
+talks over UDP on the loopback (parameter `shared_memory` false: the recorder's default, set by
+config/realtime.yaml for plant and controller): the loop's processes never resend for the
+recorder, and share no shared-memory port lock with any subscriber. A
 recorder frozen (SIGSTOP) or starved of CPU loses what it cannot take; that is counted exactly
 and the run fails loudly, while the plant keeps its deadlines. A stranger's topic echo
 suspended with Ctrl-Z costs the loop nothing either: it holds no lock of the loop's, and its

@@ -108,7 +108,8 @@ def test_a_realtime_plant_gets_a_best_effort_recorder_and_short_writer_histories
     """
     lines = REALTIME.read_text().splitlines()
     unset = tmp_path / 'realtime_unset.yaml'
-    unset.write_text('\n'.join(line for line in lines if 'publish_history' not in line) + '\n')
+    unset.write_text('\n'.join(line for line in lines if 'publish_history' not in line
+                               and 'shared_memory' not in line) + '\n')
     plan = bringup.plan_from_arguments(parse(['--params', str(unset), '--output',
                                               str(tmp_path / 'a')]), {})
     specs, _ = bringup.build_child_specs(plan)
@@ -117,14 +118,17 @@ def test_a_realtime_plant_gets_a_best_effort_recorder_and_short_writer_histories
     assert '-p reliable:=false' in commands['recorder']
     for name in ('controller', 'plant'):
         assert commands[name].count('-p publish_history:=10') == 1
-    # the file's own values win (realtime.yaml sets publish_history itself)
+        assert commands[name].count('-p shared_memory:=false') == 1
+    # the file's own values win (realtime.yaml sets both itself)
     plan = bringup.plan_from_arguments(parse(['--params', str(REALTIME), '--output',
                                               str(tmp_path / 'b')]), {})
     specs, _ = bringup.build_child_specs(plan)
-    assert all('publish_history:=' not in ' '.join(spec.command) for spec in specs)
+    assert all('publish_history:=' not in ' '.join(spec.command)
+               and 'shared_memory:=' not in ' '.join(spec.command) for spec in specs)
     plan = bringup.plan_from_arguments(parse(['--output', str(tmp_path / 'c')]), {})
     specs, _ = bringup.build_child_specs(plan)
     assert all('publish_history:=' not in ' '.join(spec.command)
+               and 'shared_memory:=' not in ' '.join(spec.command)
                and 'reliable:=' not in ' '.join(spec.command) for spec in specs)
 
 
