@@ -86,8 +86,7 @@ class DsmcPlant(CountedParametersNode):
         self.config = plant_config(self._values)
         self.plant = ArmPlant(self.config)
         self.pipeline = CommandPipeline(self.config.delay)
-        self.realtime = apply_realtime(self._values['realtime_priority'],
-                                       self._values['lock_memory'])
+        self._apply_realtime()
         self.lockstep = self.config.mode == 'lockstep'
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
@@ -128,8 +127,6 @@ class DsmcPlant(CountedParametersNode):
         self._watchdog_timer = self.create_timer(
             min(0.05, self.config.command_timeout / 2.0), self._watch)
         self.diagnostics.before_publish = self._update_status
-        self.diagnostics.state['realtime'] = self.realtime.describe(
-            self._values['realtime_priority'])
         # Every entity exists now: the wait set holds the commands, services and timers.
         self._wait_set = WaitSet(self.context, [self.commands.handle], self)
         self._command_wait_set = WaitSet(self.context, [self.commands.handle])
@@ -152,6 +149,13 @@ class DsmcPlant(CountedParametersNode):
     def exit_code(self) -> int:
         """The process exit code of the ended run."""
         return self._exit_code
+
+    def _apply_realtime(self) -> None:
+        """Ask for the real-time settings (idempotent) and show the result on /diagnostics."""
+        self.realtime = apply_realtime(self._values['realtime_priority'],
+                                       self._values['lock_memory'])
+        self.diagnostics.state['realtime'] = self.realtime.describe(
+            self._values['realtime_priority'])
 
     @property
     def finish_message(self) -> str:
@@ -222,10 +226,7 @@ class DsmcPlant(CountedParametersNode):
         if self._phase == 'starting' and answer.sample == 0:
             self._phase = 'running'
             # Some threads of the process start with the first samples: switch them too.
-            self.realtime = apply_realtime(self._values['realtime_priority'],
-                                           self._values['lock_memory'])
-            self.diagnostics.state['realtime'] = self.realtime.describe(
-                self._values['realtime_priority'])
+            self._apply_realtime()
             self.timing.start(answer.received)  # T_1: state 1 is due at once
             self._start_wall = self._progress_wall = time.monotonic()
             self.get_logger().info('sample 0 answered: realtime clock started')
