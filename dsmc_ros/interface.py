@@ -95,6 +95,13 @@ PLANT_SAMPLE_TOPICS: Final = (JOINT_STATES.name, CLOCK.name)
 """Per-sample topics of the plant: one distinct stamp per state it published."""
 CONTROLLER_SAMPLE_TOPICS: Final = (JOINT_COMMANDS.name, REFERENCE.name, SLIDING_SURFACE.name)
 """Per-sample topics of the controller: one distinct stamp per state it answered."""
+PLANT_LOOP_CONFIG: Final = Topic('dsmc_plant/loop_config', 'diagnostic_msgs/msg/DiagnosticArray',
+                                 '~/loop_config')
+"""Plant: what a controller must agree with (sample_time, joints, torque limit, mode); reliable,
+transient local, once at start and after a live change (dsmc_ros.nodes.handshake)."""
+CONTROLLER_LOOP_CONFIG: Final = Topic('dsmc_controller/loop_config',
+                                      'diagnostic_msgs/msg/DiagnosticArray', '~/loop_config')
+"""Controller: the same for the plant to check (sample_time, joints, torque limit)."""
 TRANSIENT_LOCAL_TOPICS: Final = frozenset({MASS_CHANGE.name})
 """Topics whose publishers are transient local (a late subscriber still gets their history)."""
 TOPIC_TYPES: Final = {topic.name: topic.msgtype for topic in LOOP_TOPICS}
@@ -115,6 +122,9 @@ EXIT_START_TIMEOUT: Final = 4
 """realtime plant: sample 0 was not answered within start_timeout."""
 EXIT_DUPLICATE_NODE: Final = 5
 """Another live node has this node's name."""
+EXIT_PEER_MISMATCH: Final = 6
+"""The loop's peer (plant or controller) runs with another sample_time, other joints or a
+torque limit this node cannot work with (the line names both values)."""
 
 
 # --- status lines --------------------------------------------------------------------------
@@ -242,6 +252,20 @@ def format_recorded_line(topic: str, messages: int, stamps: int | None) -> str:
     """Return the recorder's line about one topic of the closed bag."""
     line = f'{RECORDER_NODE}: recorded {topic} messages={messages}'
     return line if stamps is None else f'{line} stamps={stamps}'
+
+
+def escape_text(text: str) -> str:
+    r"""Return `text` with control characters shown as escapes (ESC as \x1b, newline as \n).
+
+    For any text that came from outside (another node's announcement, a peer's settings, a
+    child's output) before it reaches a terminal or a log: an ESC or BEL sequence in it is
+    shown, never executed by the terminal.
+    """
+    if text.isprintable():
+        return text
+    return ''.join(character if character.isprintable() or character == ' '
+                   else character.encode('unicode_escape').decode('ascii')
+                   for character in text)
 
 
 def format_error_line(node: str, message: str) -> str:

@@ -89,6 +89,10 @@ class PeerBinding:
                 '!' + full)
         return gids
 
+    def publisher_gids(self) -> set[bytes]:
+        """Return the GIDs of the topic's publishers in the graph now (names refreshed)."""
+        return self._lookup()
+
     def name_of(self, gid: bytes) -> str | None:
         """Return the publishing node of `gid` ('!name' if it is not the peer), or None."""
         name = self._names.get(gid)

@@ -12,8 +12,10 @@ Two interfaces (plant parameter `command_interface`):
   and a stranger's command can only be told apart by its publisher.
 
 Either way, only the bound controller's commands count (dsmc_ros.nodes.binding), and a command
-is checked (lengths and names, finite, within the plant's `torque_limit`) before anything uses
-it; rejections are counted on /diagnostics by reason.
+is checked (lengths and names, finite) before anything uses it; rejections are counted on
+/diagnostics by reason. A command beyond the plant's `torque_limit` is saturated to it and
+counted (`command_saturated`), as an actuator saturates: never rejected, so the arm is never
+left on zero torque because a controller allows itself more.
 """
 from __future__ import annotations
 
@@ -33,9 +35,10 @@ from .publisher_take import PublisherTake
 from .waitset import ManualCallbackGroup
 from ..interface import EFFORT_COMMANDS, JOINT_COMMANDS
 
-COUNTERS: Final = ('command_length', 'command_names', 'command_non_finite', 'command_limit',
-                   'command_stamp', 'command_publisher', 'unexpected_commands')
-"""The command input's rejection counters."""
+COUNTERS: Final = ('command_length', 'command_names', 'command_non_finite',
+                   'command_saturated', 'command_stamp', 'command_publisher',
+                   'unexpected_commands')
+"""The command input's counters: rejections, and commands saturated to the torque limit."""
 
 
 @dataclass(frozen=True)
@@ -156,8 +159,12 @@ class CommandInput:
             return None
         limit = self._torque_limit()
         if abs(torque[0]) > limit or abs(torque[1]) > limit:
-            reject('command_limit', f'effort {torque} beyond torque_limit {limit:g} N m')
-            return None
+            # Saturated, as an actuator saturates: the arm gets the nearest torque it can
+            # have, never zero (a controller with a larger limit still drives the arm).
+            self._diagnostics.note(
+                'command_saturated', f'effort {torque} beyond torque_limit {limit:g} N m',
+                'saturated ')
+            torque = (min(max(torque[0], -limit), limit), min(max(torque[1], -limit), limit))
         if sample <= answered:
             # A second answer to an answered state (the controller resends its answer to a
             # re-published state, and the first one may still arrive): the first one counts.

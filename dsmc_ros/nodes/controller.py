@@ -54,6 +54,7 @@ from .binding import PeerBinding
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, INPUT_QOS, JointMatcher, plain_value,
     sample_of, stream_qos)
+from .handshake import Handshake, LoopSettings
 from .presence import Presence
 from .process import apply_realtime
 from .publisher_take import PublisherTake
@@ -63,8 +64,9 @@ from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
 from ..core.simulation import make_controller
 from ..interface import (
-    CONTROLLER_NODE, EFFORT_COMMANDS, format_controller_done_line, JOINT_COMMANDS, JOINT_STATES,
-    REFERENCE, SLIDING_SURFACE)
+    CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, EFFORT_COMMANDS, EXIT_OK, EXIT_PEER_MISMATCH,
+    format_controller_done_line, JOINT_COMMANDS, JOINT_STATES, PLANT_LOOP_CONFIG, REFERENCE,
+    SLIDING_SURFACE)
 from ..params import (
     controller_config, controller_gains, CONTROLLER_PARAMETERS, nominal_from, reference_from)
 
@@ -75,7 +77,8 @@ _NOMINAL_NAMES: Final = {'nominal_m1', 'nominal_m2', 'nominal_l1', 'nominal_l2',
 COUNTERS: Final = (
     'joint_states_empty', 'joint_states_length', 'joint_states_names',
     'joint_states_non_finite', 'joint_states_stamp', 'joint_states_publisher',
-    'non_finite_output', 'state_timeouts', 'republished_states', 'sample_gaps')
+    'non_finite_output', 'state_timeouts', 'republished_states', 'sample_gaps', 'resyncs',
+    'skipped_states')
 """Every counter of the controller's /diagnostics status, zeros included."""
 ACK_TIMEOUT: Final = 5.0
 """Longest wait at the end for subscribers to acknowledge the last answers [s]."""
@@ -136,6 +139,10 @@ class DsmcController(CountedParametersNode):
         self._foreign_reported = 0
         self._start_subscribers = config.start_subscribers
         self._outputs_matched = False
+        self._exit_code = EXIT_OK
+        self._finish_message = ''
+        self.handshake = Handshake(self, self._loop_settings(), CONTROLLER_LOOP_CONFIG,
+                                   PLANT_LOOP_CONFIG, self._values['plant_name'])
         self.presence = Presence(self)
         self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
         self.diagnostics.before_publish = self._update_status
@@ -153,13 +160,29 @@ class DsmcController(CountedParametersNode):
 
     @property
     def finished(self) -> bool:
-        """The controller runs until it is stopped."""
-        return False
+        """The controller runs until it is stopped, or until its plant disagrees with it."""
+        return self._exit_code != EXIT_OK
 
     @property
     def exit_code(self) -> int:
-        """Exit code when finished: 0."""
-        return 0
+        """Exit code when finished: EXIT_PEER_MISMATCH."""
+        return self._exit_code
+
+    @property
+    def finish_message(self) -> str:
+        """Why the controller stopped by itself ('' while it runs)."""
+        return self._finish_message
+
+    @property
+    def realtime_plant(self) -> bool:
+        """True once the plant's settings say it runs on the wall clock (it may run ahead)."""
+        peer = self.handshake.peer
+        return peer is not None and peer.mode == 'realtime'
+
+    def _loop_settings(self) -> LoopSettings:
+        """Return what the plant must agree with (dsmc_ros.nodes.handshake)."""
+        return LoopSettings('controller', self.sample_time, tuple(self.joints),
+                            (float(self._values['torque_limit']),) * len(self.joints))
 
     def serve(self, timeout_ns: int) -> tuple[bool, bool]:
         """Answer every queued state (waiting up to timeout_ns for one).
@@ -185,6 +208,7 @@ class DsmcController(CountedParametersNode):
                 count += 1
             return count
         held = self._binding.held()
+        states: list[tuple[JointState, bytes]] = []
         while (taken := (held.pop(0) if held else take.take())) is not None:
             data, gid = taken
             count += 1
@@ -193,7 +217,15 @@ class DsmcController(CountedParametersNode):
             if admitted is None:
                 self._binding.hold(data, gid)
             elif admitted:
-                self._on_state(deserialize_message(data, JointState), gid)
+                states.append((deserialize_message(data, JointState), gid))
+        keep = self._values['max_sample_gap'] + 1
+        if len(states) > keep and self.realtime_plant:
+            # Fallen behind a realtime plant (paused, starved): the older states' answers are
+            # due already; answer from the newest ones, as a resynchronisation.
+            self.diagnostics.counts['skipped_states'] += len(states) - keep
+            states = states[-keep:]
+        for message, gid in states:
+            self._on_state(message, gid)
         return count
 
     def wrap_up(self, reason: str) -> None:
@@ -222,6 +254,16 @@ class DsmcController(CountedParametersNode):
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         result = check_parameters(self._specs, parameters)
+        peer = self.handshake.peer
+        for parameter in parameters:
+            if result.successful and parameter.name == 'torque_limit' and peer is not None:
+                above = [f'{joint} {limit:g} N m' for joint, limit
+                         in peer.limits_by_joint().items() if limit < parameter.value]
+                if above:
+                    result = SetParametersResult(
+                        successful=False, reason=f'torque_limit {parameter.value:g} N m is '
+                        f'above the plant\'s torque_limit ({", ".join(above)}), which would '
+                        'saturate the commands')
         if result.successful:
             proposed = dict(self._values)
             proposed.update({p.name: plain_value(p.value) for p in parameters})
@@ -246,6 +288,8 @@ class DsmcController(CountedParametersNode):
             self.controller.set_nominal(nominal_from(self._values))
         if 'state_timeout' in names:
             self.state_timeout = float(self._values['state_timeout'])
+        if 'torque_limit' in names:
+            self.handshake.publish(self._loop_settings())
         changed = ', '.join(f'{p.name} = {plain_value(p.value)}' for p in parameters)
         self.get_logger().info(f'parameters changed: {changed} (from the next sample on)')
 
@@ -290,8 +334,8 @@ class DsmcController(CountedParametersNode):
                 throttle_duration_sec=2.0)
         return self._outputs_matched
 
-    def _classify(self, sample: int) -> tuple[str, str]:
-        """Return how to treat state `sample`: ('answer' | 'start' | 'resend' | reject, why)."""
+    def _classify(self, sample: int, gid: bytes | None) -> tuple[str, str]:
+        """Return how to treat state `sample`, and why (answer, start, resend, gap, resync...)."""
         last = self._last_sample
         if last is None or not self.controller.started:
             return 'start', 'first state'
@@ -304,11 +348,29 @@ class DsmcController(CountedParametersNode):
                 return 'start', f'stream restarted at sample {sample} after {last}'
             return ('reject', f'stamp of sample {sample} is older than the last answered '
                     f'sample {last}')
-        if sample - last > self._values['max_sample_gap']:
+        gap = self._values['max_sample_gap']
+        if sample - last > gap:
+            if self._may_resync(sample - last, gid):
+                return ('resync', f'fell {sample - last} samples behind the realtime plant '
+                        f'(last answered sample {last}): resynchronised at sample {sample}')
             return ('reject', f'stamp of sample {sample} jumps {sample - last} samples ahead '
-                    f'of the last answered sample {last} (max_sample_gap '
-                    f'{self._values["max_sample_gap"]})')
+                    f'of the last answered sample {last} (max_sample_gap {gap})')
         return 'gap', f'{sample - last - 1} sample(s) missing before sample {sample}'
+
+    def _may_resync(self, jump: int, gid: bytes | None) -> bool:
+        """Return True if a jump ahead is the realtime plant moving on while we fell behind.
+
+        Only a realtime plant's stream runs ahead (a lockstep plant waits for every answer),
+        only from the bound plant (or, once stale, the one the binding admits again), and only
+        as far as the wall time since the last answer allows: a forged stamp far ahead is
+        still rejected.
+        """
+        if not self.realtime_plant:
+            return False
+        if gid != self._binding.bound and not (self._stale and self._binding.bound is None):
+            return False
+        elapsed = time.monotonic() - self._last_valid_wall
+        return jump <= elapsed / self.sample_time + self._values['max_sample_gap']
 
     def _on_state(self, message: JointState, gid: bytes | None) -> None:
         if not self._outputs_matched and not self._outputs_ready():
@@ -325,7 +387,7 @@ class DsmcController(CountedParametersNode):
                 f'{message.header.stamp.nanosec:09d} s is not on the Ts = '
                 f'{self.sample_time:g} s grid (does sample_time match the plant?)')
             return
-        kind, why = self._classify(sample)
+        kind, why = self._classify(sample, gid)
         if kind == 'reject':
             self.diagnostics.reject('joint_states_stamp', why)
             return
@@ -343,7 +405,11 @@ class DsmcController(CountedParametersNode):
         if kind == 'gap':
             self.diagnostics.counts['sample_gaps'] += 1
             self.get_logger().warning(why, throttle_duration_sec=1.0)
-        self._answer(message, sample, q, dq, restart=kind in ('start', 'gap'), gid=gid)
+        elif kind == 'resync':
+            self.diagnostics.counts['resyncs'] += 1
+            self.get_logger().warning(why)
+        self._answer(message, sample, q, dq, restart=kind in ('start', 'gap', 'resync'),
+                     gid=gid)
 
     def _answer(self, message: JointState, sample: int, q: Sequence[float],
                 dq: Sequence[float], restart: bool, gid: bytes | None) -> None:
@@ -420,6 +486,13 @@ class DsmcController(CountedParametersNode):
     def _watch(self) -> None:
         """Go stale (and release the plant) when joint_states have stopped coming."""
         self._binding.check_graph()
+        mismatch = self.handshake.check()
+        if mismatch is not None and self._exit_code == EXIT_OK:
+            self._exit_code = EXIT_PEER_MISMATCH
+            self._finish_message = mismatch
+            self.diagnostics.set_status(Diagnostics.ERROR_LEVEL, mismatch)
+            self.get_logger().error(mismatch)
+            return
         if self._stale:
             return
         silent = time.monotonic() - self._last_valid_wall

@@ -240,6 +240,10 @@ class Diagnostics:
 
     def reject(self, counter: str, reason: str) -> None:
         """Count a rejected input and log its reason, throttled per counter."""
+        self.note(counter, reason, 'rejected ')
+
+    def note(self, counter: str, reason: str, verb: str = '') -> None:
+        """Count an event (e.g. a saturated command) and log its reason, throttled per counter."""
         self.counts[counter] += 1
         # Not rclpy's throttle_duration_sec: it throttles per call site, i.e. across every
         # counter, so one kind of rejection would hide the reasons of all others.
@@ -248,7 +252,7 @@ class Diagnostics:
             return
         self._logged[counter] = now
         self.node.get_logger().warning(
-            f'rejected ({counter}, {self.counts[counter]} so far): {reason}')
+            f'{verb}({counter}, {self.counts[counter]} so far): {reason}')
 
     def set_status(self, level: bytes, message: str) -> None:
         """Set the overall level (DiagnosticStatus.OK/WARN/ERROR) and message."""

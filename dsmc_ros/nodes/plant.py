@@ -53,8 +53,9 @@ from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, plain_value, seconds_to_stamp,
     stream_qos)
+from .handshake import Handshake, LoopSettings
 from .payload import Payload
-from .plant_timing import PlantTiming
+from .plant_timing import FallbackRecord, PlantTiming
 from .presence import Presence
 from .process import apply_realtime
 from .runner import run_node
@@ -62,8 +63,9 @@ from .waitset import WaitSet
 from ..core.delay import Applied, CommandPipeline
 from ..core.simulation import ArmPlant
 from ..interface import (
-    APPLY_MASS_CHANGE_SERVICE, CLOCK, EXIT_DIVERGED, EXIT_OK, EXIT_START_TIMEOUT,
-    format_done_line, format_progress_line, JOINT_STATES, PLANT_NODE)
+    APPLY_MASS_CHANGE_SERVICE, CLOCK, CONTROLLER_LOOP_CONFIG, EXIT_DIVERGED, EXIT_OK,
+    EXIT_PEER_MISMATCH, EXIT_START_TIMEOUT, format_done_line, format_progress_line,
+    JOINT_STATES, PLANT_LOOP_CONFIG, PLANT_NODE)
 from ..params import plant_config, PLANT_PARAMETERS
 
 DIVERGENCE_VELOCITY: Final = 1e4
@@ -119,8 +121,12 @@ class DsmcPlant(CountedParametersNode):
         self._start_deadline = math.inf
         self._foreign_reported = 0
         self.states_published = 0
+        self.answers = 0  # distinct states the bound controller answered
         self.timing = PlantTiming(self.config.sample_time, ACK_CHECK_PERIOD)
+        self.fallback = FallbackRecord(self.config.sample_time)
         self.payload.publish_event('initial')
+        self.handshake = Handshake(self, self._loop_settings(), PLANT_LOOP_CONFIG,
+                                   CONTROLLER_LOOP_CONFIG, self._values['controller_name'])
 
         self.presence = Presence(self)
         self._start_timer = self.create_timer(0.02, self._try_start)
@@ -213,6 +219,7 @@ class DsmcPlant(CountedParametersNode):
         if self.commands.binding.confirm(answer.gid):
             self.diagnostics.state['bound_controller'] = self.commands.binding.bound_name
         self._answered = answer.sample
+        self.answers += 1
         self._last_answer_wall = answer.received
         if self._phase == 'running' or self.lockstep:  # not sample 0's wait at the start
             self.timing.answered(answer.sample, answer.received)
@@ -251,22 +258,32 @@ class DsmcPlant(CountedParametersNode):
         """realtime: integrate [t_k, t_k+1) with the due answer, publish state k+1."""
         self.diagnostics.counts['overruns'] += self.timing.advance(now)
         torque, source = self.pipeline.apply(self.plant.sample)
-        if source is Applied.HOLD_MISSED:
+        missed = source is Applied.HOLD_MISSED
+        if missed:
             self.diagnostics.counts['deadline_misses'] += 1
         elif source is Applied.HOLD_INJECTED:
             self.diagnostics.counts['injected_misses'] += 1
-        if now - self._last_answer_wall > self._values['command_timeout']:
+        silent = now - self._last_answer_wall
+        zero_torque = silent > self._values['command_timeout']
+        if zero_torque:
             torque = (0.0, 0.0)
             if not self._watchdog_tripped:
-                self._watchdog_tripped = True
-                self.diagnostics.counts['command_timeouts'] += 1
-                self.diagnostics.set_status(Diagnostics.WARN_LEVEL, 'no command: zero torque')
-                self.commands.binding.release('no valid command within command_timeout')
-                self.get_logger().warning('no valid command within command_timeout: applying '
-                                          'zero torque until answers return')
+                self._trip_zero_torque(silent)
+        self.fallback.applied(missed or zero_torque, zero_torque)
         if self._advance(torque):
             self.timing.ticked(time.monotonic())
             self._publish_state()
+
+    def _trip_zero_torque(self, silent: float) -> None:
+        """realtime: no valid command for command_timeout: zero torque, status ERROR at once."""
+        self._watchdog_tripped = True
+        self.diagnostics.counts['command_timeouts'] += 1
+        message = (f'no valid command for {silent:.2f} s (command_timeout '
+                   f'{self._values["command_timeout"]:g} s): zero torque')
+        self.diagnostics.set_status(Diagnostics.ERROR_LEVEL, message)
+        self.diagnostics.publish()  # now, not at the next 1 Hz status: it may be short
+        self.commands.binding.release('no valid command within command_timeout')
+        self.get_logger().error(f'{message} until answers return')
 
     def _advance(self, torque: tuple[float, float]) -> bool:
         """Integrate one sample with `torque`; False (and finished) once the run has ended."""
@@ -333,8 +350,19 @@ class DsmcPlant(CountedParametersNode):
 
     def timing_fields(self) -> dict[str, str]:
         """Return the timing figures (also of the final line and /diagnostics) as text."""
-        return self.timing.fields(self.config.mode, self.states_published,
-                                  self.diagnostics.counts, self.realtime)
+        fields = self.timing.fields(self.config.mode, self.states_published,
+                                    self.diagnostics.counts, self.realtime)
+        fields['answers'] = str(self.answers)
+        fields.update(self.fallback.fields())
+        fields['command_timeout_s'] = repr(float(self._values['command_timeout']))
+        return fields
+
+    def _loop_settings(self) -> LoopSettings:
+        """Return what a controller must agree with (dsmc_ros.nodes.handshake)."""
+        joints = self.config.joints
+        return LoopSettings('plant', self.config.sample_time, tuple(joints),
+                            (float(self._values['torque_limit']),) * len(joints),
+                            self.config.mode)
 
     def wrap_up(self, reason: str) -> None:
         """Publish the final status, wait for the last states to be acknowledged, report."""
@@ -385,6 +413,10 @@ class DsmcPlant(CountedParametersNode):
         """Watchdog: the lockstep answer that does not come, the realtime start that does not."""
         now = time.monotonic()
         self.commands.binding.check_graph()
+        mismatch = self.handshake.check()
+        if mismatch is not None:
+            self._finish(EXIT_PEER_MISMATCH, mismatch)
+            return
         if self._phase == 'starting':
             if now >= self._start_deadline:
                 self._finish(EXIT_START_TIMEOUT, 'sample 0 was not answered within '
@@ -442,7 +474,18 @@ class DsmcPlant(CountedParametersNode):
     # -- parameters -------------------------------------------------------------------------
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        return check_parameters(self._specs, parameters)
+        result = check_parameters(self._specs, parameters)
+        peer = self.handshake.peer
+        for parameter in parameters:
+            if result.successful and parameter.name == 'torque_limit' and peer is not None:
+                below = [f'{joint} {limit:g} N m' for joint, limit
+                         in peer.limits_by_joint().items() if limit > parameter.value]
+                if below:
+                    result = SetParametersResult(
+                        successful=False, reason=f'torque_limit {parameter.value:g} N m is '
+                        f'below the controller\'s torque_limit ({", ".join(below)}): lower '
+                        'that first')
+        return result
 
     def _after_set_parameters(self, parameters: list[Parameter]) -> None:
         self._values.update({p.name: plain_value(p.value) for p in parameters
@@ -450,6 +493,8 @@ class DsmcPlant(CountedParametersNode):
         names = {p.name for p in parameters}
         if names & {'m1', 'm2'}:
             self.payload.changed()
+        if 'torque_limit' in names:
+            self.handshake.publish(self._loop_settings())
 
 
 def main(args: list[str] | None = None) -> int:

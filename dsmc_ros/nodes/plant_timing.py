@@ -10,6 +10,12 @@ Figures. Tick jitter (how late each realtime state was published after its deadl
 latency (a state's first publication to its answer taken) go into `DurationHistogram`s; `fields`
 gives them, with the counters, as the text of /diagnostics and the plant's final line.
 
+Fallback (realtime). `FallbackRecord` counts the samples the arm ran without the controller's
+due answer: held over a real deadline miss, or zero torque once no answer came for
+`command_timeout`; its longest stretch is what `dsmc_bringup` compares with `command_timeout`
+(a modelled miss, and the zero torque before the first answer is due, are the experiment's, not
+a fault, and are not counted).
+
 No rclpy here: the plant node reads the wall clock (time.monotonic) and passes it in.
 """
 from __future__ import annotations
@@ -23,6 +29,47 @@ from ..results.timing import DurationHistogram
 
 EXECUTOR_SLACK: Final = 0.4
 """realtime: run the executor only with this much of a period left before the next tick."""
+
+
+class FallbackRecord:
+    """The samples the realtime arm ran on the fallback, and their longest stretch.
+
+    Args:
+        sample_time: Ts [s] (a realtime sample lasts Ts of wall time).
+
+    """
+
+    def __init__(self, sample_time: float) -> None:
+        self.sample_time = sample_time
+        self.samples = 0
+        """Samples held over a real miss or at zero torque."""
+        self.zero_torque = 0
+        """Of those, the samples at zero torque (no answer for command_timeout)."""
+        self.longest = 0
+        """The longest run of consecutive fallback samples."""
+        self._run = 0
+
+    def applied(self, fallback: bool, zero_torque: bool) -> None:
+        """Count one integrated sample: whether it ran on the fallback, and at zero torque."""
+        if not fallback:
+            self._run = 0
+            return
+        self.samples += 1
+        self.zero_torque += zero_torque
+        self._run += 1
+        if self._run > self.longest:
+            self.longest = self._run
+
+    @property
+    def longest_seconds(self) -> float:
+        """The longest stretch on the fallback [s]."""
+        return self.longest * self.sample_time
+
+    def fields(self) -> dict[str, str]:
+        """Return the figures as text, for /diagnostics and the final line."""
+        return {'fallback_samples': str(self.samples),
+                'zero_torque_samples': str(self.zero_torque),
+                'longest_fallback_s': f'{self.longest_seconds:.6f}'}
 
 
 class PlantTiming:

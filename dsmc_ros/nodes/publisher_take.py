@@ -26,6 +26,9 @@ GID_SIZE: Final = 16
 RCL_RET_OK: Final = 0
 RCL_RET_SUBSCRIPTION_TAKE_FAILED: Final = 401
 INITIAL_CAPACITY: Final = 1024
+MAX_KEPT_CAPACITY: Final = 1024 * 1024
+"""A take buffer grown beyond this [bytes] is freed after the take (a stranger's huge
+message)."""
 
 
 class _Allocator(ctypes.Structure):
@@ -117,8 +120,12 @@ class PublisherTake:
         except OSError:
             return None
 
-    def take(self) -> tuple[bytes, bytes] | None:
+    def take(self, max_size: int | None = None) -> tuple[bytes | None, bytes] | None:
         """Return (CDR bytes, publisher GID) of the next queued message, or None.
+
+        Args:
+            max_size: A message larger than this many bytes is returned as (None, GID):
+                not copied into Python, and the buffer it grew is given back.
 
         Raises:
             RuntimeError: rcl reported an error other than 'nothing to take'.
@@ -134,8 +141,23 @@ class PublisherTake:
             return None
         if result != RCL_RET_OK:
             raise RuntimeError(f'rcl_take_serialized_message failed with code {result}')
-        data = ctypes.string_at(self._message.buffer, self._message.buffer_length)
-        return data, bytes(self._info.publisher_gid.data)
+        gid = bytes(self._info.publisher_gid.data)
+        length = self._message.buffer_length
+        if max_size is not None and length > max_size:
+            data = None
+        else:
+            data = ctypes.string_at(self._message.buffer, length)
+        if self._message.buffer_capacity > MAX_KEPT_CAPACITY:
+            self._shrink()
+        return data, gid
+
+    def _shrink(self) -> None:
+        """Give back a buffer a huge message grew (a stranger's must not keep the memory)."""
+        self._rcutils.rcutils_uint8_array_fini(ctypes.byref(self._message))
+        allocator = self._rcutils.rcutils_get_default_allocator()
+        if self._rcutils.rcutils_uint8_array_init(
+                ctypes.byref(self._message), INITIAL_CAPACITY, ctypes.byref(allocator)) != 0:
+            self._open = False  # out of memory: later takes return None
 
     def close(self) -> None:
         """Free the buffer; later takes return None."""

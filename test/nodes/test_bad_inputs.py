@@ -89,9 +89,13 @@ class Observer:
         return {kv.key: kv.value for kv in self.latest(name).values}
 
     def rejection_logs(self, node_name: str, counter: str) -> list[str]:
-        """Return the node's /rosout warnings that report a rejection under `counter`."""
+        """Return the node's /rosout warnings that report a rejection under `counter`.
+
+        A saturated command is counted and logged the same way ('saturated (...').
+        """
         return [log.msg for log in self.logs if log.name == node_name
-                and log.level == Log.WARN and log.msg.startswith(f'rejected ({counter}, ')]
+                and log.level == Log.WARN and log.msg.startswith(
+                    (f'rejected ({counter}, ', f'saturated ({counter}, '))]
 
 
 def counter_changes(before: Counter, after: Counter) -> dict[str, int]:
@@ -613,6 +617,21 @@ class PlantRig:
         self.applied += 1
         return state
 
+    def send_saturated(self, tau: Sequence[float], applied: Sequence[float]) -> None:
+        """Command beyond the limit: the plant applies `applied` and counts it saturated."""
+        plant = self.node.plant
+        before, held, sample = self.counts, plant.state, plant.sample
+        config = self.node.config
+        step = make_plant_step(plant.arm, config.sample_time, config.substeps)
+        self.publisher.publish(self.command(tau))
+        assert self.harness.spin_until(lambda: self.last_sample() == sample + 1,
+                                       timeout=TIMEOUT), 'the plant did not advance'
+        assert counter_changes(before, self.counts) == {'command_saturated': 1}
+        state = self.states[-1]
+        assert (*state.position, *state.velocity) == step(*held, *applied)
+        assert list(state.effort) == list(applied)
+        self.applied += 1
+
     def send_bad(self, message: Any, counter: str) -> None:
         """Send a bad command: one rejection under `counter`; the plant holds sample, state."""
         plant = self.node.plant
@@ -627,7 +646,8 @@ class PlantRig:
 
 
 @pytest.mark.parametrize('interface', ['joint_commands', 'effort_commands'])
-def test_plant_rejects_non_finite_wrong_length_empty_and_too_large_commands(interface):
+def test_plant_rejects_non_finite_wrong_length_empty_and_saturates_too_large_commands(
+        interface):
     with ros_harness() as harness:
         rig = PlantRig(harness, command_interface=interface)
         rig.send_good()
@@ -651,9 +671,10 @@ def test_plant_rejects_non_finite_wrong_length_empty_and_too_large_commands(inte
             names = []
         for message in length:
             rig.send_bad(message, 'command_length')
+        # beyond the limit: applied saturated to it (never zero torque), and counted
         for data in limit:
-            rig.send_bad(rig.command(data), 'command_limit')
-        # the limit itself is allowed
+            rig.send_saturated(data, [min(max(v, -200.0), 200.0) for v in data])
+        # the limit itself is not saturated
         rig.send_good((200.0, -200.0))
         # the limit is a live parameter; bad values of it are refused
         node = rig.node
@@ -661,10 +682,10 @@ def test_plant_rejects_non_finite_wrong_length_empty_and_too_large_commands(inte
             assert not node.set_parameters([Parameter('torque_limit', value=value)])[0]\
                 .successful
         assert node.set_parameters([Parameter('torque_limit', value=50.0)])[0].successful
-        rig.send_bad(rig.command([60.0, 0.0]), 'command_limit')
+        rig.send_saturated([60.0, 0.0], [50.0, 0.0])
         rig.send_good((50.0, -50.0))
         expected = {'command_non_finite': len(non_finite), 'command_length': len(length),
-                    'command_limit': len(limit) + 1, 'parameters': 5}
+                    'command_saturated': len(limit) + 1, 'parameters': 5}
         if names:
             expected['command_names'] = len(names)
         check_counted(rig.observer, node, expected)
@@ -776,7 +797,7 @@ def test_plant_realtime_watchdog_applies_zero_torque_without_valid_commands_and_
         drive((1.0, -2.0), lambda: efforts.count((1.0, -2.0)) >= 5)
         # only bad answers (non-finite) from now on: each due answer is missing, so the plant
         # holds the last torque (deadline misses), and after command_timeout applies the
-        # documented safe torque, zero, with a warning on /diagnostics
+        # documented safe torque, zero, with its status ERROR on /diagnostics at once
         good = len(efforts)
         drive((NAN, 0.0), lambda: efforts[good:].count((0.0, 0.0)) >= 5)
         counts = node.diagnostics.counts
@@ -784,14 +805,25 @@ def test_plant_realtime_watchdog_applies_zero_torque_without_valid_commands_and_
         assert counts['command_timeouts'] == 1  # one trip
         assert harness.spin_until(
             lambda: observer.latest('dsmc_plant') is not None
-            and observer.latest('dsmc_plant').level == DiagnosticStatus.WARN, timeout=TIMEOUT), (
+            and observer.latest('dsmc_plant').level == DiagnosticStatus.ERROR,
+            timeout=TIMEOUT), (
             [(s.level, s.message) for s in observer.statuses.get('dsmc_plant', [])])
-        assert observer.latest('dsmc_plant').message == 'no command: zero torque'
+        assert observer.latest('dsmc_plant').message.startswith('no valid command for ')
+        assert observer.latest('dsmc_plant').message.endswith(
+            '(command_timeout 0.3 s): zero torque')
         assert not any(math.isnan(v) for effort in efforts for v in effort)
         first_zero = good + efforts[good:].index((0.0, 0.0))
         # the last good torque held at most command_timeout, then zero until answers return
         assert set(efforts[good:first_zero]) <= {(1.0, -2.0)}
         assert set(efforts[first_zero:]) == {(0.0, 0.0)}
+        # the fallback is counted: every held and zero-torque sample, the longest stretch
+        # beyond command_timeout (what dsmc_bringup fails a run for)
+        fallback = node.fallback
+        assert fallback.zero_torque >= 5 and fallback.samples >= fallback.zero_torque + 5
+        assert fallback.longest_seconds > 0.3
+        fields = node.timing_fields()
+        assert int(fields['zero_torque_samples']) == fallback.zero_torque
+        assert float(fields['command_timeout_s']) == 0.3
         # valid answers again: applied, status back to OK (while they keep coming)
         resumed = len(efforts)
         drive((3.0, 4.0), lambda: efforts[resumed:].count((3.0, 4.0)) >= 5

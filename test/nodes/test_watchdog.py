@@ -1,8 +1,8 @@
 """Realtime mode with the ros2_control command convention (effort_commands, unstamped).
 
 Commands come as std_msgs/Float64MultiArray at the controller's own rate, not one per state:
-the plant holds the latest one, applies zero torque once none came for command_timeout, and
-recovers when they return.
+the plant holds the latest one, applies zero torque (status ERROR) once none came for
+command_timeout, and recovers when they return.
 """
 from __future__ import annotations
 
@@ -41,7 +41,8 @@ def test_realtime_watchdog_zero_torque_then_recovery():
         harness.spin_for(0.6)  # silence beyond command_timeout
         assert list(states[-1].effort) == [0.0, 0.0]  # the documented safe torque
         assert plant.diagnostics.counts['command_timeouts'] == 1
-        assert plant.diagnostics.level == plant.diagnostics.WARN_LEVEL
+        # zero torque: status ERROR at once
+        assert plant.diagnostics.level == plant.diagnostics.ERROR_LEVEL
         before = len(states)
         command_for(0.5)
         assert list(states[-1].effort) == [3.0, -2.0]  # recovered
