@@ -53,7 +53,7 @@ from .output_sink import OutputSink
 # The names marked F401 are re-exported: the tests use them as dsmc_ros.cli.bringup's.
 from .run_plan import build_parser, plan_from_arguments, PROG, RunPlan
 from .run_plan import DEFAULT_DOMAIN_ID, default_params_file, new_run_directory  # noqa: F401
-from .run_report import bag_shortfall, ProgressTracker, summary_lines
+from .run_report import bag_shortfall, loop_failures, ProgressTracker, summary_lines
 from .run_report import format_progress, plant_sample_time  # noqa: F401
 from .supervisor import Supervisor
 from ..interface import (
@@ -285,6 +285,11 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
                 later = f'dsmc_repair {plan.bag}, then {later}'
             analysis_note = f'skipped (run did not complete); later: {later}'
     failed = [status for status in result.statuses if status.failed]
+    loop_failure = ([] if result.failed or result.interrupted_by is not None
+                    else loop_failures(tracker.done))
+    for line in loop_failure:
+        code = EXIT_FAILED
+        sink.line(f'{PROG}: error: {line}', error=True)
     shortfall = []
     if plan.bag is not None and not result.failed:
         shortfall = bag_shortfall(tracker.done, tracker.controller_done, tracker.recorded)

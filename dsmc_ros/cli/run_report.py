@@ -99,9 +99,12 @@ def bag_shortfall(plant: PlantDone | None, controller: ControllerDone | None,
     expected: dict[str, int] = {}
     if plant is not None and 'states' in plant.fields:
         expected.update({_absolute(topic): plant.count('states') for topic in PLANT_SAMPLE_TOPICS})
-    if controller is not None:
-        expected.update({_absolute(topic): controller.answered
-                         for topic in CONTROLLER_SAMPLE_TOPICS})
+    # The answers the plant took from its controller, not what the controller says it sent:
+    # a controller that answered too little (or a stranger's answers) cannot vouch for itself.
+    answers = (plant.count('answers') if plant is not None and 'answers' in plant.fields
+               else controller.answered if controller is not None else None)
+    if answers is not None:
+        expected.update({_absolute(topic): answers for topic in CONTROLLER_SAMPLE_TOPICS})
     if not expected:
         return []
     if not recorded:
@@ -114,6 +117,30 @@ def bag_shortfall(plant: PlantDone | None, controller: ControllerDone | None,
             problems.append(f'{topic}: {have:,} of {count:,} samples in the bag '
                             f'({count - have:,} missing)')
     return problems
+
+
+def loop_failures(plant: PlantDone | None) -> list[str]:
+    """Return why the arm's run failed though every process exited cleanly ([] if it did not).
+
+    The arm ran on the fallback (held torque over missed deadlines, then zero torque) for longer
+    than `command_timeout`: the controller's answers did not come, whatever the reason (a
+    paused or starved controller, a lost binding). A modelled miss is the experiment's, not a
+    failure.
+    """
+    if plant is None or 'longest_fallback_s' not in plant.fields:
+        return []
+    try:
+        longest = float(plant.fields['longest_fallback_s'])
+        timeout = float(plant.fields.get('command_timeout_s', 'inf'))
+    except ValueError:
+        return []
+    if longest <= timeout:
+        return []
+    return [f'the arm ran {longest:.3f} s without the controller\'s answers (longest stretch, '
+            f'beyond command_timeout {timeout:g} s): {plant.count("fallback_samples"):,} '
+            f'samples on the fallback, {plant.count("zero_torque_samples"):,} of them at zero '
+            f'torque; the plant took {plant.count("answers"):,} answers for '
+            f'{plant.count("states"):,} states']
 
 
 def timing_lines(plant: PlantDone | None) -> list[str]:
@@ -135,6 +162,9 @@ def timing_lines(plant: PlantDone | None) -> list[str]:
         f'  deadlines   {misses} missed ({100.0 * misses / states:.3f} % of the samples), '
         f'{plant.count("late_answers")} late answers, {plant.count("injected_misses")} '
         f'modelled misses, {plant.count("command_timeouts")} command timeouts',
+        f'  fallback    {plant.count("fallback_samples")} samples held or at zero torque '
+        f'({plant.count("zero_torque_samples")} at zero), longest '
+        f'{fields.get("longest_fallback_s", "?")} s',
         f'  real-time   scheduling {fields.get("realtime")}, memory {fields.get("memory")}',
     ]
 
@@ -175,6 +205,7 @@ def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
         lines.append(f'  {status.name:<11} {mark}{status.description}{cause}')
     if result.failure:
         lines.append(f'  failure     {result.failure}')
+    lines.extend(f'  failure     {line}' for line in loop_failures(done))
     if result.interrupted_by is not None:
         lines.append(f'  stopped by  {signal_name(result.interrupted_by)}')
     lines.extend(timing_lines(done))
@@ -182,7 +213,7 @@ def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
     if plan.bag is not None and tracker.recorded:
         messages = sum(report.messages for report in tracker.recorded.values())
         state = ('INCOMPLETE: ' + '; '.join(shortfall)) if shortfall else (
-            'every sample the plant published and the controller answered')
+            'every sample the plant published, and every answer it took')
         lines.append(f'  recorded    {messages:,} messages; {state}')
     if analysis is not None:
         lines.append(f'  analysis    {analysis}')

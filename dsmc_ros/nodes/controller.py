@@ -230,6 +230,8 @@ class DsmcController(CountedParametersNode):
 
     def wrap_up(self, reason: str) -> None:
         """Publish the final status, wait for the last answers to be acknowledged, report."""
+        if self.exit_code == EXIT_PEER_MISMATCH:
+            self.handshake.linger()
         self.diagnostics.publish()
         deadline = time.monotonic() + ACK_TIMEOUT
         for publisher in (self._joint_command_publisher, self._reference_publisher,
@@ -243,9 +245,12 @@ class DsmcController(CountedParametersNode):
             self._take.close()
         rejected = sum(self.diagnostics.counts[name] for name in COUNTERS
                        if name.startswith(('joint_states', 'non_finite')))
-        print(format_controller_done_line(self.answered, self.resent,
-                                          {'rejected': rejected, 'reason': reason.split()[0]}),
-              flush=True)
+        counts = self.diagnostics.counts
+        print(format_controller_done_line(
+            self.answered, self.resent,
+            {'rejected': rejected, 'resyncs': counts['resyncs'],
+             'skipped_states': counts['skipped_states'], 'reason': reason.split()[0]}),
+            flush=True)
         self.get_logger().info(f'{reason}: answered {self.answered} states '
                                f'({self.resent} answers resent), counters '
                                f'{dict(self.diagnostics.counts)}')

@@ -23,6 +23,7 @@ import json
 import math
 import os
 import socket
+import time
 from typing import Any, Final
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -40,6 +41,8 @@ CONFIG_QOS: Final = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 MAX_CONFIG_BYTES: Final = 64 * 1024
 """A larger loop_config message is nobody's settings: it is dropped unread."""
+LINGER: Final = 5.0
+"""Longest wait, after a disagreement, for the peer to see it and stop too [s]."""
 SAMPLE_TIME_TOLERANCE: Final = 1e-12
 """Relative difference of two sample times that still counts as equal (text round trips)."""
 
@@ -63,12 +66,16 @@ class LoopSettings:
     torque_limits: tuple[float, ...]
     mode: str = ''
 
-    def to_status(self, name: str) -> DiagnosticStatus:
-        """Return the settings as the one status of a loop_config message."""
+    def to_status(self, name: str, stopping: bool = False) -> DiagnosticStatus:
+        """Return the settings as the one status of a loop_config message.
+
+        `stopping`: the node is about to exit because it disagrees with its peer.
+        """
         values = {'role': self.role, 'sample_time': repr(self.sample_time),
                   'joints': json.dumps(list(self.joints)),
                   'torque_limits': json.dumps(list(self.torque_limits)), 'mode': self.mode,
-                  'pid': str(os.getpid()), 'host': socket.gethostname()}
+                  'pid': str(os.getpid()), 'host': socket.gethostname(),
+                  'stopping': 'true' if stopping else 'false'}
         return DiagnosticStatus(level=DiagnosticStatus.OK, name=name, message='loop config',
                                 hardware_id='dsmc_ros',
                                 values=[KeyValue(key=k, value=v) for k, v in values.items()])
@@ -154,14 +161,34 @@ class Handshake:
         self._pending: dict[bytes, LoopSettings] = {}  # by publisher GID, node not known yet
         self._from: dict[bytes, LoopSettings] = {}  # by GID, from nodes named like the peer
         self._reported: set[frozenset[bytes]] = set()
+        self._stopping: set[bytes] = set()  # GIDs whose node said it stops (a disagreement)
         self.publish(mine)
 
-    def publish(self, mine: LoopSettings) -> None:
-        """Publish (again: after a live change) this node's settings."""
+    def publish(self, mine: LoopSettings, stopping: bool = False) -> None:
+        """Publish (again: after a live change, or when stopping) this node's settings."""
         self.mine = mine
-        array = DiagnosticArray(status=[mine.to_status(self._node.get_fully_qualified_name())])
+        array = DiagnosticArray(status=[mine.to_status(self._node.get_fully_qualified_name(),
+                                                       stopping)])
         array.header.stamp = self._node.get_clock().now().to_msg()
         self._publisher.publish(array)
+
+    def linger(self, timeout: float = LINGER) -> None:
+        """Before exiting on a disagreement: stay in the graph until the peer knows.
+
+        The peer names our settings by our node's entry in its graph; if we left before it
+        looked, it could not tell our settings from a stranger's and would run on (waiting
+        forever in lockstep). So we say we are stopping, and wait until the peer says so too,
+        or no node of the peer's name publishes settings any more, or `timeout` [s].
+        """
+        self.publish(self.mine, stopping=True)
+        deadline = time.monotonic() + timeout
+        while self._take is not None and time.monotonic() < deadline:
+            self._read()
+            peers = {gid for gid in self._names.publisher_gids()
+                     if not (self._names.name_of(gid) or '!').startswith('!')}
+            if not peers or peers & self._stopping:
+                return
+            time.sleep(0.05)
 
     def _read(self) -> None:
         """Take every queued loop_config message into `_pending` by publisher GID."""
@@ -182,10 +209,14 @@ class Handshake:
                     message = deserialize_message(data, DiagnosticArray)
                 except Exception:  # noqa: B902 - rmw raises a bare RuntimeError on bad CDR
                     continue
+            if gid:
+                self._names.name_of(gid)  # looked up now, while the publisher is in the graph
             for status in message.status:
                 settings = LoopSettings.from_status(status)
                 if settings is not None:
                     self._pending[gid] = settings
+                    if any(kv.key == 'stopping' and kv.value == 'true' for kv in status.values):
+                        self._stopping.add(gid)
 
     def check(self) -> str | None:
         """Read the peer's settings; return the line to exit with if they disagree, else None.
@@ -200,15 +231,18 @@ class Handshake:
             self._pending.clear()
         else:
             current = self._names.publisher_gids()
-            names = {gid: self._names.name_of(gid) for gid in current}
-            candidates = {gid for gid, name in names.items()
-                          if name is not None and not name.startswith('!')}
+            candidates = {gid for gid in current
+                          if not (self._names.name_of(gid) or '!').startswith('!')}
             for gid in list(self._pending):
-                if gid in candidates:
-                    self._from[gid] = self._pending.pop(gid)
-                elif gid not in current or names.get(gid) is not None:
-                    del self._pending[gid]  # gone, or another node's: not the peer's
-            self._from = {gid: s for gid, s in self._from.items() if gid in candidates}
+                # the name is looked up (and kept) while the publisher is in the graph, so a
+                # peer that disagreed and already stopped still counts
+                name = self._names.name_of(gid)
+                if name is not None:
+                    settings = self._pending.pop(gid)
+                    if not name.startswith('!'):
+                        self._from[gid] = settings
+            if any(gid in candidates for gid in self._from):
+                self._from = {gid: s for gid, s in self._from.items() if gid in candidates}
             if len(candidates) > 1:
                 if frozenset(candidates) not in self._reported:
                     self._reported.add(frozenset(candidates))
@@ -219,7 +253,7 @@ class Handshake:
                 return None
         if not self._from:
             return None
-        settings = self.peer = next(iter(self._from.values()))
+        settings = self.peer = list(self._from.values())[-1]  # the latest
         plant, controller = ((self.mine, settings) if self.mine.role == 'plant'
                              else (settings, self.mine))
         if plant.role != 'plant' or controller.role != 'controller':

@@ -366,6 +366,8 @@ class DsmcPlant(CountedParametersNode):
 
     def wrap_up(self, reason: str) -> None:
         """Publish the final status, wait for the last states to be acknowledged, report."""
+        if self.exit_code == EXIT_PEER_MISMATCH:
+            self.handshake.linger()
         if self._phase != 'finished':
             self._finish(EXIT_OK, f'{reason} at sample {self.plant.sample}')
         self.diagnostics.publish()

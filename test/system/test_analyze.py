@@ -71,7 +71,7 @@ def test_a_recorded_realtime_run_reports_its_timing_and_replays_exactly(
     # the run's summary has the timing, the bag is complete
     for line in ('  answers     latency p50 / p99 / max', '  ticks       jitter p50 / p99 / max',
                  '  deadlines   ', '  real-time   scheduling granted, memory locked',
-                 'every sample the plant published and the controller answered'):
+                 'every sample the plant published, and every answer it took'):
         assert line in output, line
     loop = json.loads((run / 'analysis' / 'metrics.json').read_text())['loop']
     timing = loop['timing']

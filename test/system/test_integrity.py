@@ -84,7 +84,7 @@ def test_recorded_runs_on_a_loaded_machine_are_complete(tmp_path: Path,
                 lambda: bringup.process.poll() is not None) else bringup.process.wait()
             log = bringup.output()
             assert code == 0, log[-4000:]
-            assert 'every sample the plant published and the controller answered' in log
+            assert 'every sample the plant published, and every answer it took' in log
             counts = message_counts(output / 'bag')
             done = parse_done_line(log)
             assert counts['/joint_states'] >= done.count('states') == 10_001
@@ -112,7 +112,7 @@ def test_a_paused_recorder_slows_the_lockstep_loop_and_loses_nothing(
         code = bringup.stop(signal.SIGKILL)
     log = bringup.output()
     assert code == 0, log[-4000:]
-    assert 'every sample the plant published and the controller answered' in log
+    assert 'every sample the plant published, and every answer it took' in log
     assert message_counts(output / 'bag')['/joint_states'] >= 15_001
 
 
