@@ -38,9 +38,8 @@ from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
-from std_msgs.msg import String
 
-from ..nodes.presence import Instance, live, PRESENCE_QOS, read_instances
+from ..nodes.presence import ANNOUNCEMENT_TYPE, Instance, live, PRESENCE_QOS, read_instances
 from ..nodes.waitset import ManualCallbackGroup
 from ..params.values import format_get_output, parse_parameter_value, parsed_from_message
 from ..params.values import ParameterType, ParsedValue, TYPE_NAMES, VALUE_FIELDS
@@ -188,7 +187,8 @@ class ParameterSession:
             return
         heard: dict[str, tuple[Instance, float]] = {}
         subscription = self._node.create_subscription(
-            String, f'{self.remote_node}/_presence', lambda message: None, PRESENCE_QOS,
+            ANNOUNCEMENT_TYPE, f'{self.remote_node}/_presence', lambda message: None,
+            PRESENCE_QOS,
             callback_group=ManualCallbackGroup())
         try:
             deadline = time.monotonic() + PRESENCE_LISTEN_TIME

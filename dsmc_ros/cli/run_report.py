@@ -136,7 +136,7 @@ def loop_failures(plant: PlantDone | None) -> list[str]:
         return []
     if longest <= timeout:
         return []
-    return [f'the arm ran {longest:.3f} s without the controller\'s answers (longest stretch, '
+    return [f"the arm ran {longest:.3f} s without the controller's answers (longest stretch, "
             f'beyond command_timeout {timeout:g} s): {plant.count("fallback_samples"):,} '
             f'samples on the fallback, {plant.count("zero_torque_samples"):,} of them at zero '
             f'torque; the plant took {plant.count("answers"):,} answers for '

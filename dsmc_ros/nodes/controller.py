@@ -12,23 +12,9 @@ stamped with state k's stamp:
 - `~/reference` (JointState): qd(k) [rad], dqd(k) [rad/s], ddqd(k) [rad/s^2];
 - `~/sliding_surface` (JointState): position = sigma(k) [rad] per joint.
 
-Which states it answers (docs/fault-tolerance.md):
-
-- Only those of one plant: the first publisher of a valid state whose node is `plant_name`;
-  states from any other publisher are rejected (`joint_states_publisher`) before they are
-  deserialized (dsmc_ros.nodes.binding).
-- Only plausible samples, k = round(stamp / Ts) on the Ts grid: the next one after the last
-  answered sample, or one at most `max_sample_gap` ahead (a realtime loop may drop a state;
-  the law's history is then taken from the measured state, as at a start). The last answered
-  sample again is a re-publication (the lockstep plant re-publishes when an answer is late): it
-  gets the same answer again, not a new one. Anything else (backwards, or a jump ahead such as
-  a forged stamp) is rejected (`joint_states_stamp`) and changes nothing.
-- After `state_timeout` without a valid state the controller is stale (WARN, `state_timeouts`)
-  and releases the plant. A stream that then continues at the next sample (or within
-  `max_sample_gap`) continues the law; one that starts again at an earlier sample (a restarted
-  plant) starts the law afresh from its first state, once a new subscriber of its commands has
-  matched (until then the lockstep plant re-publishes the state), so no answer is lost. A jump
-  ahead is rejected whether the controller is stale or not.
+Which states it answers, from which plant, and how it catches up behind a realtime plant:
+dsmc_ros.nodes.state_input. Plant and controller check each other's settings (sample_time,
+joints, torque limits) and stop on a disagreement: dsmc_ros.nodes.handshake.
 
 Bad states are rejected (counted on /diagnostics) and never reach the law; a non-finite torque
 is never published (`non_finite_output`; the law's state stays that of the last answer). The
@@ -43,30 +29,26 @@ import time
 from typing import Any, Final
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .binding import PeerBinding
 from .glue import (
-    check_parameters, CountedParametersNode, Diagnostics, INPUT_QOS, JointMatcher, plain_value,
-    sample_of, stream_qos)
+    check_parameters, CountedParametersNode, Diagnostics, plain_value, sample_of, stream_qos,
+    wait_for_acknowledgements)
 from .handshake import Handshake, LoopSettings
 from .presence import Presence
 from .process import apply_realtime
-from .publisher_take import PublisherTake
 from .runner import run_node
-from .waitset import ManualCallbackGroup, WaitSet
+from .state_input import StateInput
+from .waitset import WaitSet
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
 from ..core.simulation import make_controller
 from ..interface import (
     CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, EFFORT_COMMANDS, EXIT_OK, EXIT_PEER_MISMATCH,
-    format_controller_done_line, JOINT_COMMANDS, JOINT_STATES, PLANT_LOOP_CONFIG, REFERENCE,
-    SLIDING_SURFACE)
+    format_controller_done_line, JOINT_COMMANDS, PLANT_LOOP_CONFIG, REFERENCE, SLIDING_SURFACE)
 from ..params import (
     controller_config, controller_gains, CONTROLLER_PARAMETERS, nominal_from, reference_from)
 
@@ -113,18 +95,11 @@ class DsmcController(CountedParametersNode):
             JointState, REFERENCE.published_as, stream)
         self._sigma_publisher = self.create_publisher(
             JointState, SLIDING_SURFACE.published_as, stream)
-        self._subscription = self.create_subscription(
-            JointState, JOINT_STATES.name, lambda message: None, INPUT_QOS,
-            callback_group=ManualCallbackGroup())
-        self._take = PublisherTake.create(self._subscription)
-        self._binding = PeerBinding(self, self._subscription.topic_name,
-                                    self._values['plant_name'], self.diagnostics.reject,
-                                    'joint_states_publisher')
-        if self._take is None:
-            self._binding.enabled = False
-            self.get_logger().warning('publisher identities are not available here: '
-                                      'joint_states of any publisher are answered')
-        self._matcher = JointMatcher(self.joints)
+        self.states = StateInput(self, self.joints, self.sample_time, self._values['plant_name'],
+                                 self.diagnostics, lambda: self._values['max_sample_gap'],
+                                 lambda: self.realtime_plant)
+        self._subscription = self.states.subscription
+        self._binding = self.states.binding
         self._command = JointState(name=list(self.joints), effort=[0.0, 0.0])
         self._effort = Float64MultiArray()
         self._reference_message = JointState(name=list(self.joints))
@@ -150,7 +125,7 @@ class DsmcController(CountedParametersNode):
             self._values['realtime_priority'])
         self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'waiting for joint_states')
         # Every entity exists now: the wait set holds the subscription, services and timers.
-        self._wait_set = WaitSet(self.context, [self._subscription.handle], self)
+        self._wait_set = WaitSet(self.context, [self.states.handle], self)
         self.get_logger().info(
             f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
             f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}; '
@@ -200,30 +175,7 @@ class DsmcController(CountedParametersNode):
 
     def _take_all(self) -> int:
         """Take and handle every queued joint_states message; return how many."""
-        count = 0
-        take = self._take
-        if take is None:
-            while (taken := self._subscription.handle.take_message(JointState, False)):
-                self._on_state(taken[0], None)
-                count += 1
-            return count
-        held = self._binding.held()
-        states: list[tuple[JointState, bytes]] = []
-        while (taken := (held.pop(0) if held else take.take())) is not None:
-            data, gid = taken
-            count += 1
-            # A stranger's message is refused before it costs a deserialization.
-            admitted = self._binding.admit(gid)
-            if admitted is None:
-                self._binding.hold(data, gid)
-            elif admitted:
-                states.append((deserialize_message(data, JointState), gid))
-        keep = self._values['max_sample_gap'] + 1
-        if len(states) > keep and self.realtime_plant:
-            # Fallen behind a realtime plant (paused, starved): the older states' answers are
-            # due already; answer from the newest ones, as a resynchronisation.
-            self.diagnostics.counts['skipped_states'] += len(states) - keep
-            states = states[-keep:]
+        count, states = self.states.take_all()
         for message, gid in states:
             self._on_state(message, gid)
         return count
@@ -233,16 +185,11 @@ class DsmcController(CountedParametersNode):
         if self.exit_code == EXIT_PEER_MISMATCH:
             self.handshake.linger()
         self.diagnostics.publish()
-        deadline = time.monotonic() + ACK_TIMEOUT
-        for publisher in (self._joint_command_publisher, self._reference_publisher,
-                          self._sigma_publisher, self._effort_publisher):
-            remaining = max(deadline - time.monotonic(), 0.0)
-            if not publisher.wait_for_all_acked(Duration(seconds=remaining)):
-                self.get_logger().warning(
-                    f'{publisher.topic_name}: not every subscriber acknowledged the last '
-                    f'messages within {ACK_TIMEOUT:g} s')
-        if self._take is not None:
-            self._take.close()
+        wait_for_acknowledgements(self, (self._joint_command_publisher, self._reference_publisher,
+                                  self._sigma_publisher, self._effort_publisher), ACK_TIMEOUT)
+        self.states.close()
+        self.handshake.close()
+        self.presence.close()
         rejected = sum(self.diagnostics.counts[name] for name in COUNTERS
                        if name.startswith(('joint_states', 'non_finite')))
         counts = self.diagnostics.counts
@@ -259,16 +206,11 @@ class DsmcController(CountedParametersNode):
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         result = check_parameters(self._specs, parameters)
-        peer = self.handshake.peer
         for parameter in parameters:
-            if result.successful and parameter.name == 'torque_limit' and peer is not None:
-                above = [f'{joint} {limit:g} N m' for joint, limit
-                         in peer.limits_by_joint().items() if limit < parameter.value]
-                if above:
-                    result = SetParametersResult(
-                        successful=False, reason=f'torque_limit {parameter.value:g} N m is '
-                        f'above the plant\'s torque_limit ({", ".join(above)}), which would '
-                        'saturate the commands')
+            refusal = (self.handshake.torque_limit_refusal(parameter.value)
+                       if result.successful and parameter.name == 'torque_limit' else None)
+            if refusal:
+                result = SetParametersResult(successful=False, reason=refusal)
         if result.successful:
             proposed = dict(self._values)
             proposed.update({p.name: plain_value(p.value) for p in parameters})
@@ -300,31 +242,6 @@ class DsmcController(CountedParametersNode):
 
     # -- state input ------------------------------------------------------------------------
 
-    def _read_state(self, message: JointState) -> tuple[str, str] | tuple[list[float], ...]:
-        """Return (q, dq) in `joints` order, or (counter, reason) of a rejection."""
-        names = message.name
-        count = len(names)
-        if count == 0:
-            return 'joint_states_empty', 'joint_states has no joint names'
-        if len(message.position) != count or len(message.velocity) != count:
-            return ('joint_states_length',
-                    f'joint_states arrays differ in length: {count} names, '
-                    f'{len(message.position)} positions, {len(message.velocity)} velocities')
-        if len(message.effort) not in (0, count):
-            return ('joint_states_length',
-                    f'joint_states has {len(message.effort)} efforts for {count} names')
-        indices = self._matcher.indices(names)
-        if isinstance(indices, str):
-            return 'joint_states_names', f'joint_states {indices}'
-        first, second = indices
-        position, velocity = message.position, message.velocity
-        q = [position[first], position[second]]
-        dq = [velocity[first], velocity[second]]
-        if not (math.isfinite(q[0]) and math.isfinite(q[1]) and math.isfinite(dq[0])
-                and math.isfinite(dq[1])):
-            return 'joint_states_non_finite', f'non-finite position or velocity: {q}, {dq}'
-        return q, dq
-
     def _outputs_ready(self) -> bool:
         """Return True once the plant (and a recorder, if awaited) have matched our outputs."""
         wanted = self._start_subscribers
@@ -339,48 +256,10 @@ class DsmcController(CountedParametersNode):
                 throttle_duration_sec=2.0)
         return self._outputs_matched
 
-    def _classify(self, sample: int, gid: bytes | None) -> tuple[str, str]:
-        """Return how to treat state `sample`, and why (answer, start, resend, gap, resync...)."""
-        last = self._last_sample
-        if last is None or not self.controller.started:
-            return 'start', 'first state'
-        if sample == last + 1:
-            return 'answer', ''
-        if sample == last:
-            return 'resend', ''
-        if sample < last:
-            if self._stale:  # a restarted plant (from sample 0): the restart rule decides
-                return 'start', f'stream restarted at sample {sample} after {last}'
-            return ('reject', f'stamp of sample {sample} is older than the last answered '
-                    f'sample {last}')
-        gap = self._values['max_sample_gap']
-        if sample - last > gap:
-            if self._may_resync(sample - last, gid):
-                return ('resync', f'fell {sample - last} samples behind the realtime plant '
-                        f'(last answered sample {last}): resynchronised at sample {sample}')
-            return ('reject', f'stamp of sample {sample} jumps {sample - last} samples ahead '
-                    f'of the last answered sample {last} (max_sample_gap {gap})')
-        return 'gap', f'{sample - last - 1} sample(s) missing before sample {sample}'
-
-    def _may_resync(self, jump: int, gid: bytes | None) -> bool:
-        """Return True if a jump ahead is the realtime plant moving on while we fell behind.
-
-        Only a realtime plant's stream runs ahead (a lockstep plant waits for every answer),
-        only from the bound plant (or, once stale, the one the binding admits again), and only
-        as far as the wall time since the last answer allows: a forged stamp far ahead is
-        still rejected.
-        """
-        if not self.realtime_plant:
-            return False
-        if gid != self._binding.bound and not (self._stale and self._binding.bound is None):
-            return False
-        elapsed = time.monotonic() - self._last_valid_wall
-        return jump <= elapsed / self.sample_time + self._values['max_sample_gap']
-
     def _on_state(self, message: JointState, gid: bytes | None) -> None:
         if not self._outputs_matched and not self._outputs_ready():
             return  # unanswered: the lockstep plant re-publishes this state after its timeout
-        state = self._read_state(message)
+        state = self.states.read(message)
         if isinstance(state[0], str):
             self.diagnostics.reject(*state)
             return
@@ -392,7 +271,8 @@ class DsmcController(CountedParametersNode):
                 f'{message.header.stamp.nanosec:09d} s is not on the Ts = '
                 f'{self.sample_time:g} s grid (does sample_time match the plant?)')
             return
-        kind, why = self._classify(sample, gid)
+        kind, why = self.states.classify(sample, self._last_sample, self.controller.started,
+                                         self._stale, self._last_valid_wall, gid)
         if kind == 'reject':
             self.diagnostics.reject('joint_states_stamp', why)
             return

@@ -14,6 +14,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -149,6 +150,21 @@ def coerce_integer(specs: Mapping[str, ParameterSpec], parameter: Parameter) -> 
 def all_finite(values: Iterable[float]) -> bool:
     """Return True if every value is a finite float."""
     return all(math.isfinite(v) for v in values)
+
+
+def wait_for_acknowledgements(node: Node, publishers: Iterable[Any], timeout: float) -> None:
+    """Wait up to `timeout` [s] in all until every subscriber acknowledged what `publishers` sent.
+
+    The nodes call it at the end, so a reliable subscriber (the recorder) gets the last samples;
+    each publisher whose subscribers did not acknowledge in time is logged.
+    """
+    deadline = time.monotonic() + timeout
+    for publisher in publishers:
+        remaining = max(deadline - time.monotonic(), 0.0)
+        if not publisher.wait_for_all_acked(Duration(seconds=remaining)):
+            node.get_logger().warning(
+                f'{publisher.topic_name}: not every subscriber acknowledged the last messages '
+                f'within {timeout:g} s')
 
 
 class CountedParametersNode(Node):

@@ -172,6 +172,28 @@ class Handshake:
         array.header.stamp = self._node.get_clock().now().to_msg()
         self._publisher.publish(array)
 
+    def torque_limit_refusal(self, value: float) -> str | None:
+        """Return why this node may not set its torque_limit to `value` now (None: it may).
+
+        A controller's limit above the plant's would have its commands saturated, a plant's
+        below the controller's likewise: refused while the peer's settings are known.
+        """
+        peer = self.peer
+        if peer is None:
+            return None
+        if self.mine.role == 'controller':
+            limits = [f'{joint} {limit:g} N m' for joint, limit in peer.limits_by_joint().items()
+                      if limit < value]
+            where = "above the plant's"
+        else:
+            limits = [f'{joint} {limit:g} N m' for joint, limit in peer.limits_by_joint().items()
+                      if limit > value]
+            where = "below the controller's"
+        if not limits:
+            return None
+        return (f'torque_limit {value:g} N m is {where} torque_limit ({", ".join(limits)}): '
+                'its commands would be saturated')
+
     def linger(self, timeout: float = LINGER) -> None:
         """Before exiting on a disagreement: stay in the graph until the peer knows.
 
@@ -189,6 +211,11 @@ class Handshake:
             if not peers or peers & self._stopping:
                 return
             time.sleep(0.05)
+
+    def close(self) -> None:
+        """Free the taker's buffer (before the node is destroyed)."""
+        if self._take is not None:
+            self._take.close()
 
     def _read(self) -> None:
         """Take every queued loop_config message into `_pending` by publisher GID."""

@@ -21,19 +21,18 @@ Modes (parameter `mode`):
   (T_k = T_1 + (k - 1) Ts, no drift): at T_k+1 the plant integrates [t_k, t_k+1) with the
   answer that is due (state k - d), or holds the last torque and counts a deadline miss when
   it has not come, and publishes state k+1. With no valid answer for `command_timeout` it
-  applies zero torque (WARN) until answers return. A tick that starts more than one period late
-  is an overrun: the schedule is moved on (the slip is reported) instead of bursting.
+  applies zero torque until answers return, its status ERROR at once; the samples on this
+  fallback and their longest stretch are counted (dsmc_bringup fails a run whose stretch
+  exceeds `command_timeout`). A tick that starts more than one period late is an overrun: the
+  schedule is moved on (the slip is reported) instead of bursting.
   `realtime_priority` and `lock_memory` ask the OS for SCHED_FIFO and mlockall.
 
-Timing on /diagnostics (1 Hz, every counter from the start) and in the final line: tick jitter
-(how late each state was published) and answer latency (state published to its answer taken),
-p50 / p99 / max, deadline misses, late answers, overruns. The tick schedule and these figures:
-dsmc_ros.nodes.plant_timing.
+The tick schedule, the timing figures (on /diagnostics and in the final line) and the fallback
+record: dsmc_ros.nodes.plant_timing.
 
-Payload: m1, m2 are live parameters; `~/apply_mass_change` (std_srvs/Trigger) applies
-`mass_change_m1`, `mass_change_m2` now, and the scheduled change at `mass_change_time` goes
-through the same path (dsmc_ros.nodes.payload). Every change is logged, appears on
-/parameter_events and is published on `~/mass_change`.
+Payload changes (live m1, m2, the `~/apply_mass_change` service, the schedule):
+dsmc_ros.nodes.payload. The loop settings plant and controller check each other against
+(sample_time, joints, torque limits; a disagreement stops both): dsmc_ros.nodes.handshake.
 """
 from __future__ import annotations
 
@@ -42,7 +41,6 @@ import time
 from typing import Any, Final
 
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -52,7 +50,7 @@ from .backpressure import ACK_CHECK_PERIOD, Backpressure
 from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, plain_value, seconds_to_stamp,
-    stream_qos)
+    stream_qos, wait_for_acknowledgements)
 from .handshake import Handshake, LoopSettings
 from .payload import Payload
 from .plant_timing import FallbackRecord, PlantTiming
@@ -269,7 +267,7 @@ class DsmcPlant(CountedParametersNode):
             torque = (0.0, 0.0)
             if not self._watchdog_tripped:
                 self._trip_zero_torque(silent)
-        self.fallback.applied(missed or zero_torque, zero_torque)
+        self.fallback.applied(missed or zero_torque, zero_torque, now)
         if self._advance(torque):
             self.timing.ticked(time.monotonic())
             self._publish_state()
@@ -371,14 +369,12 @@ class DsmcPlant(CountedParametersNode):
         if self._phase != 'finished':
             self._finish(EXIT_OK, f'{reason} at sample {self.plant.sample}')
         self.diagnostics.publish()
-        deadline = time.monotonic() + ACK_TIMEOUT
-        for publisher in (self._state_publisher, self._clock_publisher, self.payload.publisher):
-            remaining = max(deadline - time.monotonic(), 0.0)
-            if not publisher.wait_for_all_acked(Duration(seconds=remaining)):
-                self.get_logger().warning(
-                    f'{publisher.topic_name}: not every subscriber acknowledged the last '
-                    f'messages within {ACK_TIMEOUT:g} s')
+        wait_for_acknowledgements(
+            self, (self._state_publisher, self._clock_publisher, self.payload.publisher),
+            ACK_TIMEOUT)
         self.commands.close()
+        self.handshake.close()
+        self.presence.close()
         wall = time.monotonic() - self._start_wall
         fields = self.timing_fields()
         summary = (f'{self._finish_message}: {self.plant.sample} samples, t = '
@@ -477,16 +473,11 @@ class DsmcPlant(CountedParametersNode):
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         result = check_parameters(self._specs, parameters)
-        peer = self.handshake.peer
         for parameter in parameters:
-            if result.successful and parameter.name == 'torque_limit' and peer is not None:
-                below = [f'{joint} {limit:g} N m' for joint, limit
-                         in peer.limits_by_joint().items() if limit > parameter.value]
-                if below:
-                    result = SetParametersResult(
-                        successful=False, reason=f'torque_limit {parameter.value:g} N m is '
-                        f'below the controller\'s torque_limit ({", ".join(below)}): lower '
-                        'that first')
+            refusal = (self.handshake.torque_limit_refusal(parameter.value)
+                       if result.successful and parameter.name == 'torque_limit' else None)
+            if refusal:
+                result = SetParametersResult(successful=False, reason=refusal)
         return result
 
     def _after_set_parameters(self, parameters: list[Parameter]) -> None:

@@ -45,25 +45,23 @@ class FallbackRecord:
         """Samples held over a real miss or at zero torque."""
         self.zero_torque = 0
         """Of those, the samples at zero torque (no answer for command_timeout)."""
-        self.longest = 0
-        """The longest run of consecutive fallback samples."""
-        self._run = 0
+        self.longest_seconds = 0.0
+        """The longest stretch of consecutive fallback samples [s of wall time]: from the
+        tick of its first sample to the end of its last (overruns count, as they last)."""
+        self._since: float | None = None
 
-    def applied(self, fallback: bool, zero_torque: bool) -> None:
-        """Count one integrated sample: whether it ran on the fallback, and at zero torque."""
+    def applied(self, fallback: bool, zero_torque: bool, now: float) -> None:
+        """Count one integrated sample, ticked at wall time `now` [s, time.monotonic]."""
         if not fallback:
-            self._run = 0
+            self._since = None
             return
         self.samples += 1
         self.zero_torque += zero_torque
-        self._run += 1
-        if self._run > self.longest:
-            self.longest = self._run
-
-    @property
-    def longest_seconds(self) -> float:
-        """The longest stretch on the fallback [s]."""
-        return self.longest * self.sample_time
+        if self._since is None:
+            self._since = now
+        stretch = now - self._since + self.sample_time
+        if stretch > self.longest_seconds:
+            self.longest_seconds = stretch
 
     def fields(self) -> dict[str, str]:
         """Return the figures as text, for /diagnostics and the final line."""

@@ -255,6 +255,7 @@ class Recorder(Node):
 
     def close(self) -> None:
         """Destroy the subscriptions, close the bag and log the message counts."""
+        self.presence.close()
         self._hot.clear()
         for subscription in self._subscriptions_by_topic.values():
             self.destroy_subscription(subscription)

@@ -110,8 +110,8 @@ def test_live_torque_limits_are_refused_where_the_peer_would_saturate_them():
         result = node.set_parameters([Parameter('torque_limit', value=1e6)])[0]
         assert not result.successful
         assert result.reason == ("torque_limit 1e+06 N m is above the plant's torque_limit "
-                                 '(joint1 200 N m, joint2 200 N m), which would saturate the '
-                                 'commands')
+                                 '(joint1 200 N m, joint2 200 N m): its commands would be '
+                                 'saturated')
         assert node.set_parameters([Parameter('torque_limit', value=200.0)])[0].successful
         # its new settings are published: a plant would see the new limit
         assert node.handshake.mine.torque_limits == (200.0, 200.0)

@@ -3,9 +3,10 @@ import math
 import subprocess
 import sys
 
-from dsmc_ros.nodes.plant_timing import EXECUTOR_SLACK, PlantTiming
+from dsmc_ros.nodes.plant_timing import EXECUTOR_SLACK, FallbackRecord, PlantTiming
 from dsmc_ros.nodes.process import RealtimeReport
 from harness.paths import ROOT
+import pytest
 
 TS = 0.001
 
@@ -60,3 +61,21 @@ def test_the_module_imports_no_rclpy() -> None:
     code = ('import sys, dsmc_ros.nodes.plant_timing; '
             "sys.exit(any(m.split('.')[0] == 'rclpy' for m in sys.modules))")
     assert subprocess.run([sys.executable, '-c', code], cwd=ROOT, timeout=60).returncode == 0
+
+
+def test_the_fallback_record_counts_held_and_zero_torque_samples_and_the_longest_stretch():
+    record = FallbackRecord(0.001)
+    # answered, then 3 held samples (ticks 1 ms apart), answered, then a stretch that ends at
+    # zero torque and lasts 0.5 s of wall time although an overrun skipped most of its ticks
+    record.applied(False, False, 10.000)
+    for tick in (10.001, 10.002, 10.003):
+        record.applied(True, False, tick)
+    record.applied(False, False, 10.004)
+    assert (record.samples, record.zero_torque) == (3, 0)
+    assert record.longest_seconds == pytest.approx(0.003)
+    record.applied(True, False, 11.000)
+    record.applied(True, True, 11.499)
+    assert (record.samples, record.zero_torque) == (5, 1)
+    assert record.longest_seconds == pytest.approx(0.5)
+    assert record.fields() == {'fallback_samples': '5', 'zero_torque_samples': '1',
+                               'longest_fallback_s': '0.500000'}

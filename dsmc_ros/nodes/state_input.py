@@ -1,0 +1,188 @@
+"""The controller's state input: which joint_states it answers, from the one bound plant.
+
+Which states the controller answers (docs/fault-tolerance.md):
+
+- Only those of one plant: the first publisher of a valid state whose node is `plant_name`;
+  states from any other publisher are rejected (`joint_states_publisher`) before they are
+  deserialized (dsmc_ros.nodes.binding).
+- Only plausible samples, k = round(stamp / Ts) on the Ts grid: the next one after the last
+  answered sample, or one at most `max_sample_gap` ahead (a realtime loop may drop a state;
+  the law's history is then taken from the measured state, as at a start). The last answered
+  sample again is a re-publication (the lockstep plant re-publishes when an answer is late): it
+  gets the same answer again, not a new one. Anything else (backwards, or a jump ahead such as
+  a forged stamp) is rejected (`joint_states_stamp`) and changes nothing.
+- After `state_timeout` without a valid state the controller is stale (WARN, `state_timeouts`)
+  and releases the plant. A stream that then continues at the next sample (or within
+  `max_sample_gap`) continues the law; one that starts again at an earlier sample (a restarted
+  plant) starts the law afresh from its first state, once a new subscriber of its commands has
+  matched (until then the lockstep plant re-publishes the state), so no answer is lost.
+- Behind a realtime plant (its `~/loop_config` says so, dsmc_ros.nodes.handshake): a
+  controller that was paused or starved finds the plant's stream ahead of it. It answers the
+  newest `max_sample_gap + 1` queued states only (`skipped_states`: the older ones' answers are
+  due already) and resynchronises at the first of them (`resyncs`, logged; the law restarts from
+  the measured state), provided the state is the bound plant's (or, once stale, the one the
+  binding admits again) and the jump is no larger than the wall time since the last answer
+  allows. A lockstep plant never runs ahead: there a jump stays a rejection.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+import math
+import time
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+
+from .binding import PeerBinding
+from .glue import Diagnostics, INPUT_QOS, JointMatcher
+from .publisher_take import PublisherTake
+from .waitset import ManualCallbackGroup
+from ..interface import JOINT_STATES
+
+State = tuple[list[float], list[float]]
+"""(q, dq) in the controller's joint order [rad, rad/s]."""
+
+
+class StateInput:
+    """Subscribe to joint_states; take, bind, read and classify the plant's states.
+
+    Args:
+        node: The controller node.
+        joints: Its joint names, in the order of its math.
+        sample_time: Ts [s].
+        plant_name: The node whose states are answered ('' = the first valid publisher).
+        diagnostics: The controller's counters.
+        max_sample_gap: Returns the live `max_sample_gap` [samples].
+        realtime_plant: Returns True once the plant's settings say it runs on the wall clock.
+
+    """
+
+    def __init__(self, node: Node, joints: Sequence[str], sample_time: float, plant_name: str,
+                 diagnostics: Diagnostics, max_sample_gap: Callable[[], int],
+                 realtime_plant: Callable[[], bool]) -> None:
+        self.subscription = node.create_subscription(
+            JointState, JOINT_STATES.name, lambda message: None, INPUT_QOS,
+            callback_group=ManualCallbackGroup())
+        self._take = PublisherTake.create(self.subscription)
+        self.binding = PeerBinding(node, self.subscription.topic_name, plant_name,
+                                   diagnostics.reject, 'joint_states_publisher')
+        if self._take is None:
+            self.binding.enabled = False
+            node.get_logger().warning('publisher identities are not available here: '
+                                      'joint_states of any publisher are answered')
+        self._matcher = JointMatcher(joints)
+        self._sample_time = sample_time
+        self._diagnostics = diagnostics
+        self._max_sample_gap = max_sample_gap
+        self._realtime_plant = realtime_plant
+
+    @property
+    def handle(self) -> Any:
+        """The subscription's rcl handle, for the controller's wait set."""
+        return self.subscription.handle
+
+    def take_all(self) -> tuple[int, list[tuple[JointState, bytes | None]]]:
+        """Take every queued message; return (how many, the admitted states to handle).
+
+        Behind a realtime plant only the newest `max_sample_gap + 1` states are returned.
+        """
+        states: list[tuple[JointState, bytes | None]] = []
+        count = 0
+        take = self._take
+        if take is None:
+            while (taken := self.subscription.handle.take_message(JointState, False)):
+                states.append((taken[0], None))
+                count += 1
+            return count, states
+        held = self.binding.held()
+        while (raw := (held.pop(0) if held else take.take())) is not None:
+            data, gid = raw
+            count += 1
+            # A stranger's message is refused before it costs a deserialization.
+            admitted = self.binding.admit(gid)
+            if admitted is None:
+                self.binding.hold(data, gid)
+            elif admitted:
+                states.append((deserialize_message(data, JointState), gid))
+        keep = self._max_sample_gap() + 1
+        if len(states) > keep and self._realtime_plant():
+            # Fallen behind a realtime plant (paused, starved): the older states' answers are
+            # due already; answer from the newest ones, as a resynchronisation.
+            self._diagnostics.counts['skipped_states'] += len(states) - keep
+            states = states[-keep:]
+        return count, states
+
+    def read(self, message: JointState) -> State | tuple[str, str]:
+        """Return (q, dq) in `joints` order, or (counter, reason) of a rejection."""
+        names = message.name
+        count = len(names)
+        if count == 0:
+            return 'joint_states_empty', 'joint_states has no joint names'
+        if len(message.position) != count or len(message.velocity) != count:
+            return ('joint_states_length',
+                    f'joint_states arrays differ in length: {count} names, '
+                    f'{len(message.position)} positions, {len(message.velocity)} velocities')
+        if len(message.effort) not in (0, count):
+            return ('joint_states_length',
+                    f'joint_states has {len(message.effort)} efforts for {count} names')
+        indices = self._matcher.indices(names)
+        if isinstance(indices, str):
+            return 'joint_states_names', f'joint_states {indices}'
+        position, velocity = message.position, message.velocity
+        q = [position[index] for index in indices]
+        dq = [velocity[index] for index in indices]
+        if not all(math.isfinite(v) for v in q) or not all(math.isfinite(v) for v in dq):
+            return 'joint_states_non_finite', f'non-finite position or velocity: {q}, {dq}'
+        return q, dq
+
+    def classify(self, sample: int, last: int | None, started: bool, stale: bool,
+                 last_valid_wall: float, gid: bytes | None) -> tuple[str, str]:
+        """Return how to treat state `sample`, and why (answer, start, resend, gap, resync...).
+
+        Args:
+            sample: The state's sample k.
+            last: The last answered sample (None: none yet).
+            started: The law has its history (q(k-1), e(k-1)).
+            stale: No valid state came for `state_timeout`.
+            last_valid_wall: When the last valid state came [s, time.monotonic].
+            gid: The state's publisher.
+
+        """
+        if last is None or not started:
+            return 'start', 'first state'
+        if sample == last + 1:
+            return 'answer', ''
+        if sample == last:
+            return 'resend', ''
+        if sample < last:
+            if stale:  # a restarted plant (from sample 0): the restart rule decides
+                return 'start', f'stream restarted at sample {sample} after {last}'
+            return ('reject', f'stamp of sample {sample} is older than the last answered '
+                    f'sample {last}')
+        gap = self._max_sample_gap()
+        jump = sample - last
+        if jump > gap:
+            if self._may_resync(jump, gid, stale, last_valid_wall):
+                return ('resync', f'fell {jump} samples behind the realtime plant (last '
+                        f'answered sample {last}): resynchronised at sample {sample}')
+            return ('reject', f'stamp of sample {sample} jumps {jump} samples ahead of the '
+                    f'last answered sample {last} (max_sample_gap {gap})')
+        return 'gap', f'{jump - 1} sample(s) missing before sample {sample}'
+
+    def _may_resync(self, jump: int, gid: bytes | None, stale: bool,
+                    last_valid_wall: float) -> bool:
+        """Return True if a jump ahead is the realtime plant moving on while we fell behind."""
+        if not self._realtime_plant():
+            return False
+        bound = self.binding.bound
+        if gid != bound and not (stale and bound is None):
+            return False
+        elapsed = time.monotonic() - last_valid_wall
+        return jump <= elapsed / self._sample_time + self._max_sample_gap()
+
+    def close(self) -> None:
+        """Free the taker's buffer (before the subscription is destroyed)."""
+        if self._take is not None:
+            self._take.close()
