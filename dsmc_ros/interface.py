@@ -15,8 +15,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+import os
 import re
+import stat
 from typing import Final
+import unicodedata
 
 PACKAGE: Final = 'dsmc_ros'
 
@@ -245,8 +248,8 @@ def format_recorded_line(topic: str, messages: int, stamps: int | None) -> str:
 
 
 def format_error_line(node: str, message: str) -> str:
-    """Return a node's one-line error (the message on one line)."""
-    return f'{node}: error ' + ' '.join(message.split())
+    """Return a node's one-line error (the message on one line, control characters escaped)."""
+    return f'{node}: error ' + escape_text(' '.join(message.split()))
 
 
 def format_ready_line(pid: int) -> str:
@@ -327,3 +330,70 @@ def parse_matched_line(line: str) -> RecorderMatched | None:
     """Return the recorder's matched report in `line`, or None."""
     match = _MATCHED.search(line)
     return None if match is None else RecorderMatched(match['topic'], int(match['count']))
+
+
+# --- text and files from outside -----------------------------------------------------------
+
+CONTROL_CATEGORIES: Final = frozenset({'Cc', 'Cf', 'Cs', 'Zl', 'Zp'})
+"""Unicode categories `escape_text` escapes: controls (C0, DEL, C1: newline, ESC, BEL, ...),
+format characters (bidi overrides, zero-width), lone surrogates, line and paragraph separators."""
+
+
+def _is_control(character: str) -> bool:
+    return unicodedata.category(character) in CONTROL_CATEGORIES
+
+
+def escape_text(text: str) -> str:
+    r"""Return `text` with every control or format character shown as an escape, e.g. ``\x1b``.
+
+    For text from outside (a child's output line, a name or host from a message, a file name)
+    before it reaches a terminal: ESC, BEL, a carriage return or a bidi override could
+    otherwise rewrite what the terminal shows. ``\x..`` below U+0100, ``\u....`` or
+    ``\U........`` above; everything else, backslashes included, stays as it is (the result is
+    for reading, not for decoding back).
+    """
+    if text.isprintable():  # the common case, fast: nothing to escape
+        return text
+    return ''.join(repr(character)[1:-1] if _is_control(character) else character
+                   for character in text)
+
+
+def control_characters(text: str) -> str:
+    r"""Return the control characters of `text`, escaped and in order of appearance ('' if none).
+
+    E.g. ``'\n, \x1b'`` for a name with a newline and an ESC; what `escape_text` escapes.
+    """
+    seen: list[str] = []
+    for character in text:
+        if _is_control(character) and character not in seen:
+            seen.append(character)
+    return ', '.join(escape_text(character) for character in seen)
+
+
+_FILE_TYPES: Final = (
+    (stat.S_ISDIR, 'a directory'), (stat.S_ISFIFO, 'a FIFO (named pipe)'),
+    (stat.S_ISCHR, 'a character device'), (stat.S_ISBLK, 'a block device'),
+    (stat.S_ISSOCK, 'a socket'), (stat.S_ISREG, 'a regular file'))
+
+
+def file_type_name(mode: int) -> str:
+    """Return what a file of this `st_mode` is: 'a directory', 'a FIFO (named pipe)', ..."""
+    return next((name for test, name in _FILE_TYPES if test(mode)), 'not a regular file')
+
+
+def not_a_regular_file(path: str | os.PathLike[str]) -> str | None:
+    """Return why `path` cannot be read as a file, or None for a regular file (links followed).
+
+    E.g. 'it does not exist', 'it is a FIFO (named pipe), not a regular file'. Reading a FIFO
+    blocks until someone writes to it and a device like /dev/zero never ends, so a tool checks
+    this before it opens an input file.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return 'it does not exist'
+    except OSError as error:
+        return f'it cannot be read: {error.strerror or error}'
+    if stat.S_ISREG(mode):
+        return None
+    return f'it is {file_type_name(mode)}, not a regular file'

@@ -34,9 +34,12 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 import sqlite3
+import stat
 from typing import Final, NamedTuple
 
 from rosbags.rosbag2 import StoragePlugin
+
+from ..interface import escape_text, file_type_name
 
 BAG_VERSION: Final = 9
 STORAGE_MCAP: Final = 'mcap'
@@ -49,6 +52,11 @@ STORAGE_FILE_SUFFIXES: Final = {STORAGE_MCAP: '.mcap', STORAGE_SQLITE3: '.db3'}
 METADATA_FILE: Final = 'metadata.yaml'
 TIMESTAMP_KEY: Final = 'dsmc_ros.timestamp'
 TIMESTAMP_MEANING: Final = 'receive time, wall clock, ns since epoch'
+
+BAG_SIDE_FILES: Final = (METADATA_FILE, f'{METADATA_FILE}.tmp')
+"""Files in a bag folder that the reader or `repair` open besides the storage file."""
+SQLITE_SIDE_SUFFIXES: Final = ('-journal', '-wal', '-shm')
+"""Files next to a .db3 that SQLite opens with it (its uncommitted state)."""
 
 MCAP_MAGIC: Final = b'\x89MCAP0\r\n'
 MCAP_OP_FOOTER: Final = 0x02
@@ -138,23 +146,65 @@ class RepairReport:
     records_skipped: int = 0
 
 
+def _mode(path: Path) -> int | None:
+    """Return the st_mode of `path` (links followed), None if it does not exist."""
+    try:
+        return os.stat(path).st_mode
+    except FileNotFoundError:
+        return None
+    except OSError as error:
+        raise BagError(f'cannot read {escape_text(str(path))}: {error_text(error)}') from None
+
+
+def _refuse_special(path: Path) -> None:
+    """Raise BagError if `path` exists and is no regular file (reading a FIFO would hang)."""
+    mode = _mode(path)
+    if mode is not None and not stat.S_ISREG(mode):
+        raise BagError(f'{escape_text(str(path))} is {file_type_name(mode)}, not a regular '
+                       'file: a bag holds regular files only')
+
+
 def storage_path(path: Path) -> tuple[Path, str]:
     """Return (storage file, storage id) of a bag directory or storage file.
 
     The storage file may have any name (a renamed or copied bag folder keeps its old one).
+    Every file a reader or `repair` opens in the bag folder (the storage file, metadata.yaml,
+    SQLite's side files) must be a regular file: a FIFO named ``bag.mcap`` would block the
+    first read forever, a device never end.
+
+    Raises:
+        BagError: No bag there, or one of its files is a FIFO, a device, a folder, ...
     """
-    if path.is_file():
+    shown = escape_text(str(path))
+    mode = _mode(path)
+    if mode is None:
+        raise BagError(f'{shown} does not exist.')
+    if stat.S_ISREG(mode):
         for storage, suffix in STORAGE_FILE_SUFFIXES.items():
             if path.suffix == suffix:
+                _check_side_files(path, storage)
                 return path, storage
-        raise BagError(f'{path} is neither a bag directory nor an .mcap or .db3 file.')
-    if not path.is_dir():
-        raise BagError(f'{path} does not exist.')
+        raise BagError(f'{shown} is neither a bag directory nor an .mcap or .db3 file.')
+    if not stat.S_ISDIR(mode):
+        raise BagError(f'{shown} is {file_type_name(mode)}, not a bag directory or an .mcap '
+                       'or .db3 file')
     found = [(p, s) for s, suffix in STORAGE_FILE_SUFFIXES.items()
              for p in sorted(path.glob(f'*{suffix}'))]
     if len(found) != 1:
-        raise BagError(f'{path}: expected one .mcap or .db3 file, found {len(found)}.')
-    return found[0]
+        raise BagError(f'{shown}: expected one .mcap or .db3 file, found {len(found)}.')
+    storage_file, storage = found[0]
+    _refuse_special(storage_file)
+    for name in BAG_SIDE_FILES:
+        _refuse_special(path / name)
+    _check_side_files(storage_file, storage)
+    return storage_file, storage
+
+
+def _check_side_files(storage_file: Path, storage: str) -> None:
+    if storage == STORAGE_SQLITE3:
+        for suffix in SQLITE_SIDE_SUFFIXES:
+            side = storage_file.with_name(storage_file.name + suffix)
+            _refuse_special(side)
 
 
 def has_mcap_end_magic(storage_file: Path) -> bool:

@@ -32,14 +32,14 @@ from ruamel.yaml import YAML
 from .fast_append import make_appender
 from .layout import (
     BAG_VERSION, BagError, BagWriteError, error_text, has_mcap_end_magic, IDL_SEPARATOR,
-    is_write_failure, METADATA_FILE, RepairReport, STORAGE_FILE_SUFFIXES, STORAGE_MCAP,
-    storage_path, TIMESTAMP_KEY, TIMESTAMP_MEANING)
+    is_write_failure, METADATA_FILE, RepairReport, SQLITE_SIDE_SUFFIXES, STORAGE_FILE_SUFFIXES,
+    STORAGE_MCAP, storage_path, TIMESTAMP_KEY, TIMESTAMP_MEANING)
 from .mcap_scan import McapScan
 from .reader import iter_raw, message_counts
 
 WORK_DIR = '.dsmc_repair'
 """Folder inside the bag where an in-place repair writes the new storage file first."""
-SQLITE_SIDE_FILES = ('-journal', '-wal', '-shm')
+SQLITE_SIDE_FILES = SQLITE_SIDE_SUFFIXES
 """Files next to a .db3 that hold its uncommitted state (copied with it)."""
 
 
@@ -300,6 +300,15 @@ def _is_healthy(bag_dir: Path, storage_file: Path, storage: str) -> bool:
         return False
 
 
+def _remove_work_dir(work: Path) -> None:
+    """Remove what an interrupted repair left at `work` (a folder, or anything put there)."""
+    with suppress(OSError):
+        if work.is_dir() and not work.is_symlink():
+            shutil.rmtree(work)
+        elif work.exists() or work.is_symlink():
+            work.unlink()
+
+
 def _scan_msgtype(scan: McapScan, channel_id: int) -> str:
     channel = scan.channels.get(channel_id)
     schema = scan.schemas.get(channel[1]) if channel is not None else None
@@ -316,8 +325,8 @@ def _repair_mcap(bag_dir: Path, storage_file: Path, target: Path | None,
                  source: Path) -> RepairReport:
     """Rebuild an MCAP bag: into `target`, or in place (through WORK_DIR inside the bag)."""
     work = target if target is not None else bag_dir / WORK_DIR
-    if target is None and work.exists():
-        shutil.rmtree(work)
+    if target is None:
+        _remove_work_dir(work)
     try:
         scan, counts, dropped = _mcap_rebuild(storage_file, work)
     except Exception as error:
@@ -402,8 +411,7 @@ def repair(path: str | os.PathLike[str],
         if not target.parent.is_dir():
             raise BagError(f'{target.parent} is not a folder')
     else:
-        with suppress(OSError):
-            shutil.rmtree(bag_dir / WORK_DIR)  # left by an interrupted repair
+        _remove_work_dir(bag_dir / WORK_DIR)  # left by an interrupted repair
         if _is_healthy(bag_dir, storage_file, storage):
             return RepairReport(bag_dir, storage, message_counts(bag_dir), 0, False)
     if storage == STORAGE_MCAP:

@@ -28,8 +28,8 @@ import sys
 from typing import Any
 
 from .common import (
-    EXIT_FAILED, EXIT_INCOMPLETE_BAG, EXIT_OK, EXIT_USAGE, os_error_text, OutputError,
-    print_error, writable_folder)
+    EXIT_FAILED, EXIT_INCOMPLETE_BAG, EXIT_OK, EXIT_USAGE, os_error_text, output_path_problem,
+    OutputError, print_error, RESULT_FILES, writable_folder)
 from ..analysis.loop import plant_timing, replay_deviation, sample_gaps
 from ..analysis.recorded import (
     AnalysisError, BagRun, build_trajectory, IncompleteRecordingError, node_values, read_run,
@@ -81,6 +81,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of dsmc_analyze."""
     args = build_parser().parse_args(argv)
     topics = {name: getattr(args, f'{name}_topic') for name in TOPICS}
+    problem = output_path_problem(args.output)
+    if problem is not None:
+        print_error(PROG, problem)
+        return EXIT_USAGE
     try:
         if args.sample_time is not None and not 0.0 < args.sample_time < float('inf'):
             raise ConfigError(f'--sample-time must be > 0, got {args.sample_time}')
@@ -96,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_error(PROG, str(error))
         return EXIT_USAGE
     try:
-        writable_folder(args.output)
+        writable_folder(args.output, RESULT_FILES)
         metrics = write_outputs(trajectory, args.output, sigma_panel=True,
                                 title=f'{args.bag.name}: recorded run')
         metrics['loop'] = loop_section(run, trajectory, args.params, args.output,

@@ -3,12 +3,19 @@
 `OutputSink` is shared by the threads that read the children's output and by bringup itself;
 the status line (the plant's progress) is redrawn in place on a terminal and kept below the
 lines written meanwhile.
+
+Every line and status is shown with its control characters escaped
+(`dsmc_ros.interface.escape_text`): what passes through here comes from outside too (a child's
+output, a name or host a stranger put into a message that reached an error line, file
+names), and an ESC, BEL or carriage return in it must not rewrite the terminal.
 """
 from __future__ import annotations
 
 import sys
 import threading
 from typing import TextIO
+
+from ..interface import escape_text
 
 
 class OutputSink:
@@ -31,6 +38,7 @@ class OutputSink:
 
     def line(self, text: str, error: bool = False) -> None:
         """Write one line to stdout (or stderr), keeping the status line below it."""
+        text = escape_text(text)
         with self._lock:
             self._clear_status()
             self._write(self._stderr if error else self._stdout, text + '\n')
@@ -46,6 +54,7 @@ class OutputSink:
 
     def status(self, text: str) -> None:
         """Show `text` as the status line."""
+        text = escape_text(text)
         with self._lock:
             if self._in_place:
                 self._status = text

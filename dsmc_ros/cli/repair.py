@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 import sys
 
-from .common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, print_error
+from .common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, output_path_problem, print_error
 from ..bag import BagError, BagWriteError, repair, RepairReport
 
 PROG = 'dsmc_repair'
@@ -65,6 +65,10 @@ def report_line(report: RepairReport, source: Path) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of dsmc_repair."""
     args = build_parser().parse_args(argv)
+    problem = None if args.output is None else output_path_problem(args.output)
+    if problem is not None:
+        print_error(PROG, problem)
+        return EXIT_USAGE
     try:
         report = repair(args.bag, args.output)
     except BagWriteError as error:

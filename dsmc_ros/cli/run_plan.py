@@ -3,9 +3,11 @@
 `build_parser` is the command line of dsmc_bringup, `plan_from_arguments` turns it into a
 `RunPlan`: the params file (default: the package's config/paper.yaml), the run folder (default:
 ``runs/<YYYYmmdd_HHMMSS>``), the bag, the domain id (default: $ROS_DOMAIN_ID). It refuses, before
-anything is started or created, a params file that does not exist, a domain id or duration out
-of range, an --output folder that exists (unless --overwrite), and with --overwrite a bag or
-analysis folder that holds more than an earlier run wrote there. dsmc_ros.cli.bringup runs the
+anything is started or created, a params file that does not exist or is no regular file (a
+FIFO, a device, a folder), a domain id or duration out of range, an --output or --bag whose
+name has control characters (a newline would move the bag elsewhere), an --output folder that
+exists (unless --overwrite), and with --overwrite a bag or analysis folder that holds more than
+an earlier run wrote there. dsmc_ros.cli.bringup runs the
 plan.
 """
 from __future__ import annotations
@@ -20,7 +22,8 @@ import time
 from typing import Final
 
 from .child_process import DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT
-from ..interface import PACKAGE, PLANT_NODE
+from .common import output_path_problem
+from ..interface import escape_text, not_a_regular_file, PACKAGE, PLANT_NODE
 from ..params import SPECS
 
 PROG: Final = 'dsmc_bringup'
@@ -130,8 +133,9 @@ def plan_from_arguments(args: argparse.Namespace,
     params_file = args.params if args.params is not None else default_params_file()
     if params_file is None:
         raise ValueError('no config/paper.yaml found; give --params FILE')
-    if not params_file.is_file():
-        raise ValueError(f'params file {params_file} does not exist')
+    problem = not_a_regular_file(params_file)
+    if problem is not None:  # the words of the loader (dsmc_ros.params.input_file)
+        raise ValueError(f'cannot read params file {escape_text(str(params_file))}: {problem}')
     if args.domain_id is not None:
         domain_id = args.domain_id
     else:
@@ -150,6 +154,9 @@ def plan_from_arguments(args: argparse.Namespace,
         raise ValueError('--overwrite needs --output')
     run_directory = (args.output if args.output is not None
                      else new_run_directory(Path('runs'))).resolve()
+    problem = output_path_problem(run_directory)
+    if problem is not None:
+        raise ValueError(problem)
     if run_directory.exists() and not args.overwrite:
         raise ValueError(f'output folder {run_directory} exists; choose another --output, or '
                          'give --overwrite to replace the bag and analysis in it')
@@ -163,6 +170,9 @@ def plan_from_arguments(args: argparse.Namespace,
     bag = None
     if not args.no_record:
         bag = (args.bag if args.bag is not None else run_directory / 'bag').resolve()
+        problem = output_path_problem(bag, '--bag')
+        if problem is not None:
+            raise ValueError(problem)
         if bag.exists() and not args.overwrite:
             raise ValueError(f'bag path {bag} exists (the recorder creates it); choose '
                              'another --bag or --output')

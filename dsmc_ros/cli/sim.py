@@ -18,8 +18,8 @@ import sys
 import time
 
 from .common import (
-    EXIT_DIVERGED, EXIT_FAILED, EXIT_OK, EXIT_USAGE, os_error_text, OutputError, print_error,
-    writable_folder)
+    EXIT_DIVERGED, EXIT_FAILED, EXIT_OK, EXIT_USAGE, os_error_text, output_path_problem,
+    OutputError, print_error, RESULT_FILES, writable_folder)
 from ..core.simulation import simulate
 from ..interface import PLANT_NODE
 from ..params import ConfigError, load_scenario, SPECS
@@ -52,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of dsmc_sim."""
     args = build_parser().parse_args(argv)
+    problem = output_path_problem(args.output)
+    if problem is not None:
+        print_error(PROG, problem)
+        return EXIT_USAGE
     try:
         plant, controller = load_scenario(args.params)
         reason = None if args.duration is None else SPECS[PLANT_NODE]['duration'].check(
@@ -62,7 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_error(PROG, str(error))
         return EXIT_USAGE
     try:
-        writable_folder(args.output)  # before simulating: a read-only DIR fails at once
+        # before simulating: a read-only DIR, or a FIFO where a result goes, fails at once
+        writable_folder(args.output, RESULT_FILES)
     except OutputError as error:
         print_error(PROG, str(error))
         return EXIT_FAILED

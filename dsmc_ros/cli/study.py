@@ -18,6 +18,7 @@ from pathlib import Path
 import sys
 import time
 
+from .common import output_path_problem, print_error
 from ..studies.output import (
     RESULTS_FILE, summarize, SUMMARY_FILE, write_results_csv, write_summary_json)
 from ..studies.runner import (
@@ -56,11 +57,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error('--workers is for local runs; the Dask cluster has its own workers')
     if args.workers is not None and args.workers < 1:
         parser.error(f'--workers must be >= 1, got {args.workers}')
+    problem = output_path_problem(args.output)
+    if problem is not None:
+        print_error('dsmc_study', problem)
+        return 2
     try:
         spec = load_study(args.spec)
         scenarios = generate(spec)
     except StudyError as error:
-        print(f'dsmc_study: error: {error}', file=sys.stderr)
+        print_error('dsmc_study', str(error))
         return 2
     chunks = make_chunks(scenarios, spec.chunk_size, spec.divergence_bound)
     workers = args.workers or default_workers()
@@ -77,7 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    else run_local(chunks, workers, progress))
         metrics = collect(results, len(scenarios))
     except StudyRunError as error:
-        print(f'dsmc_study: error: {error}', file=sys.stderr)
+        print_error('dsmc_study', str(error))
         return 1
     elapsed = time.monotonic() - started
     args.output.mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,11 @@ whose name, with a leading '/' added, matches the node's fully qualified name, w
 stands for one name token and ``/**`` for any number of them; sections are applied in the
 order above, so a later section wins (`ParameterSet.effective`).
 
+A file is read with `dsmc_ros.params.input_file` (a regular file of at most 256 KiB, nesting
+and size within bounds) and parsed once per process: `read_params_file` keeps what it parsed
+(or refused) under the path and the text, so the many checks of one run (dsmc_bringup checks
+the file itself and each child's command line) read it but do not parse it again.
+
 No rclpy here.
 """
 from __future__ import annotations
@@ -34,6 +39,9 @@ import re
 from typing import Any, Final
 
 import yaml
+
+from .input_file import (
+    InputFileError, LimitedComposer, read_input_file, shown_path, YamlLimitError)
 
 PARAMS_KEY: Final = 'ros__parameters'
 WILDCARD_SECTION: Final = '/**'
@@ -59,6 +67,10 @@ _HEX_FLOAT: Final = re.compile(
 _INF_NAN: Final = re.compile(
     r'[ \t\n\v\f\r]*[+-]?(?:inf(?:inity)?|nan(?:\([0-9A-Za-z_]*\))?)', re.IGNORECASE)
 _INT64: Final = (-2 ** 63, 2 ** 63 - 1)
+_INT64_DIGITS: Final = 22
+"""More significant digits than this (octal has the most: 22) are beyond int64 in any base."""
+_PARSED_FILES_KEPT: Final = 8
+"""Parsed params files `read_params_file` keeps (a run reads one or two)."""
 _NAME_TOKEN: Final = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
 _WORD: Final = '[A-Za-z0-9_]'
 
@@ -67,11 +79,25 @@ _PLAIN_TAG: Final = '!dsmc-plain'
 _STR_TAG: Final = 'tag:yaml.org,2002:str'
 
 
-class _Loader(yaml.SafeLoader):
+class ConfigError(ValueError):
+    """A params file, override or parameter value that cannot be used; the message is one line."""
+
+
+class _AliasFound(Exception):
+    """An alias, which rcl refuses: its anchor and 1-based line."""
+
+    def __init__(self, anchor: str, line: int) -> None:
+        super().__init__(anchor)
+        self.anchor = anchor
+        self.line = line
+
+
+class _Loader(LimitedComposer, yaml.SafeLoader):
     """PyYAML's safe tokenizer and composer; plain scalars keep the marker tag `_PLAIN_TAG`.
 
     rcl types a scalar itself (`rcl_scalar`) and honours one explicit tag, ``!!str``; the
-    marker tells an untagged plain scalar from one tagged ``!!str``.
+    marker tells an untagged plain scalar from one tagged ``!!str``. Aliases, which rcl
+    refuses, stop the composer (`_AliasFound`); so do the limits of `LimitedComposer`.
     """
 
     def resolve(self, kind: type, value: Any, implicit: Any) -> str:
@@ -80,9 +106,28 @@ class _Loader(yaml.SafeLoader):
             return _PLAIN_TAG
         return super().resolve(kind, value, implicit)
 
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        """Compose a node as PyYAML does; an alias is refused where it is."""
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise _AliasFound(event.anchor, event.start_mark.line + 1)
+        return super().compose_node(parent, index)
 
-class ConfigError(ValueError):
-    """A params file, override or parameter value that cannot be used; the message is one line."""
+
+def _compose(text: str, where: str) -> list[Any]:
+    """Return the documents of `text` composed as rcl reads them.
+
+    Raises:
+        ConfigError: ``<where>:<line>: ...`` for an alias or a document beyond the limits.
+        yaml.YAMLError: Not YAML.
+    """
+    try:
+        return list(yaml.compose_all(text, Loader=_Loader))
+    except _AliasFound as alias:
+        raise ConfigError(f'{where}:{alias.line}: rcl does not support YAML aliases '
+                          f'(*{alias.anchor})') from None
+    except YamlLimitError as error:
+        raise ConfigError(f'{where}:{error.line}: {error}') from None
 
 
 @dataclass(frozen=True)
@@ -115,6 +160,16 @@ class ParameterSet:
             self.sections[name] = {}
             self.first_origin[name] = origin
         return self.sections[name]
+
+    def merge_into(self, into: ParameterSet) -> ParameterSet:
+        """Add these sections to `into` (later values win), as if read into it; return it."""
+        for name, parameters in self.sections.items():
+            section = into.section(name, self.first_origin[name])
+            for parameter, assignment in parameters.items():
+                value = assignment.value
+                section[parameter] = Assignment(
+                    list(value) if isinstance(value, list) else value, assignment.origin)
+        return into
 
     def matching(self, fully_qualified_name: str) -> Iterator[tuple[str, dict[str, Assignment]]]:
         """Yield (section name, parameters) of the sections rclpy applies to the node, in order."""
@@ -170,6 +225,10 @@ def rcl_scalar(text: str, quoted: bool) -> bool | int | float | str:
         stripped = text.strip()
         sign = -1 if stripped.startswith('-') else 1
         digits = stripped.lstrip('+-')
+        significant = digits[2:] if digits[:2] in ('0x', '0X') else digits
+        if len(significant.lstrip('0')) > _INT64_DIGITS:
+            # beyond int64 (and beyond what int() converts: 4,300 digits), as strtol's ERANGE
+            return _strtod_or_string(text)
         if digits[:2] in ('0x', '0X'):
             number = int(digits[2:], 16)
         elif len(digits) > 1 and digits.startswith('0'):
@@ -180,6 +239,11 @@ def rcl_scalar(text: str, quoted: bool) -> bool | int | float | str:
         if _INT64[0] <= number <= _INT64[1]:
             return number
         # strtol sets ERANGE; rcl then tries strtod, which reads decimal digits (not 0x).
+    return _strtod_or_string(text)
+
+
+def _strtod_or_string(text: str) -> float | str:
+    """Return what rcl reads from a plain scalar that is no bool or int64: double, or string."""
     if text in _SPECIAL_FLOATS:
         return _SPECIAL_FLOATS[text]
     number = _strtod(text)
@@ -193,7 +257,13 @@ def _strtod(text: str) -> float | None:
     if _HEX_FLOAT.fullmatch(text):
         stripped = text.strip()
         negative = stripped.startswith('-')
-        value = float.fromhex(stripped.lstrip('+-'))
+        try:
+            value = float.fromhex(stripped.lstrip('+-'))
+        except OverflowError:
+            return None  # ERANGE
+        mantissa = re.sub(r'[pP].*', '', stripped.lstrip('+-')[2:]).replace('.', '')
+        if value == 0.0 and mantissa.strip('0'):
+            return None  # underflow: ERANGE
         return -value if negative else value
     if not _DECIMAL.fullmatch(text):
         return None
@@ -307,29 +377,47 @@ def _one_line_yaml_error(path: str, error: yaml.YAMLError) -> str:
     return f'{path}: malformed YAML: {" ".join(str(error).split())}'
 
 
+_parsed_files: dict[tuple[str, str], ParameterSet | ConfigError] = {}
+"""What `read_params_file` parsed or refused, by (path as shown, text)."""
+
+
 def read_params_file(path: str | Path, into: ParameterSet | None = None) -> ParameterSet:
     """Add the sections of a params file to `into` (a new set by default) and return it.
 
+    The file is read every time (`read_input_file`: a regular file of at most 256 KiB) but
+    parsed once per process for each text.
+
     Raises:
-        ConfigError: The file cannot be read, is not YAML, or rcl would refuse it; the
-            message is one line with the file name and, where known, the line.
+        ConfigError: The file cannot be read (it does not exist, is a FIFO, a device, a
+            directory, too large), is not YAML, is beyond the YAML limits, or rcl would refuse
+            it; the message is one line with the file name and, where known, the line.
     """
     into = ParameterSet() if into is None else into
-    shown = str(path)
+    shown = shown_path(path)
     try:
-        text = Path(path).read_bytes().decode('utf-8')
-    except OSError as error:
-        raise ConfigError(
-            f'cannot read params file {shown}: {error.strerror or error}') from None
-    except UnicodeDecodeError as error:
-        raise ConfigError(f'{shown}: not UTF-8 text (byte {error.start})') from None
+        text = read_input_file(path, 'params file')
+    except InputFileError as error:
+        raise ConfigError(str(error)) from None
+    key = (shown, text)
+    parsed = _parsed_files.get(key)
+    if parsed is None:
+        try:
+            parsed = _parse_params_text(text, shown)
+        except ConfigError as error:
+            parsed = error
+        if len(_parsed_files) >= _PARSED_FILES_KEPT:
+            del _parsed_files[next(iter(_parsed_files))]
+        _parsed_files[key] = parsed
+    if isinstance(parsed, ConfigError):
+        raise ConfigError(str(parsed)) from None
+    return parsed.merge_into(into)
+
+
+def _parse_params_text(text: str, shown: str) -> ParameterSet:
+    """Return the sections of a params file's text (`shown`: its name in messages)."""
+    parameters = ParameterSet()
     try:
-        for event in yaml.parse(text, Loader=_Loader):
-            if isinstance(event, yaml.AliasEvent):
-                raise ConfigError(
-                    f'{shown}:{event.start_mark.line + 1}: rcl does not support YAML aliases '
-                    f'(*{event.anchor})')
-        documents = list(yaml.compose_all(text, Loader=_Loader))
+        documents = _compose(text, shown)
     except yaml.YAMLError as error:
         raise ConfigError(_one_line_yaml_error(shown, error)) from None
     for document in documents:
@@ -339,8 +427,8 @@ def read_params_file(path: str | Path, into: ParameterSet | None = None) -> Para
             raise ConfigError(
                 f'{_mark(shown, document)}: a params file is a mapping of node names, each with '
                 f'a {PARAMS_KEY} mapping')
-        _nodes(document, shown, into, [])
-    return into
+        _nodes(document, shown, parameters, [])
+    return parameters
 
 
 def parse_override(rule: str, into: ParameterSet | None = None) -> ParameterSet:
@@ -362,12 +450,14 @@ def parse_override(rule: str, into: ParameterSet | None = None) -> ParameterSet:
         raise ConfigError(f'{origin}: a parameter override is NAME:=VALUE')
     try:
         nodes = list(yaml.compose_all(text, Loader=_Loader))
-        aliases = any(isinstance(event, yaml.AliasEvent)
-                      for event in yaml.parse(text, Loader=_Loader))
+    except _AliasFound:
+        nodes = []  # refused below, as any value that is not one value or one list
+    except YamlLimitError as error:
+        raise ConfigError(f'{origin}: {error}') from None
     except yaml.YAMLError as error:
         message = _one_line_yaml_error('value', error)
         raise ConfigError(f'{origin}: {message}') from None
-    if aliases or len(nodes) != 1 or nodes[0] is None or isinstance(nodes[0], yaml.MappingNode):
+    if len(nodes) != 1 or nodes[0] is None or isinstance(nodes[0], yaml.MappingNode):
         raise ConfigError(f'{origin}: the value must be one value or one list of values')
     value = _value(nodes[0], origin, name)
     section = node or WILDCARD_SECTION

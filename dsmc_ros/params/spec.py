@@ -8,7 +8,20 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 import math
-from typing import Any
+from typing import Any, Final
+
+SHOWN_VALUE_LENGTH: Final = 60
+"""The longest value a refusal quotes (longer ones are cut, with their length)."""
+
+
+def shown_value(value: Any) -> str:
+    """Return repr(value) for a message, cut to `SHOWN_VALUE_LENGTH` characters."""
+    if isinstance(value, int) and value.bit_length() > 10_000:
+        return f'an integer of {value.bit_length()} bits'  # repr refuses over 4,300 digits
+    text = repr(value)
+    if len(text) <= SHOWN_VALUE_LENGTH:
+        return text
+    return f'{text[:SHOWN_VALUE_LENGTH - 3]}... ({len(text)} characters)'
 
 
 @dataclass(frozen=True)
@@ -69,22 +82,23 @@ class ParameterSpec:
         kind = self.kind
         if kind == 'bool':
             if not isinstance(value, bool):
-                return f'{self.name} must be true or false, got {value!r}'
+                return f'{self.name} must be true or false, got {shown_value(value)}'
             return None
         if kind in ('float', 'int'):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                return f'{self.name} must be a number, got {value!r}'
+                return f'{self.name} must be a number, got {shown_value(value)}'
             if kind == 'int' and not isinstance(value, int):
-                return f'{self.name} must be an integer, got {value!r}'
+                return f'{self.name} must be an integer, got {shown_value(value)}'
             return self._check_number(value)
         if kind == 'str':
             if not isinstance(value, str):
-                return f'{self.name} must be a string, got {value!r}'
+                return f'{self.name} must be a string, got {shown_value(value)}'
             if self.choices and value not in self.choices:
-                return f'{self.name} must be one of {", ".join(self.choices)}, got {value!r}'
+                return (f'{self.name} must be one of {", ".join(self.choices)}, '
+                        f'got {shown_value(value)}')
             return None
         if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-            return f'{self.name} must be a list, got {value!r}'
+            return f'{self.name} must be a list, got {shown_value(value)}'
         if self.length is not None and len(value) != self.length:
             return f'{self.name} needs {self.length} values, got {len(value)}'
         if kind == 'str_list':
@@ -95,7 +109,7 @@ class ParameterSpec:
             return None
         for element in value:
             if isinstance(element, bool) or not isinstance(element, (int, float)):
-                return f'{self.name} must be a list of numbers, got {list(value)!r}'
+                return f'{self.name} must be a list of numbers, got {shown_value(list(value))}'
             reason = self._check_number(element)
             if reason:
                 return reason
@@ -104,11 +118,11 @@ class ParameterSpec:
     def _check_number(self, value: float) -> str | None:
         # the value as given, so that a refused integer is reported as the user wrote it
         if not math.isfinite(value):
-            return f'{self.name} must be finite, got {value!r}'
+            return f'{self.name} must be finite, got {shown_value(value)}'
         if self.minimum is not None and (
                 value < self.minimum or (self.exclusive_minimum and value == self.minimum)):
-            return f'{self.name} must be {self.range_text()}, got {value!r}'
+            return f'{self.name} must be {self.range_text()}, got {shown_value(value)}'
         if self.maximum is not None and (
                 value > self.maximum or (self.exclusive_maximum and value == self.maximum)):
-            return f'{self.name} must be {self.range_text()}, got {value!r}'
+            return f'{self.name} must be {self.range_text()}, got {shown_value(value)}'
         return None

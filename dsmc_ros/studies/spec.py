@@ -44,6 +44,7 @@ from ..core.study_metrics import DEFAULT_DIVERGENCE_BOUND, STUDY_METRIC_NAMES
 from ..interface import CONTROLLER_NODE, PLANT_NODE
 from ..params import ConfigError, controller_config, defaults, load_params_file, plant_config
 from ..params import validate
+from ..params.input_file import InputFileError, load_limited_yaml, read_input_file, shown_path
 
 DEFAULT_CHUNK_SIZE = 250
 """Scenarios per task when the file does not say: big enough for the batch's speed."""
@@ -214,10 +215,13 @@ def load_study(path: str | Path) -> StudySpec:
     """
     path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError) as error:
+        # a regular file within the size and YAML limits of params files (no FIFO, no bomb)
+        document = load_limited_yaml(read_input_file(path, 'study file'), shown_path(path))
+    except InputFileError as error:
+        raise StudyError(str(error)) from None
+    except (yaml.YAMLError, ValueError) as error:  # ValueError: an int of 5,000 digits
         reason = ' '.join(str(error).split())
-        raise StudyError(f'{path}: cannot read the study file: {reason}') from error
+        raise StudyError(f'{path}: cannot read the study file: {reason}') from None
     if not isinstance(document, Mapping):
         raise StudyError(f'{path}: a study file is a mapping (study, base, grid, ...)')
     for key in document:

@@ -43,6 +43,24 @@ def process_running(pid: int) -> bool:
     return stat.rsplit(')', 1)[1].split()[0] != 'Z'
 
 
+@contextlib.contextmanager
+def fail_if_blocked(seconds: int = 20) -> Iterator[None]:
+    """Raise TimeoutError (SIGALRM) in the block if it is still running after `seconds`.
+
+    For code that used to block forever (a read of a FIFO): the test fails instead of hanging.
+    """
+    def blocked(number: int, frame: Any) -> None:
+        raise TimeoutError(f'still blocked after {seconds} s')
+
+    previous = signal.signal(signal.SIGALRM, blocked)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
 def wait_until_gone(pids: Sequence[int], timeout: float) -> list[int]:
     """Wait up to `timeout` [s] for the processes `pids` to end; return those still running."""
     deadline = time.monotonic() + timeout

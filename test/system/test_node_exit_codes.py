@@ -6,6 +6,7 @@ node, 4 (the realtime plant's start timeout) and 5 (a second live node of a name
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 import subprocess
 import sys
@@ -57,6 +58,21 @@ def test_a_node_given_bad_parameters_exits_2_with_one_line(
     assert result.returncode == EXIT_CONFIG, result.stderr
     assert result.stderr.strip().splitlines() == [expected]
     assert 'Traceback' not in result.stdout + result.stderr
+
+
+def test_a_node_given_a_fifo_or_a_device_as_params_file_exits_2_at_once(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """plant_node --params-file FIFO hung forever; /dev/zero was read until memory ran out."""
+    fifo = tmp_path / 'params.yaml'
+    os.mkfifo(fifo)
+    for node, path, kind in (('plant', fifo, 'a FIFO (named pipe)'),
+                             ('controller', Path('/dev/zero'), 'a character device'),
+                             ('recorder', fifo, 'a FIFO (named pipe)')):
+        result = run_node(node, ['--params-file', str(path)], ros_env, tmp_path)
+        assert result.returncode == EXIT_CONFIG, result.stderr
+        assert result.stderr.strip().splitlines() == [
+            f'{NODE_NAMES[node]}: error cannot read params file {path}: it is {kind}, not a '
+            'regular file']
 
 
 def test_a_realtime_plant_whose_sample_0_is_never_answered_exits_4(

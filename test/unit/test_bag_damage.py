@@ -9,6 +9,7 @@ line.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 import random
 import shutil
@@ -18,6 +19,7 @@ from dsmc_ros import bag
 from dsmc_ros.cli.analyze import main as analyze_main
 from dsmc_ros.cli.repair import main as repair_main
 from harness.bags import FLUSH_EVERY, SAMPLES, state_cdr, storage_file, write_run_bag
+from harness.processes import fail_if_blocked
 import pytest
 
 STORAGES = ('mcap', 'sqlite3')
@@ -208,3 +210,45 @@ def test_repair_drops_what_does_not_decode_and_skips_unreadable_records(
     # A message that does not decode is dropped; the rest of its chunk is kept.
     assert repair_main([str(path)]) == 0  # complete now
     capsys.readouterr()
+
+
+def test_repair_and_analyze_refuse_fifos_and_devices_in_a_bag_at_once(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A FIFO named bag.mcap hung dsmc_repair: every file they open must be a regular file."""
+    cases = []
+    fifo_bag = tmp_path / 'fifo_storage'
+    fifo_bag.mkdir()
+    os.mkfifo(fifo_bag / 'fifo_storage.mcap')
+    cases.append((fifo_bag, fifo_bag / 'fifo_storage.mcap', 'a FIFO (named pipe)'))
+    for name in ('metadata.yaml', 'metadata.yaml.tmp'):  # read by rosbags / written by repair
+        folder = tmp_path / name.replace('.', '_')
+        write_run_bag(folder, 'mcap', close=False)
+        os.mkfifo(folder / name)
+        cases.append((folder, folder / name, 'a FIFO (named pipe)'))
+    sqlite = tmp_path / 'sqlite_bag'
+    write_run_bag(sqlite, 'sqlite3', close=False)
+    os.mkfifo(storage_file(sqlite).with_name(storage_file(sqlite).name + '-wal'))
+    cases.append((sqlite, storage_file(sqlite).with_name(storage_file(sqlite).name + '-wal'),
+                  'a FIFO (named pipe)'))
+    folder_named_mcap = tmp_path / 'folder_storage'
+    (folder_named_mcap / 'folder_storage.mcap').mkdir(parents=True)
+    cases.append((folder_named_mcap, folder_named_mcap / 'folder_storage.mcap', 'a directory'))
+    for given, culprit, kind in cases:
+        for prog, run in (
+                ('dsmc_repair', lambda: repair_main([str(given)])),
+                ('dsmc_analyze', lambda: analyze_main([str(given), '--output',
+                                                       str(tmp_path / 'out')]))):
+            with fail_if_blocked():
+                assert run() == 2
+            line = one_error_line(capsys.readouterr().err, prog)
+            assert line.endswith(f'{culprit} is {kind}, not a regular file: a bag holds regular '
+                                 'files only'), line
+    for given, kind in ((fifo_bag / 'fifo_storage.mcap', 'a FIFO (named pipe)'),
+                        (Path('/dev/zero'), 'a character device')):
+        with fail_if_blocked():
+            assert repair_main([str(given), '--output', str(tmp_path / 'x')]) == 2
+            assert analyze_main([str(given), '--output', str(tmp_path / 'out')]) == 2
+        err = capsys.readouterr().err
+        assert err.count(f'{given} is {kind}, not a bag directory or an .mcap or .db3 '
+                         'file') == 2, err
+    assert not (tmp_path / 'out').exists() and not (tmp_path / 'x').exists()

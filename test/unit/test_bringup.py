@@ -226,3 +226,23 @@ def test_main_without_recorder_or_analysis(
     assert analysis.calls == []
     assert '[recorder]' in out.split('[bringup] summary:')[0]  # the first run records
     assert '[bringup]   bag         (not recorded)' in out
+
+
+def test_control_characters_from_children_are_shown_escaped(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """A forged presence host (ESC, BEL) that reaches a child's error line, and its output."""
+    forged = ('dsmc_controller: error another node named /dsmc_controller is running (pid 4242 '
+              'on host \x1b]0;owned\x07robot-7\x1b[2J)')
+    behaviours = {'recorder_node': ('recorder', 'serve'),
+                  'controller_node': ('controller', f'die:0.3:5:{forged}'),
+                  'plant_node': ('plant', 'serve')}
+    monkeypatch.setattr(bringup, 'resolve_node_command', lambda executable, module: (
+        [sys.executable, '-c', DUMMY, *behaviours[executable]], False))
+    assert bringup.main(['--output', str(tmp_path / 'run'), '--no-analyze']) == 1
+    out, err = capsys.readouterr()
+    assert '\x1b' not in out + err and '\x07' not in out + err
+    escaped = forged.replace('\x1b', '\\x1b').replace('\x07', '\\x07')
+    assert f'[controller] {escaped}' in err
+    assert (f'dsmc_bringup: error: controller exited (code 5) before the run was over: '
+            f'{escaped}') in err.splitlines()

@@ -9,16 +9,18 @@ are tested in test/system.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 import sys
 
 from dsmc_ros.cli import bringup
 from dsmc_ros.cli.sim import main as sim_main
 from dsmc_ros.interface import CONTROLLER_NODE, PLANT_NODE
-from dsmc_ros.params import check_node_arguments, ConfigError
+from dsmc_ros.params import check_node_arguments, ConfigError, rcl_params
 from dsmc_ros.results.files import read_trajectory_csv
 from harness.dummy_children import DUMMY
 from harness.paths import PAPER
+from harness.processes import fail_if_blocked
 import numpy as np
 import pytest
 
@@ -153,3 +155,51 @@ def test_row_an_integer_where_a_float_is_expected(tmp_path, capsys, started):
     assert reason.endswith('dsmc_controller: lambda: a list must not mix types, got double and '
                            'integer (write 0.0, not 0, in a list of doubles)')
     assert node_reason(mixed, CONTROLLER_NODE) == reason
+
+
+def test_row_a_params_file_that_is_a_fifo_a_device_or_a_folder(tmp_path, capsys, started):
+    """Refused at once, naming what it is: it hung dsmc_sim, bringup said "does not exist"."""
+    fifo = tmp_path / 'fifo.yaml'
+    os.mkfifo(fifo)
+    for path, kind in ((fifo, 'a FIFO (named pipe)'), (Path('/dev/zero'), 'a character device'),
+                       (tmp_path, 'a directory')):
+        with fail_if_blocked():
+            reason = refusals(path, tmp_path, capsys, started)
+        assert reason == f'cannot read params file {path}: it is {kind}, not a regular file'
+        assert node_reason(path, PLANT_NODE) == reason
+
+
+def test_row_a_params_file_too_large_too_deep_or_with_a_huge_number(tmp_path, capsys, started):
+    """One line each, exit 2: not minutes of parsing, a RecursionError or a ValueError."""
+    rows = {
+        'large.yaml': (PAPER.read_text() + '#' * 300_000 + '\n',
+                       'it is larger than 256 KiB (a params file is a few KiB)'),
+        'deep.yaml': (PAPER.read_text().replace('    m1: 1.0 ', '    m1: ' + '[' * 3000
+                                                + ']' * 3000 + ' ', 1),
+                      'nested deeper than 32 levels'),
+        'number.yaml': (PAPER.read_text().replace('    m1: 1.0 ', '    m1: ' + '1' * 5001 + ' ',
+                                                  1),
+                        'dsmc_plant: m1 must be a number, got'),
+    }
+    for name, (text, why) in rows.items():
+        params = tmp_path / name
+        params.write_text(text)
+        reason = refusals(params, tmp_path, capsys, started)
+        assert why in reason and len(reason) < 300
+        assert node_reason(params, PLANT_NODE) == reason
+
+
+def test_bringup_parses_the_params_file_once(tmp_path, capsys, started, monkeypatch):
+    """Its own check, each child's command line, the children's overrides: one parse."""
+    parses = []
+    parse = rcl_params._parse_params_text
+
+    def counted(text, shown):
+        parses.append(shown)
+        return parse(text, shown)
+
+    monkeypatch.setattr(rcl_params, '_parse_params_text', counted)
+    params = variant(tmp_path, (PLANT_M1_LINE, '    m1: 1.0'))
+    assert bringup.main(['--params', str(params), '--output', str(tmp_path / 'run'),
+                         '--no-analyze']) == 0, capsys.readouterr()
+    assert parses == [str(params)]

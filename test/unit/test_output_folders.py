@@ -18,11 +18,14 @@ from dsmc_ros.cli import bringup
 from dsmc_ros.cli.analyze import main as analyze_main
 from dsmc_ros.cli.repair import main as repair_main
 from dsmc_ros.cli.sim import main as sim_main
+from dsmc_ros.cli.study import main as study_main
+from dsmc_ros.interface import escape_text
 from harness.bags import write_run_bag
 from harness.cdr import JOINT_STATE, joint_state_cdr
 from harness.dummy_children import DUMMY
 from harness.filesystems import fill, read_only_folder, tmpfs
-from harness.paths import PAPER
+from harness.paths import PAPER, ROOT
+from harness.processes import fail_if_blocked
 import pytest
 
 FULL = 'No space left on device'
@@ -204,3 +207,57 @@ def test_bringup_reports_the_cause_a_failing_child_printed(
         f'recorder exited (code 1) before the run was over: {RECORDER_ERROR}')
     assert (f'[bringup]   recorder    FAILED: exited 1 before it was stopped; last error: '
             f'{RECORDER_ERROR}') in out
+
+
+def test_an_output_name_with_control_characters_is_refused_and_nothing_is_created(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """A newline in --output wrote the bag outside it (YAML folds it in -p bag_path:='...')."""
+    use_dummy_nodes(monkeypatch)
+    good, killed = tmp_path / 'good', tmp_path / 'killed'
+    write_run_bag(good, 'mcap')
+    write_run_bag(killed, 'mcap', close=False)
+    study = ROOT / 'config' / 'studies' / 'ts1ms_robustness.yaml'
+    for name, shown, found in (('run\nbag', 'run\\nbag', '\\n'),
+                               ('run\x1b[2J', 'run\\x1b[2J', '\\x1b'),
+                               ('a\x07\tb', 'a\\x07\\tb', '\\x07, \\t'),
+                               ('p\u2028q', 'p\\u2028q', '\\u2028')):
+        out = tmp_path / name
+        assert escape_text(str(out)) == f'{tmp_path}/{shown}'
+        why = (f'{tmp_path}/{shown}: the path has control characters ({found}); choose a name '
+               'without them')
+        for prog, run, option in (
+                ('dsmc_sim', lambda: sim_main(['--params', str(PAPER), '--output', str(out)]),
+                 '--output'),
+                ('dsmc_analyze', lambda: analyze_main([str(good), '--output', str(out)]),
+                 '--output'),
+                ('dsmc_bringup', lambda: bringup.main(['--output', str(out)]), '--output'),
+                ('dsmc_bringup', lambda: bringup.main(['--output', str(tmp_path / 'run'),
+                                                       '--bag', str(out)]), '--bag'),
+                ('dsmc_study', lambda: study_main([str(study), '--output', str(out)]),
+                 '--output'),
+                ('dsmc_repair', lambda: repair_main([str(killed), '--output', str(out)]),
+                 '--output')):
+            assert run() == 2, prog
+            out_text, err = capsys.readouterr()
+            assert error_line(err, prog) == f'{option} {why}'
+            assert '[recorder]' not in out_text
+    assert sorted(tmp_path.iterdir()) == [good, killed]  # nothing created anywhere
+
+
+def test_a_fifo_where_a_result_goes_is_refused_before_the_work(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    good = tmp_path / 'good'
+    write_run_bag(good, 'mcap')
+    out = tmp_path / 'out'
+    out.mkdir()
+    os.mkfifo(out / 'trajectory.csv')
+    with fail_if_blocked():
+        assert sim_main(['--params', str(PAPER), '--output', str(out), '--quiet']) == 1
+        assert error_line(capsys.readouterr().err, 'dsmc_sim') == (
+            f'cannot write to {out / "trajectory.csv"}: it is a FIFO (named pipe), not a '
+            'regular file')
+        assert analyze_main([str(good), '--output', str(out)]) == 1
+        assert error_line(capsys.readouterr().err, 'dsmc_analyze') == (
+            f'cannot write to {out / "trajectory.csv"}: it is a FIFO (named pipe), not a '
+            'regular file')

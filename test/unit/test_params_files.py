@@ -5,14 +5,19 @@ test/nodes/test_params_like_rcl.py compares the reading with rcl itself.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 from dsmc_ros.interface import CONTROLLER_NODE, PLANT_NODE, RECORDER_NODE
-from dsmc_ros.params import check_node_arguments, ConfigError, load_scenario, validate
+from dsmc_ros.params import (
+    check_node_arguments, ConfigError, load_params_file, load_scenario, validate)
+from dsmc_ros.params import rcl_params
 from dsmc_ros.params.arguments import parse_node_arguments, ros_arguments
+from dsmc_ros.params.input_file import MAX_INPUT_FILE_BYTES, MAX_YAML_DEPTH
 from dsmc_ros.params.rcl_params import (
     ParameterSet, parse_override, rcl_scalar, read_params_file, section_matches)
 from harness.paths import PAPER
+from harness.processes import fail_if_blocked
 import pytest
 
 
@@ -20,6 +25,13 @@ def write(tmp_path: Path, text: str, name: str = 'p.yaml') -> Path:
     path = tmp_path / name
     path.write_text(text)
     return path
+
+
+def node_reason(params: Path, node: str) -> str:
+    """Return the one line the node's own check gives for `params`."""
+    with pytest.raises(ConfigError) as refused:
+        check_node_arguments([f'{node}_exe', '--ros-args', '--params-file', str(params)], node)
+    return str(refused.value)
 
 
 def plant_file(tmp_path: Path, line: str) -> Path:
@@ -90,8 +102,100 @@ def test_a_missing_or_unreadable_params_file_is_one_line(tmp_path: Path) -> None
     with pytest.raises(ConfigError, match='^cannot read params file .*none.yaml: No such file '
                        'or directory$'):
         load_scenario(tmp_path / 'none.yaml')
-    with pytest.raises(ConfigError, match='Is a directory'):
+    with pytest.raises(ConfigError, match='it is a directory, not a regular file$'):
         load_scenario(tmp_path)
+
+
+def test_a_fifo_a_device_or_a_folder_is_refused_at_once_naming_what_it_is(
+        tmp_path: Path) -> None:
+    """A FIFO hung every reader, /dev/zero was read until 7.5 GB, a folder "did not exist"."""
+    fifo = tmp_path / 'params.yaml'
+    os.mkfifo(fifo)
+    for path, kind in ((fifo, 'a FIFO (named pipe)'), (Path('/dev/zero'), 'a character device'),
+                       (tmp_path, 'a directory')):
+        reason = f'cannot read params file {path}: it is {kind}, not a regular file'
+        with fail_if_blocked(), pytest.raises(ConfigError) as refused:
+            load_scenario(path)
+        assert str(refused.value) == reason
+        with fail_if_blocked():
+            assert node_reason(path, PLANT_NODE) == reason  # a node started by hand, alike
+
+
+def test_a_params_file_over_the_size_cap_is_refused(tmp_path: Path) -> None:
+    text = PAPER.read_text()
+    padded = text + '#' * (MAX_INPUT_FILE_BYTES - len(text.encode()) - 1) + '\n'
+    path = write(tmp_path, padded)
+    assert path.stat().st_size == MAX_INPUT_FILE_BYTES
+    assert load_scenario(path) == load_scenario(PAPER)  # at the cap: read
+    path.write_text(padded + '\n')
+    with pytest.raises(ConfigError, match=f'^cannot read params file {path}: it is larger '
+                       r'than 256 KiB \(a params file is a few KiB\)$'):
+        load_scenario(path)
+
+
+def test_deep_nesting_and_huge_numbers_give_one_line(tmp_path: Path) -> None:
+    """3,000 levels were a RecursionError, a 5,001-digit integer a ValueError traceback."""
+    head = 'dsmc_plant:\n  ros__parameters:\n'
+    cases = {
+        f'{head}    a: {"[" * 3000}{"]" * 3000}\n': 'p.yaml:3: nested deeper than 32 levels',
+        f'{head}    a: {"{b: " * 3000}1{"}" * 3000}\n': 'p.yaml:3: nested deeper than 32 levels',
+        f'{head}    m1: {"1" * 5001}\n': "p.yaml:3: dsmc_plant: m1 must be a number, got '"
+        + '1' * 56 + '... (5003 characters)',
+        f'{head}    substeps: 0x{"f" * 5001}\n': 'p.yaml:3: dsmc_plant: substeps must be a number',
+        f'{head}    joints: [{", ".join(["j"] * 25_000)}]\n': 'p.yaml:3: more than 20000 values',
+    }
+    for text, reason in cases.items():
+        path = write(tmp_path, text)
+        with pytest.raises(ConfigError) as refused:
+            load_scenario(path)
+        message = str(refused.value)
+        assert message.startswith(str(tmp_path / reason)), message
+        assert '\n' not in message and len(message) < 300
+    # 32 levels are read (parameter namespaces a.a.a...), 33 are not
+    deepest = ('n:\n  ros__parameters:\n    ' + '{a: ' * (MAX_YAML_DEPTH - 3) + '1'
+               + '}' * (MAX_YAML_DEPTH - 3) + '\n')
+    name = '.'.join(['a'] * (MAX_YAML_DEPTH - 3))
+    assert read_params_file(write(tmp_path, deepest)).sections['n'][name].value == 1
+    with pytest.raises(ConfigError, match='nested deeper than 32 levels'):
+        read_params_file(write(tmp_path, deepest.replace('{a: ', '{a: {a: ', 1) + '}'))
+    # overrides too; and numbers beyond any type are what rcl makes of them: strings
+    with pytest.raises(ConfigError, match=r'^-p a:=\[\[.*: nested deeper than 32 levels$'):
+        parse_override('a:=' + '[' * 3000 + ']' * 3000)
+    for text in ('1' * 5001, '-' + '9' * 5001, '0x' + 'f' * 5001, '0' * 5000 + '7', '0x1p-99999'):
+        expected = 7 if text.endswith('7') else text
+        assert rcl_scalar(text, quoted=False) == expected
+
+
+def test_a_params_file_is_parsed_once_per_process_and_never_stale(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    parses = []
+    parse = rcl_params._parse_params_text
+
+    def counted(text: str, shown: str) -> ParameterSet:
+        parses.append(shown)
+        return parse(text, shown)
+
+    monkeypatch.setattr(rcl_params, '_parse_params_text', counted)
+    path = write(tmp_path, PAPER.read_text())
+    argv = ['plant_node', '--ros-args', '--params-file', str(path)]
+    for _ in range(3):
+        load_scenario(path)
+        check_node_arguments(argv, PLANT_NODE)
+        check_node_arguments(argv, CONTROLLER_NODE)
+        load_params_file(path)
+    assert parses == [str(path)]
+    # the same size and inode, changed within the same clock tick: read again, not stale
+    path.write_text(PAPER.read_text().replace('m1: 1.0 ', 'm1: 2.0 ', 1))
+    assert load_scenario(path)[0].arm.m1 == 2.0
+    assert len(parses) == 2
+    # a refusal is kept too, and the values handed out are copies
+    bad = write(tmp_path, 'dsmc_plant:\n  ros__parameters:\n    m1: "x"\n', 'bad.yaml')
+    for _ in range(2):
+        with pytest.raises(ConfigError, match='m1 must be a number'):
+            load_scenario(bad)
+    assert len(parses) == 3
+    load_params_file(path)[PLANT_NODE]['joints'].append('spoiled')
+    assert load_params_file(path)[PLANT_NODE]['joints'] == ['joint1', 'joint2']
 
 
 @pytest.mark.parametrize('section, name, applies', [
