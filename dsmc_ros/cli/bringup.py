@@ -19,7 +19,10 @@ end of the simulated duration), the controller and then the recorder are stopped
 then SIGTERM, then SIGKILL, each after `--stop-timeout` seconds. Ctrl-C, SIGTERM and SIGHUP
 stop the run the same way, plant first and recorder last so the bag holds everything up to
 the stop; a second signal skips the waiting. Afterwards the bag is analyzed
-(`dsmc_analyze`) into DIR/analysis, and a summary is printed.
+(`dsmc_analyze`) into DIR/analysis, and a summary is printed. One handler takes the stop
+signals from the checks to the summary (dsmc_ros.cli.stop_signals): one signal at any moment
+is that stop, the analysis included, which it interrupts and removes; the last line says what
+was left (dsmc_ros.cli.run_stop).
 
 The command line and the plan it makes: dsmc_ros.cli.run_plan. Process handling (own
 sessions, PR_SET_PDEATHSIG, no zombies): dsmc_ros.cli.supervisor. A child that fails is
@@ -42,20 +45,21 @@ import os
 from pathlib import Path
 import shlex
 import shutil
-import signal
 import sys
 from typing import Any, Final
 
 from .child_process import ChildSpec
 from .common import (
-    EXIT_FAILED, EXIT_USAGE, OutputError, print_error, writable_folder)
+    EXIT_FAILED, EXIT_OK, EXIT_USAGE, OutputError, print_error, writable_folder)
 from .output_sink import OutputSink
 # The names marked F401 are re-exported: the tests use them as dsmc_ros.cli.bringup's.
 from .run_plan import build_parser, plan_from_arguments, PROG, RunPlan
 from .run_plan import DEFAULT_DOMAIN_ID, default_params_file, new_run_directory  # noqa: F401
 from .run_report import bag_shortfall, ProgressTracker, summary_lines
 from .run_report import format_progress, plant_sample_time  # noqa: F401
-from .supervisor import Supervisor
+from .run_stop import analyze_unless_stopped, later_analysis, stop_line
+from .stop_signals import StopSignals
+from .supervisor import signal_name, Supervisor
 from ..interface import (
     CONTROLLER_EXECUTABLE, CONTROLLER_NODE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE,
     RECORDER_EXECUTABLE, RECORDER_NODE, RECORDER_READY_PREFIX)
@@ -250,9 +254,18 @@ def run_analysis(bag: Path, output: Path, params: Path | None = None) -> tuple[i
     return code, '' if code == 0 else f'dsmc_analyze exited {code}'
 
 
-def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
-    """Run the plant, controller and (unless plan.bag is None) recorder; return exit code."""
-    sink = sink or OutputSink()
+def run(plan: RunPlan, sink: OutputSink | None = None,
+        stops: StopSignals | None = None) -> int:
+    """Run the plant, controller and (unless plan.bag is None) recorder; return exit code.
+
+    `stops` takes the stop signals (installed here for the run when it is not given).
+    """
+    stops = stops or StopSignals()
+    with stops.installed():
+        return _run(plan, sink or OutputSink(), stops)
+
+
+def _run(plan: RunPlan, sink: OutputSink, stops: StopSignals) -> int:
     specs, needs_python_path = build_child_specs(plan)
     source_root = str(Path(__file__).resolve().parents[2]) if needs_python_path else None
     env = child_environment(os.environ, plan.domain_id, source_root)
@@ -263,27 +276,35 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
               f'output {plan.run_directory}')
     for spec in specs:
         sink.info(f'{spec.name}: {shlex.join(spec.command)}')
-    with supervisor.handle_stop_signals():
-        result = supervisor.run()
+    stops.forward(supervisor.request_stop)  # also a signal that came before this line
+    result = supervisor.run()
     sink.end_status()
+    stop_phase = None
+    if result.interrupted_by is not None:
+        stop_phase = 'after the plant had finished' if result.completed else 'while the nodes ran'
 
     analysis: Path | None = None
     analysis_note = ''
+    analysis_state = 'off'
     code = result.exit_code
     if plan.analyze and plan.bag is not None:
-        if code == 0:
+        analysis_state = 'not run'
+        if code == 0 and stops.first is None:
             sink.info(f'analyzing {plan.bag}')
-            analysis_code, analysis_note = run_analysis(
-                plan.bag, plan.run_directory / 'analysis', plan.params_file)
-            if analysis_code == 0:
-                analysis = plan.run_directory / 'analysis'
+            outcome = analyze_unless_stopped(
+                run_analysis, plan.bag, plan.run_directory / 'analysis', plan.params_file, stops)
+            analysis_note = outcome.note
+            if outcome.removed:
+                stop_phase, analysis_state = 'during the analysis', 'removed'
+            elif outcome.code == 0:
+                analysis, analysis_state = plan.run_directory / 'analysis', 'written'
             else:
                 code = 1
         else:
-            later = f'dsmc_analyze {plan.bag} --output {plan.run_directory / "analysis"}'
-            if plan.bag.is_dir() and not (plan.bag / 'metadata.yaml').exists():
-                later = f'dsmc_repair {plan.bag}, then {later}'
-            analysis_note = f'skipped (run did not complete); later: {later}'
+            why = (f'stopped by {signal_name(stops.first)}' if stops.first is not None
+                   else 'run did not complete')
+            later = later_analysis(plan.bag, plan.run_directory / 'analysis')
+            analysis_note = f'skipped ({why}); later: {later}'
     failed = [status for status in result.statuses if status.failed]
     shortfall = []
     if plan.bag is not None and not result.failed:
@@ -297,8 +318,16 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
             f'{failed[0].name} {failed[0].description}'
             + (f': {failed[0].cause}' if failed[0].cause else ''))
         sink.line(f'{PROG}: error: {failure}', error=True)
+    if stops.first is not None and result.interrupted_by is None:  # after the children
+        result.interrupted_by = stops.first
+        stop_phase = stop_phase or ('after the analysis' if analysis_state == 'written'
+                                    else 'after the nodes had stopped')
     for line in summary_lines(plan, result, tracker, analysis, analysis_note, shortfall):
         sink.info(line)
+    if stops.first is not None:
+        code = 128 + stops.first if code == EXIT_OK else code  # a failure stays a failure
+        sink.line(stop_line(PROG, stops.first, stop_phase or 'while the nodes ran', plan.bag,
+                            plan.run_directory / 'analysis', analysis_state), error=True)
     return code
 
 
@@ -306,21 +335,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of dsmc_bringup; return the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        plan = plan_from_arguments(args)
-        check_inputs(plan, build_child_specs(plan)[0])
-    except (ConfigError, ValueError) as error:  # nothing started, nothing created
-        print_error(PROG, str(error))
-        return EXIT_USAGE
-    try:
-        prepare_output(plan)
-    except OutputError as error:
-        print_error(PROG, str(error))
-        return EXIT_FAILED
-    try:
-        return run(plan)
-    except KeyboardInterrupt:  # Ctrl-C outside the supervised part (e.g. the analysis)
-        return 128 + signal.SIGINT
+    stops = StopSignals()
+    with stops.installed():  # from here to the end: a stop signal is the documented stop
+        try:
+            plan = plan_from_arguments(args)
+            check_inputs(plan, build_child_specs(plan)[0])
+        except (ConfigError, ValueError) as error:  # nothing started, nothing created
+            print_error(PROG, str(error))
+            return EXIT_USAGE
+        if stops.first is None:
+            try:
+                prepare_output(plan)
+            except OutputError as error:
+                print_error(PROG, str(error))
+                return EXIT_FAILED
+        if stops.first is not None:
+            print(f'{PROG}: stopped by {signal_name(stops.first)} before any node was '
+                  'started: nothing was run', file=sys.stderr, flush=True)
+            return 128 + stops.first
+        return run(plan, stops=stops)
 
 
 if __name__ == '__main__':

@@ -3,13 +3,19 @@
 Process handling. Every child runs in a session of its own, so a Ctrl-C typed into the
 terminal reaches only the supervisor, which then stops the children in order (instead of all
 of them at once). On Linux the children also get PR_SET_PDEATHSIG = SIGTERM, so even a SIGKILL
-of the supervisor leaves no child behind. `ChildProcess.stop` sends SIGINT, then SIGTERM, then
-SIGKILL, and always waits for the child (no zombies).
+of the supervisor leaves no child behind, and they start with SIGINT ignored until they
+install a handler of their own (the dsmc nodes do, first thing after their argument check).
+`ChildProcess.stop` sends SIGINT once the child takes it (waiting up to the stop timeout for a
+child that is still starting), then SIGTERM, then SIGKILL, and always waits for the child (no
+zombies).
 
-Causes. A child that fails usually says why on its last lines (``dsmc_recorder: error ...``, a
-traceback's last line). Each child keeps its last stderr lines and the last line that holds
-its `ChildSpec.error_marker`; `ChildProcess.cause` names that cause, so the run's summary says
-why a child ended, not only its exit code.
+Causes. A child that fails usually says why (``dsmc_recorder: error ...``, a traceback's last
+line). Each child keeps the last line that begins with its `ChildSpec.error_marker` and the
+last line of the last traceback it printed; `ChildProcess.said` is that line, and
+`ChildProcess.cause` names it, or the signal that killed the child (``killed by SIGKILL``), so
+the run's summary says why a child ended, not only its exit code. Nothing else counts as a
+cause: a child killed with ``kill -9`` says nothing, and its last log line (INFO, WARN) is not
+why it ended.
 """
 from __future__ import annotations
 
@@ -31,14 +37,20 @@ from .output_sink import OutputSink
 DEFAULT_STOP_TIMEOUT: Final = 5.0
 DEFAULT_READY_TIMEOUT: Final = 15.0
 POLL_PERIOD: Final = 0.05
-#: stderr lines kept per child for the cause of a failure.
+#: stderr lines kept per child (for a look at what it printed last).
 KEPT_STDERR_LINES: Final = 5
+#: The first line of a Python traceback; the first unindented line after it names the error.
+TRACEBACK_HEADER: Final = 'Traceback (most recent call last):'
 
 # Runs first in each child (Linux): ask the kernel to SIGTERM the child when bringup dies, then
 # exec the real command in the same process. The parent check closes the race of bringup dying
 # before prctl. Trampoline instead of Popen(preexec_fn=...): preexec_fn is unsafe with threads.
+# SIGINT is ignored across the exec, so a SIGINT that comes while the child is still starting
+# (a Python node imports for a second or two) is no KeyboardInterrupt traceback; the child
+# takes SIGINT again once it installs its own handler, and `ChildProcess.stop` waits for that.
 _DIE_WITH_PARENT_CODE: Final = """\
-import ctypes, os, signal, sys
+import signal; signal.signal(signal.SIGINT, signal.SIG_IGN)
+import ctypes, os, sys
 try:
     ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PDEATHSIG
 except (OSError, AttributeError):
@@ -65,9 +77,9 @@ class ChildSpec:
         ready_timeout: How long to wait for `ready_line` before going on with a warning [s].
         stop_timeout: How long each stop signal (SIGINT, then SIGTERM) is given [s].
         die_with_parent: SIGTERM the child when this process dies (Linux only).
-        error_marker: A substring of the lines (stdout or stderr) in which the child says why
-            it fails, e.g. ``dsmc_recorder: error``; the last such line is the cause of its
-            failure (else its last stderr line).
+        error_marker: How the lines (stdout or stderr) begin in which the child says why it
+            fails, e.g. ``dsmc_recorder: error``; the last such line is the cause of its
+            failure (else the last line of a traceback it printed on stderr).
 
     """
 
@@ -81,6 +93,14 @@ class ChildSpec:
 
 
 LineHandler = Callable[[str, str, str], bool]
+
+
+def signal_name(signal_number: int) -> str:
+    """Return 'SIGINT' for 2, etc."""
+    try:
+        return signal.Signals(signal_number).name
+    except ValueError:
+        return f'signal {signal_number}'
 
 
 class ChildProcess:
@@ -104,12 +124,29 @@ class ChildProcess:
         self._readers: list[threading.Thread] = []
         self.last_stderr: deque[str] = deque(maxlen=KEPT_STDERR_LINES)
         self.error_line: str | None = None
+        self.traceback_line: str | None = None
+        self._in_traceback = False
+
+    def said(self) -> str | None:
+        """Return the child's own words on why it failed, or None if it printed none.
+
+        Its last error line (`ChildSpec.error_marker`), else the last line of its last
+        traceback.
+        """
+        return self.error_line if self.error_line is not None else self.traceback_line
 
     def cause(self) -> str | None:
-        """Return why the child failed, as it said: its last error line or last stderr line."""
-        if self.error_line is not None:
-            return self.error_line
-        return self.last_stderr[-1] if self.last_stderr else None
+        """Return why the child ended: killed by a signal, or what it said (`said`), or None.
+
+        A child killed by a signal is ``killed by SIGKILL`` (with what it said before, if it
+        said anything): a log line it printed before it was killed is not why it ended.
+        """
+        said = self.said()
+        returncode = self.returncode
+        if returncode is not None and returncode < 0:
+            killed = f'killed by {signal_name(-returncode)}'
+            return killed if said is None else f'{killed}; it had said: {said}'
+        return said
 
     @property
     def pid(self) -> int | None:
@@ -173,12 +210,18 @@ class ChildProcess:
         return True
 
     def stop(self, hurry: Callable[[], bool] = lambda: False) -> None:
-        """Stop the process: SIGINT, then SIGTERM, then SIGKILL; reap it in any case."""
+        """Stop the process: SIGINT, then SIGTERM, then SIGKILL; reap it in any case.
+
+        SIGINT always comes first; `hurry()` (a second stop request) skips the waits and
+        SIGTERM, so SIGKILL follows at once.
+        """
         if self.process is None:
             return
         for signal_number in (signal.SIGINT, signal.SIGTERM):
-            if hurry() or self.poll() is not None:
+            if self.poll() is not None or (signal_number != signal.SIGINT and hurry()):
                 break
+            if signal_number == signal.SIGINT:
+                self._wait_until_it_takes_sigint(self.spec.stop_timeout, hurry)
             if not self.send_signal(signal_number):
                 break
             if self.wait(self.spec.stop_timeout, hurry):
@@ -189,6 +232,31 @@ class ChildProcess:
         self.process.wait()
         self.poll()
         self.join_readers()
+
+    def takes_sigint(self) -> bool:
+        """Return False while the child is still starting: not exec'd, or SIGINT ignored.
+
+        Linux (/proc); elsewhere, and once the process is gone, True.
+        """
+        if self.pid is None:
+            return True
+        try:
+            status = Path(f'/proc/{self.pid}/status').read_text()
+            command_line = Path(f'/proc/{self.pid}/cmdline').read_bytes()
+        except OSError:
+            return True
+        if _DIE_WITH_PARENT_CODE.encode() in command_line:
+            return False  # the trampoline, before its exec
+        for line in status.splitlines():
+            if line.startswith('SigIgn:'):
+                return not int(line.split()[1], 16) >> (signal.SIGINT - 1) & 1
+        return True
+
+    def _wait_until_it_takes_sigint(self, timeout: float, hurry: Callable[[], bool]) -> None:
+        deadline = time.monotonic() + timeout
+        while (not self.takes_sigint() and self.poll() is None and not hurry()
+               and time.monotonic() < deadline):
+            time.sleep(POLL_PERIOD / 2.0)
 
     def join_readers(self, timeout: float = 2.0) -> None:
         """Wait for the output readers (they end at EOF, i.e. when the process is gone)."""
@@ -201,6 +269,14 @@ class ChildProcess:
                     with contextlib.suppress(OSError):
                         pipe.close()
 
+    def _note_traceback(self, text: str, stripped: str) -> None:
+        """Keep the line that ends a traceback on stderr (``RuntimeError: ...``)."""
+        if stripped == TRACEBACK_HEADER:
+            self._in_traceback = True
+        elif self._in_traceback and not text[:1].isspace():
+            self.traceback_line = stripped
+            self._in_traceback = False
+
     def _read(self, stream_name: str, pipe: IO[bytes]) -> None:
         ready_line = self.spec.ready_line
         error = stream_name == 'stderr'
@@ -209,11 +285,13 @@ class ChildProcess:
                 text = raw.decode('utf-8', errors='replace').rstrip('\r\n')
                 if ready_line is not None and ready_line in text:
                     self.ready.set()
-                if error and text.strip():
-                    self.last_stderr.append(text.strip())
+                stripped = text.strip()
+                if error and stripped:
+                    self.last_stderr.append(stripped)
+                    self._note_traceback(text, stripped)
                 marker = self.spec.error_marker
-                if marker is not None and marker in text:
-                    self.error_line = text.strip()
+                if marker is not None and stripped.startswith(marker):
+                    self.error_line = stripped
                 if self._line_handler is not None and self._line_handler(
                         self.name, stream_name, text):
                     continue

@@ -18,24 +18,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 import signal
 import time
-from types import FrameType
 from typing import Final
 
-from .child_process import ChildProcess, ChildSpec, LineHandler, POLL_PERIOD
+from .child_process import ChildProcess, ChildSpec, LineHandler, POLL_PERIOD, signal_name
 from .child_process import DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT  # noqa: F401 (its API)
 from .output_sink import OutputSink
+from .stop_signals import STOP_SIGNALS, StopSignals
 
 #: How long to wait for the last output of a child that has exited [s].
 FINAL_OUTPUT_TIMEOUT: Final = 1.0
-STOP_SIGNALS: Final = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-def signal_name(signal_number: int) -> str:
-    """Return 'SIGINT' for 2, etc."""
-    try:
-        return signal.Signals(signal_number).name
-    except ValueError:
-        return f'signal {signal_number}'
 
 
 def classify_exit(returncode: int | None, signals_sent: Sequence[int],
@@ -80,7 +71,8 @@ class ExitStatus:
     failed: bool
     description: str
     cause: str | None = None
-    """For a failed child: why, as it said (`ChildProcess.cause`)."""
+    """For a failed child: why, in its own words (`ChildProcess.said`); None if it said nothing
+    (the description names a signal that killed it)."""
 
 
 @dataclass
@@ -114,8 +106,10 @@ class Supervisor:
 
     The main child (the plant) ends the run by exiting; any other child exiting on its own, or
     the main child exiting non-zero, is a failure that stops the run. `request_stop` (the
-    signal handlers of `handle_stop_signals`) stops it early; a request while stopping makes
-    the stop skip its waits (SIGKILL).
+    signal handlers of `handle_stop_signals`) stops it early. The first request is the stop,
+    whenever it comes (also while the children are being stopped after the main child's
+    exit): every child gets SIGINT and its stop timeout. A second request makes the stop skip
+    its waits (SIGINT, then SIGKILL at once).
     """
 
     def __init__(self, specs: Sequence[ChildSpec], main_child: str,
@@ -133,7 +127,6 @@ class Supervisor:
         self._cwd = cwd
         self.children: list[ChildProcess] = []
         self._stop_requests: list[int] = []
-        self._requests_before_stopping: int | None = None
 
     @property
     def stop_requested(self) -> bool:
@@ -147,15 +140,10 @@ class Supervisor:
     @contextlib.contextmanager
     def handle_stop_signals(self, signals: Sequence[int] = STOP_SIGNALS) -> Iterator[None]:
         """Within the block, `signals` request a stop instead of their usual effect."""
-        def handler(signal_number: int, frame: FrameType | None) -> None:
-            self.request_stop(signal_number)
-
-        previous = {number: signal.signal(number, handler) for number in signals}
-        try:
+        stops = StopSignals(signals)
+        with stops.installed():
+            stops.forward(self.request_stop)
             yield
-        finally:
-            for number, old_handler in previous.items():
-                signal.signal(number, old_handler)
 
     def run(self) -> RunResult:
         """Run all children to the end; always leaves no child process behind."""
@@ -207,34 +195,39 @@ class Supervisor:
             if child is not main and child.poll() is not None:
                 if result.failure is None:
                     child.join_readers(FINAL_OUTPUT_TIMEOUT)  # its last lines say why
-                    cause = child.cause()
-                    result.failure = (f'{child.name} exited (code {child.returncode}) '
-                                      'before the run was over'
+                    code = child.returncode
+                    cause = child.cause()  # 'killed by SIGKILL' for a signal
+                    ended = ('died' if code is not None and code < 0
+                             else f'exited (code {code})')
+                    result.failure = (f'{child.name} {ended} before the run was over'
                                       + (f': {cause}' if cause else ''))
                 return True
         return False
 
     def _wait_for_main_child(self, result: RunResult) -> None:
         main = next(child for child in self.children if child.name == self.main_child)
-        while not self.stop_requested:
-            code = main.poll()
+        while True:
+            code = main.poll()  # first: a stop that comes after its exit finds it completed
             if code is not None:
                 result.completed = code == 0
                 if main.started_at is not None and main.ended_at is not None:
                     result.main_wall_time = main.ended_at - main.started_at
                 return
-            if self._check_others(result, main):
+            if self.stop_requested or self._check_others(result, main):
                 return
             time.sleep(POLL_PERIOD)
 
     def _stop_all(self) -> None:
-        self._requests_before_stopping = len(self._stop_requests)
         # Reverse start order: plant, controller, recorder last, so it records everything.
         for child in reversed(self.children):
             child.stop(hurry=self._hurry)
 
     def _hurry(self) -> bool:
-        return len(self._stop_requests) > (self._requests_before_stopping or 0)
+        # The first request is the stop itself, even one that comes while the children are
+        # being stopped already (the main child has exited): only a second one hurries. (It
+        # was counted from the start of the stopping, so a single Ctrl-C just after the
+        # plant's exit SIGKILLed the recorder and left its bag unclosed.)
+        return len(self._stop_requests) >= 2
 
     def _collect(self, result: RunResult) -> None:
         for child in self.children:
@@ -242,4 +235,4 @@ class Supervisor:
                 child.returncode, child.signals_sent, child.name == self.main_child)
             result.statuses.append(ExitStatus(
                 child.name, child.pid, child.returncode, tuple(child.signals_sent), failed,
-                description, child.cause() if failed else None))
+                description, child.said() if failed else None))

@@ -1,6 +1,9 @@
 """Dummy children for the supervisor and bringup tests: small Python processes, no ROS.
 
 A dummy stands in for a node: `python -c DUMMY NAME BEHAVIOUR [LOG] [--ros-args ...]`.
+BEHAVIOUR is one of: serve (run until a signal), ignore-int, ignore-all, exit:CODE,
+die:SECONDS:CODE:TEXT, finish:SECONDS:CODE (the plant), record (the recorder: a real bag,
+closed on SIGINT or SIGTERM, so a test can tell a clean stop from a SIGKILL).
 """
 from __future__ import annotations
 
@@ -31,6 +34,32 @@ DUMMY = textwrap.dedent("""\
     print(f"env ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} "
           f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}",
           flush=True)
+    if behaviour == 'record':  # a recorder: writes the bag -p bag_path:=... names until stopped
+        from pathlib import Path
+        from dsmc_ros import bag
+        path = next(a.split(':=', 1)[1] for a in sys.argv if a.startswith('bag_path:='))
+        if path.startswith("'"):
+            path = path[1:-1].replace("''", "'")
+        writer = bag.BagWriter(Path(path), 'mcap')
+        writer.open()
+        topic = writer.add_topic('/chatter', 'std_msgs/msg/String')
+        stops = []
+        def stop_on(number, frame):  # as the recorder: a flag, the bag is closed by the loop
+            note('got ' + signal.Signals(number).name)
+            stops.append(number)
+        signal.signal(signal.SIGINT, stop_on)
+        signal.signal(signal.SIGTERM, stop_on)
+        print(f'dsmc_{name}: ready pid={os.getpid()}', flush=True)
+        note('ready')
+        text = b'recorded'
+        data = b'\\x00\\x01\\x00\\x00' + (len(text) + 1).to_bytes(4, 'little') + text + b'\\x00'
+        while not stops:
+            writer.write(topic, time.time_ns(), data)
+            writer.flush()
+            time.sleep(0.01)
+        writer.close()
+        note('closed')
+        sys.exit(0)
     if behaviour.startswith('exit:'):
         sys.exit(int(behaviour.split(':')[1]))
     signal.signal(signal.SIGINT, signal.SIG_IGN if behaviour.startswith('ignore') else exit_on)

@@ -341,3 +341,43 @@ def test_sigterm_to_bringup_stops_every_child_and_closes_the_bag(
     assert abs(counts['/clock'] - counts['/joint_states']) <= 1, counts
     assert abs(counts['/effort_controller/commands']
                - counts['/dsmc_controller/reference']) <= 1, counts
+
+
+@pytest.mark.parametrize('moment, stop_signal', [
+    ('[plant] dsmc_plant: done', signal.SIGINT),  # one SIGINT just after the plant's exit
+    ('[bringup] analyzing', signal.SIGTERM),  # SIGTERM during the analysis
+])
+def test_one_signal_after_the_plant_or_during_the_analysis_is_the_documented_stop(
+        fresh_domain_id: int, ros_env: dict[str, str], processes: list[Any], tmp_path: Path,
+        moment: str, stop_signal: int) -> None:
+    """The real nodes and the real analysis: every child its SIGINT, the bag closed, 128 + N.
+
+    Once the SIGINT was counted as a second signal: the recorder SIGKILLed, the bag unclosed,
+    exit 1; a SIGTERM in the analysis ended bringup with no line and half an analysis folder.
+    """
+    output = tmp_path / 'run'
+    bringup = BringupProcess(
+        ['--params', str(PAPER), '--duration', '0.3', '--domain-id', str(fresh_domain_id),
+         '--output', str(output)], node_env(ros_env), tmp_path / 'bringup.log')
+    processes.append(bringup)
+    deadline = time.monotonic() + RUN_TIMEOUT
+    while moment not in bringup.output() and time.monotonic() < deadline:
+        bringup.children |= descendants(bringup.process.pid)
+        time.sleep(0.005)
+    assert moment in bringup.output()
+    bringup.process.send_signal(stop_signal)
+    code = bringup.process.wait(STOP_TIMEOUT * 3)
+    text = bringup.output()
+    name = signal.Signals(stop_signal).name
+    assert code == 128 + stop_signal, text
+    assert 'Traceback' not in text and 'error:' not in text and 'SIGKILL' not in text, text
+    assert '[bringup]   recorder    exited 0 (after SIGINT)' in text, text
+    last = text.strip().splitlines()[-1]
+    assert last.startswith(f'dsmc_bringup: stopped by {name} '), text
+    assert f'the bag {output / "bag"} is closed' in last, text
+    # the bag: closed by the recorder, readable, every sample of the run in it
+    states = read_bag(output / 'bag', ['/joint_states'])['/joint_states']
+    assert len(states) == message_counts(output / 'bag')['/joint_states'] == 3001
+    if moment == '[bringup] analyzing':
+        assert ' during the analysis: ' in last and 'the partial analysis' in last, text
+        assert not (output / 'analysis').exists()

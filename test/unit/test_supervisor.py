@@ -352,3 +352,45 @@ def test_children_die_with_a_killed_bringup(
     # the kernel sends it again at each reparenting as the parent's threads die).
     assert {name for _, name, event in read_log(log) if event == 'got SIGTERM'} == {
         'controller', 'plant', 'recorder'}
+
+
+# --- causes, and text from outside --------------------------------------------------------
+
+def script(name: str, *statements: str) -> ChildSpec:
+    """Return a child running the Python `statements`, with a dsmc node's error marker."""
+    return ChildSpec(name, [sys.executable, '-c', '\n'.join(statements)],
+                     stop_timeout=2.0, error_marker=f'dsmc_{name}: error')
+
+
+INFO_LINE = '[INFO] [1700000000.0] [dsmc_controller]: bound to the plant; all is well'
+LOG_INFO = f'print({INFO_LINE!r}, file=sys.stderr, flush=True)'
+STARTED = 'import os, signal, sys, time; time.sleep(0.3)'
+
+
+@pytest.mark.parametrize('statements, failure, cause', [
+    # kill -9: the last log line is not why it ended
+    ((STARTED, LOG_INFO, 'os.kill(os.getpid(), signal.SIGKILL)'),
+     'controller died before the run was over: killed by SIGKILL', None),
+    # an exit after nothing but log lines: no cause at all
+    ((STARTED, LOG_INFO, 'sys.exit(1)'),
+     'controller exited (code 1) before the run was over', None),
+    # a traceback: its last line, not the log line before it
+    ((STARTED, LOG_INFO, "raise RuntimeError('the plant sent nonsense')"),
+     'controller exited (code 1) before the run was over: RuntimeError: the plant sent '
+     'nonsense', 'RuntimeError: the plant sent nonsense'),
+    # the node's own error line wins over the log line after it
+    ((STARTED, "print('dsmc_controller: error the file vanished', file=sys.stderr)", LOG_INFO,
+      'sys.exit(1)'),
+     'controller exited (code 1) before the run was over: dsmc_controller: error the file '
+     'vanished', 'dsmc_controller: error the file vanished'),
+])
+def test_only_an_error_line_or_a_tracebacks_end_is_a_cause(
+        statements: tuple[str, ...], failure: str, cause: str | None) -> None:
+    sink, _, err = capture_sink()
+    result = Supervisor([script('controller', *statements), dummy('plant', 'serve')],
+                        main_child='plant', sink=sink).run()
+    assert result.exit_code == 1
+    assert result.failure == failure, err.getvalue()
+    controller = result.statuses[0]
+    assert controller.failed and controller.cause == cause
+    assert 'all is well' not in result.failure
