@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 
+from .common import print_error
 from ..core.batch import simulate_batch
 from ..core.delay import DelayModel
 from ..params import ConfigError, load_scenario
@@ -304,7 +305,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         start = time.monotonic()
         rows = run_sweep(settings, points, max(1, args.jobs))
     except (ConfigError, ValueError) as error:
-        print(f'sweep: error: {error}', file=sys.stderr)
+        print_error('sweep', str(error))
         return 2
     model = plant.delay if delay is None else delay
     duration = plant.duration if args.duration is None else args.duration

@@ -2,6 +2,7 @@
 import argparse
 from dataclasses import astuple, replace
 import math
+import os
 
 from dsmc_ros.cli import sweep
 from dsmc_ros.core.delay import DelayModel
@@ -111,6 +112,11 @@ def test_main_prints_both_tables_with_the_growth(capsys):
 def test_main_refuses_bad_options_and_files(tmp_path, capsys):
     assert sweep.main(['--params', str(tmp_path / 'missing.yaml')]) == 2
     assert 'sweep: error:' in capsys.readouterr().err
+    os.mkfifo(tmp_path / 'fifo.yaml')  # the sweep reads the params file as dsmc_sim does
+    assert sweep.main(['--params', str(tmp_path / 'fifo.yaml')]) == 2
+    assert capsys.readouterr().err == (f'sweep: error: cannot read params file {tmp_path}/'
+                                       'fifo.yaml: it is a FIFO (named pipe), not a regular '
+                                       'file\n')
     assert sweep.main(['--params', str(REALTIME), '--delay', '-1', '--duration', '0.1']) == 2
     assert 'command_delay' in capsys.readouterr().err
     for options in (['--window', '0'], ['--duration', '-1'], ['--epsilon', '0'],
