@@ -5,10 +5,11 @@
 array over the scenarios, and each sample is one pass of NumPy operations over all of them.
 The equations are those of the scalar path, in the same order of floating-point operations:
 
-- the plant step (`BatchPlantStep`) is `integrator.make_plant_step`: classical RK4 over one
-  sample with the torque held, eq. (29) solved for ddq in closed form at each stage;
+- the plant step is the models' batch form (`robot_model.BatchDynamics.make_plant_step`; for
+  the paper's arm `two_link_arm.TwoLinkArmBatchStep`, the fused RK4 of eq. (29) of
+  `TwoLinkArm.make_plant_step`), the payload change a scenario-wise switch of models;
 - the nominal torque u_eq of eq. (14) (`batch_equivalent_control`) is
-  `laws.equivalent_control` over `model.make_dynamics_terms`;
+  `laws.equivalent_control` over the nominal models' batch inverse dynamics;
 - the boundary-layer switching law of eqs. (17), (27), (28) (`batch_switching_torque`) is
   `laws.switching_torque`, with sigma of eq. (8) and phi of eq. (10);
 - the delay model is `delay.CommandPipeline`: u(k) = tau(k - d), held on a modelled miss, zero
@@ -43,11 +44,12 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from .batch_step import batch_equivalent_control, batch_switching_torque, BatchPlantStep
+from .batch_step import batch_equivalent_control, batch_switching_torque
 from .laws import Law
-from .model import arm_coefficients, ArmParameters
-from .record import Event, Trajectory
+from .record import Trajectory
+from .robot_model import as_robot_model, stack_models
 from .scenario import ControllerConfig, PlantConfig
+from .simulation import mass_event
 from .study_metrics import (
     DEFAULT_DIVERGENCE_BOUND, FloatArray, NO_CHANGE, ROW_E1 as _E1, ROW_E2 as _E2,
     ROW_SIGMA1 as _SIGMA1, ROW_SIGMA2 as _SIGMA2, ROW_U1 as _U1, ROW_U2 as _U2,
@@ -90,6 +92,13 @@ class BatchResult:
 
 def _column(values: Sequence[float]) -> FloatArray:
     return np.asarray(values, dtype=np.float64)
+
+
+def _gains(given: Sequence[object], expanded: Sequence[tuple[float, ...]]) -> FloatArray:
+    """Return one value per scenario (N,) if every one is scalar, else per joint (n, N)."""
+    if all(isinstance(value, float) for value in given):
+        return _column(given)  # type: ignore[arg-type]
+    return np.array(expanded, dtype=np.float64).T.copy()
 
 
 def simulate_batch(
@@ -139,14 +148,19 @@ def simulate_batch(
                          'record fewer scenarios or shorter runs')
     changes = np.array([NO_CHANGE if p.mass_change_sample is None else p.mass_change_sample
                         for p in plants], dtype=np.int64)
-    before = np.array([arm_coefficients(p.arm) for p in plants], dtype=np.float64).T
-    after = np.array([arm_coefficients(p.payload) for p in plants], dtype=np.float64).T
+    models = [p.model for p in plants]
+    if len({m.joint_count for m in models}) != 1 or models[0].joint_count != 2:
+        raise ValueError('the batch simulator runs two-joint arms (its study metrics are '
+                         'those of two joints)')
+    before = stack_models(models)
+    after = stack_models([m if k == NO_CHANGE else m.with_mass_change(p.scheduled_change)
+                          for m, k, p in zip(models, changes, plants)])
     with np.errstate(all='ignore'):
         loop = _BatchLoop(plants, controllers, sample_time, total)
         accumulator = StudyMetricsAccumulator(
-            sample_time, [c.gains.epsilon for c in controllers], sample_counts, changes,
+            sample_time, [c.gains.layer_width for c in controllers], sample_counts, changes,
             divergence_bound, window_samples)
-        step = BatchPlantStep(np.where(changes <= 0, after, before), sample_time, substeps)
+        step = before.where(changes <= 0, after).make_plant_step(sample_time, substeps)
         change_samples = {int(k) for k in changes if 0 < k < total}
         recorded = np.empty((total, 8, count)) if record else None
         # The samples of the current block, rows e1, e2, sigma1, sigma2, u1, u2: the loop
@@ -158,7 +172,7 @@ def simulate_batch(
             for row in range(length):
                 sample = first + row
                 if sample in change_samples:
-                    step.set_coefficients(np.where(changes <= sample, after, before))
+                    step.set_dynamics(before.where(changes <= sample, after))
                 values = block[row]
                 loop.control(sample, values)
                 torque = values[_U1:_U2 + 1]
@@ -195,21 +209,26 @@ class _BatchLoop:
         self.sample_time = sample_time
         self.state = np.array([(*p.initial_position, *p.initial_velocity) for p in plants],
                               dtype=np.float64).T.copy()
+        joints = self.joints = len(self.state) // 2
         gains = [c.gains for c in controllers]
         laws = [g.law for g in gains]
-        self.lambdas = np.array([g.lambdas for g in gains], dtype=np.float64).T.copy()
-        self.epsilon = _column([g.epsilon for g in gains])
-        # One switching gain per scenario: eta_eq + eta_sm for (28), eta_sm for (16), none
-        # for (13) (a zero gain adds a signed zero to u_eq, which leaves it unchanged).
-        self.gain = _column([g.switching_gain if law is Law.MODEL_FREE_DSMC else
-                             g.eta_sm if law is Law.DSMC else 0.0
-                             for g, law in zip(gains, laws)])
+        expanded = [g.per_joint(joints) for g in gains]
+        self.lambdas = np.array([e.lambdas for e in expanded], dtype=np.float64).T.copy()
+        # Gains, epsilon and limits per scenario, shape (N,), or (n, N) if some are per joint
+        # (elementwise the same operations either way).
+        self.epsilon = _gains([g.epsilon for g in gains], [e.epsilon for e in expanded])
+        # The switching gain: eta_eq + eta_sm for (28), eta_sm for (16), none for (13) (a zero
+        # gain adds a signed zero to u_eq, which leaves it unchanged).
+        self.gain = _gains(
+            [g.switching_gain if law is Law.MODEL_FREE_DSMC else g.eta_sm if law is Law.DSMC
+             else 0.0 for g, law in zip(gains, laws)],
+            [e.switching_gain if law is Law.MODEL_FREE_DSMC else e.eta_sm if law is Law.DSMC
+             else (0.0,) * joints for e, law in zip(expanded, laws)])
         self.uses_model = np.array([law is not Law.MODEL_FREE_DSMC for law in laws])
         self.any_model = bool(self.uses_model.any())
         self.all_model = bool(self.uses_model.all())
-        self.nominal = np.array([arm_coefficients(c.nominal) for c in controllers],
-                                dtype=np.float64).T.copy()
-        limits = _column([g.torque_limit for g in gains])
+        self.nominal = stack_models([as_robot_model(c.nominal, c.joints) for c in controllers])
+        limits = _gains([g.torque_limit for g in gains], [e.torque_limit for e in expanded])
         self.limit = limits if np.isfinite(limits).any() else None
         self.negative_limit = -limits
         # The reference: one table for the run when all scenarios share one (the common
@@ -227,18 +246,18 @@ class _BatchLoop:
                                                  dtype=np.float64).T
             self._phase = np.array([r.phase for r in references], dtype=np.float64).T
         # Controller start (DiscreteSlidingModeController.start): q(-1) = q(0) - Ts dq(0).
-        self.previous_q = self.state[0:2] - sample_time * self.state[2:4]
+        self.previous_q = self.state[:joints] - sample_time * self.state[joints:]
         self.previous_error = self.previous_q - self.reference(-1)
         self._next_reference = self.reference(0)
-        self._torque = np.empty((2, count))
+        self._torque = np.empty((joints, count))
         # The delay model (dsmc_ros.core.delay), unless every scenario has the ideal loop.
         models = [p.delay for p in plants]
         self.ideal = all(m.ideal for m in models)
         if not self.ideal:
             self.delays = np.array([m.delay for m in models], dtype=np.int64)
-            self._ring = np.zeros((int(self.delays.max()) + 1, 2, count))
+            self._ring = np.zeros((int(self.delays.max()) + 1, joints, count))
             self._columns = np.arange(count)
-            self.applied = np.zeros((2, count))
+            self.applied = np.zeros((joints, count))
             self._probability = _column([m.miss_probability for m in models])
             self._generators = {i: np.random.Generator(np.random.PCG64(m.seed))
                                 for i, m in enumerate(models) if m.miss_probability > 0.0}
@@ -255,7 +274,7 @@ class _BatchLoop:
         """Compute sample k's e, sigma and held torque into `row` (rows of a metric block)."""
         reference = self._next_reference
         self._next_reference = self.reference(sample + 1)
-        q = self.state[0:2]
+        q = self.state[:self.joints]
         error = row[_E1:_E2 + 1]
         sigma = row[_SIGMA1:_SIGMA2 + 1]
         np.subtract(q, reference, out=error)
@@ -306,18 +325,16 @@ def _trajectory(plant: PlantConfig, controller: ControllerConfig,
     data = recorded[:total]
     times = np.arange(-1, total + 1) * sample_time
     reference, _, _ = controller.reference.evaluate(times)
-    arm: ArmParameters = plant.arm
-    events = [Event(0.0, 'mass', f'm1 = {arm.m1:g} kg, m2 = {arm.m2:g} kg',
-                    {'m1': arm.m1, 'm2': arm.m2, 'source': 'initial'})]
+    model = plant.model
+    events = [mass_event(0.0, model, 'initial')]
     change = plant.mass_change_sample
     if change is not None and change < total:
-        payload = plant.payload
-        events.append(Event(change * sample_time, 'mass',
-                            f'm1 = {payload.m1:g} kg, m2 = {payload.m2:g} kg',
-                            {'m1': payload.m1, 'm2': payload.m2, 'source': 'scheduled'}))
+        events.append(mass_event(change * sample_time,
+                                 model.with_mass_change(plant.scheduled_change), 'scheduled',
+                                 plant.scheduled_change))
     return Trajectory(
         t=times[1:total + 1], q=data[:, 0:2].copy(), dq=data[:, 2:4].copy(),
         qd=reference[1:total + 1], tau=data[:, 4:6].copy(), sigma=data[:, 6:8].copy(),
-        joints=plant.joints, sample_time=sample_time, epsilon=controller.gains.epsilon,
+        joints=plant.joints, sample_time=sample_time, epsilon=controller.gains.layer_width,
         mass_change_time=plant.mass_change_time if change is not None and change < total
         else None, events=tuple(events))

@@ -33,7 +33,7 @@ class Event:
 
 @dataclass(frozen=True)
 class Trajectory:
-    """Per-sample data of a run; arrays of shape (N,) or (N, 2).
+    """Per-sample data of a run; arrays of shape (N,) or (N, n) for n joints.
 
     Attributes:
         t: t_k [s].
@@ -43,7 +43,8 @@ class Trajectory:
         sigma: Sliding surface sigma(k) [rad].
         joints: Joint names.
         sample_time: Ts [s].
-        epsilon: Boundary-layer width in force at the end of the run [rad].
+        epsilon: Boundary-layer width in force at the end of the run [rad] (the smallest, if
+            one per joint).
         mass_change_time: Simulation time of the scheduled payload change [s], or None.
         events: Mass changes and parameter changes, in time order.
 

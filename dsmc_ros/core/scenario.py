@@ -1,7 +1,9 @@
 """The scenario of a closed-loop run: what the plant and the controller are configured with.
 
 The fields are the nodes' parameters (dsmc_ros.params builds these from a params file or from a
-node's declared parameters), as plain values and the math's own types.
+node's declared parameters), as plain values and the math's own types. The paper's arm is
+given by `arm` (ArmParameters, the closed form of eq. (29)); any other arm by `robot`, a
+`RobotModel` (e.g. `load_urdf_model`), which then takes precedence.
 """
 from __future__ import annotations
 
@@ -9,20 +11,21 @@ from dataclasses import dataclass
 
 from .delay import DelayModel
 from .laws import ControllerGains
-from .model import ArmParameters
 from .reference import SinusoidReference
+from .robot_model import as_robot_model, LinkMass, MassChange, RobotModel
+from .two_link_arm import ArmParameters, LINKS
 
 
 @dataclass(frozen=True)
 class PlantConfig:
     """Everything the plant needs: the same fields as the plant node's parameters."""
 
-    joints: tuple[str, str]
+    joints: tuple[str, ...]
     arm: ArmParameters
     sample_time: float
     substeps: int
-    initial_position: tuple[float, float]
-    initial_velocity: tuple[float, float]
+    initial_position: tuple[float, ...]
+    initial_velocity: tuple[float, ...]
     duration: float
     mode: str
     command_timeout: float
@@ -33,6 +36,10 @@ class PlantConfig:
     start_subscribers: int = 1
     delay: DelayModel = DelayModel()
     """Which answer the plant applies at each sample (command_delay, misses)."""
+    robot: RobotModel | None = None
+    """The arm, if not the closed form of `arm` (its joints must be `joints`)."""
+    mass_change: MassChange | None = None
+    """The scheduled change at mass_change_time; None: link1, link2 = mass_change_m1, _m2."""
 
     @property
     def sample_count(self) -> int:
@@ -40,8 +47,21 @@ class PlantConfig:
         return max(1, round(self.duration / self.sample_time))
 
     @property
+    def model(self) -> RobotModel:
+        """The arm at the start: `robot`, or the closed form of `arm`."""
+        return self.robot if self.robot is not None else as_robot_model(self.arm, self.joints)
+
+    @property
+    def scheduled_change(self) -> MassChange:
+        """The change at mass_change_time (the paper's m1, m2 unless `mass_change` is set)."""
+        if self.mass_change is not None:
+            return self.mass_change
+        return MassChange(links=(LinkMass(LINKS[0], self.mass_change_m1),
+                                 LinkMass(LINKS[1], self.mass_change_m2)))
+
+    @property
     def payload(self) -> ArmParameters:
-        """Arm parameters after the payload change."""
+        """The paper's arm parameters after the payload change (closed form only)."""
         return self.arm.with_masses(self.mass_change_m1, self.mass_change_m2)
 
     @property
@@ -56,10 +76,11 @@ class PlantConfig:
 class ControllerConfig:
     """Everything the controller needs: the same fields as the controller node's parameters."""
 
-    joints: tuple[str, str]
+    joints: tuple[str, ...]
     gains: ControllerGains
     sample_time: float
     reference: SinusoidReference
-    nominal: ArmParameters
+    nominal: ArmParameters | RobotModel
+    """Nominal model of laws (13), (16): the closed form of ArmParameters, or any model."""
     state_timeout: float
     start_subscribers: int = 1

@@ -1,11 +1,11 @@
-"""Closed-loop simulation without ROS: the arm of eq. (29) under the paper's controller.
+"""Closed-loop simulation without ROS: any robot model under the paper's controller.
 
 `ArmPlant` is the plant the plant node runs too: state, sample counter and the one-sample RK4
-step, rebuilt when the masses change. `simulate` runs plant and controller sample by sample,
-exactly in the order of the lockstep ROS loop (state k -> tau(k) -> integrate), so a lockstep run
-through ROS reproduces it to the last bit. With a delay model (`PlantConfig.delay`: a command
-delay or modelled misses, dsmc_ros.core.delay) the torque held over [t_k, t_k+1) is the one the
-`CommandPipeline` gives, as in the plant node.
+step of its `RobotModel`, rebuilt when the masses change. `simulate` runs plant and controller
+sample by sample, exactly in the order of the lockstep ROS loop (state k -> tau(k) ->
+integrate), so a lockstep run through ROS reproduces it to the last bit. With a delay model
+(`PlantConfig.delay`: a command delay or modelled misses, dsmc_ros.core.delay) the torque held
+over [t_k, t_k+1) is the one the `CommandPipeline` gives, as in the plant node.
 """
 from __future__ import annotations
 
@@ -17,14 +17,30 @@ import math
 import numpy as np
 
 from .delay import CommandPipeline
-from .integrator import ArmState, make_plant_step, PlantStep
+from .integrator import ArmState
 from .laws import DiscreteSlidingModeController
-from .model import ArmParameters
 from .record import Event, Trajectory
+from .robot_model import LinkMass, MassChange, PlantStep, RobotModel
 from .scenario import ControllerConfig, PlantConfig
+from .two_link_arm import ArmParameters, LINKS, TwoLinkArm
 
 ProgressCallback = Callable[[int, int], None]
 """progress(samples_done, samples_total)."""
+
+
+def mass_event(time: float, model: RobotModel, source: str,
+               change: MassChange | None = None) -> Event:
+    """Return the 'mass' event of a model taking effect at `time` [s] (initial or a change).
+
+    The paper's arm names its masses (m1, m2 in the description and the values); another
+    model names the change.
+    """
+    if isinstance(model, TwoLinkArm):
+        arm = model.params
+        return Event(time, 'mass', f'm1 = {arm.m1:g} kg, m2 = {arm.m2:g} kg',
+                     {'m1': arm.m1, 'm2': arm.m2, 'source': source})
+    description = 'as loaded' if change is None else change.describe()
+    return Event(time, 'mass', description, {'change': description, 'source': source})
 
 
 class ArmPlant:
@@ -32,18 +48,27 @@ class ArmPlant:
 
     Attributes:
         config: The plant configuration it was built from.
-        arm: Current physical parameters (masses change at run time).
-        state: (q1, q2, dq1, dq2) at t_k [rad, rad/s].
+        model: The current robot model (masses change at run time).
+        state: (q_1..q_n, dq_1..dq_n) at t_k [rad, rad/s].
         sample: k.
 
     """
 
     def __init__(self, config: PlantConfig) -> None:
         self.config = config
+        self.model: RobotModel = config.model
+        count = self.model.joint_count
+        if len(config.initial_position) != count or len(config.initial_velocity) != count:
+            raise ValueError(f'the arm has {count} joints: initial_position and '
+                             f'initial_velocity need {count} values each')
         self.state: ArmState = (*config.initial_position, *config.initial_velocity)
         self.sample = 0
-        self.arm = config.arm
-        self._step = make_plant_step(config.arm, config.sample_time, config.substeps)
+        self._step = self.model.make_plant_step(config.sample_time, config.substeps)
+
+    @property
+    def arm(self) -> ArmParameters | None:
+        """The paper's arm parameters, for the closed form of eq. (29); else None."""
+        return self.model.params if isinstance(self.model, TwoLinkArm) else None
 
     @property
     def time(self) -> float:
@@ -60,10 +85,15 @@ class ArmPlant:
         """True at the sample where the scheduled payload change applies."""
         return self.sample == self.config.mass_change_sample
 
+    def change_mass(self, change: MassChange) -> None:
+        """Apply a mass change from the current sample on (RobotModelError leaves it as is)."""
+        model = self.model.with_mass_change(change)
+        step = model.make_plant_step(self.config.sample_time, self.config.substeps)
+        self.model, self._step = model, step
+
     def set_masses(self, m1: float, m2: float) -> None:
-        """Change the point masses [kg] from the current sample on (validated, > 0)."""
-        self.arm = self.arm.with_masses(m1, m2)
-        self._step = make_plant_step(self.arm, self.config.sample_time, self.config.substeps)
+        """Change the paper's point masses m1, m2 [kg] (the masses of link1, link2)."""
+        self.change_mass(MassChange(links=(LinkMass(LINKS[0], m1), LinkMass(LINKS[1], m2))))
 
     @property
     def step(self) -> PlantStep:
@@ -75,9 +105,9 @@ class ArmPlant:
         self.state = state
         self.sample = sample
 
-    def advance(self, tau1: float, tau2: float) -> ArmState:
-        """Hold (tau1, tau2) [N m] over [t_k, t_k+1); return the state at t_k+1."""
-        self.state = self._step(*self.state, tau1, tau2)
+    def advance(self, *tau: float) -> ArmState:
+        """Hold tau [N m], one value per joint, over [t_k, t_k+1); return the state at t_k+1."""
+        self.state = self._step(*self.state, *tau)
         self.sample += 1
         return self.state
 
@@ -94,7 +124,10 @@ class SimulationResult:
 
     trajectory: Trajectory
     final_state: ArmState
-    final_arm: ArmParameters
+    final_arm: ArmParameters | None
+    """The paper's arm parameters at the end (closed form), else None."""
+    final_model: RobotModel | None = None
+    """The robot model at the end of the run."""
 
 
 def simulate(
@@ -105,8 +138,9 @@ def simulate(
     """Run the closed loop for `duration` [s] (default: the plant's) and record every sample.
 
     Row k of the trajectory holds the state and reference at t_k, the torque held over
-    [t_k, t_k+1) and sigma(k); N = round(duration / Ts) rows. Without a delay model the torque
-    held is tau(k), the answer to state k; with one it is u(k) of dsmc_ros.core.delay.
+    [t_k, t_k+1) and sigma(k); N = round(duration / Ts) rows, arrays (N, n). Without a delay
+    model the torque held is tau(k), the answer to state k; with one it is u(k) of
+    dsmc_ros.core.delay. The scheduled change is `PlantConfig.scheduled_change`.
     """
     if duration is not None:
         if not (math.isfinite(duration) and duration > 0.0):
@@ -114,68 +148,97 @@ def simulate(
         plant_config = replace(plant_config, duration=duration)
     plant = ArmPlant(plant_config)
     controller = make_controller(controller_config)
+    count = plant.model.joint_count
+    if controller.joint_count != count or controller_config.reference.joint_count != count:
+        raise ValueError(f'the plant has {count} joints, the controller '
+                         f'{controller.joint_count} and the reference '
+                         f'{controller_config.reference.joint_count}')
     sample_time = plant_config.sample_time
     total = plant_config.sample_count
     # The reference is open loop: evaluate it for k = -1..N at once (same formula the
     # controller node evaluates per sample at t = k Ts).
     times = np.arange(-1, total + 1) * sample_time
     reference, _, _ = controller_config.reference.evaluate(times)
-    qd1_all = reference[:, 0].tolist()
-    qd2_all = reference[:, 1].tolist()
-    q1, q2, dq1, dq2 = plant.state
-    controller.start((q1, q2), (dq1, dq2), (qd1_all[0], qd2_all[0]))
-    events = [Event(0.0, 'mass', f'm1 = {plant.arm.m1:g} kg, m2 = {plant.arm.m2:g} kg',
-                    {'m1': plant.arm.m1, 'm2': plant.arm.m2, 'source': 'initial'})]
-    # One flat buffer of C doubles, (q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2) per sample:
-    # the floats are freed as they are stored, instead of living on as 960,000 objects.
+    columns = [reference[:, i].tolist() for i in range(count)]
+    controller.start(plant.state[:count], plant.state[count:], [c[0] for c in columns])
+    events = [mass_event(0.0, plant.model, 'initial')]
+    # One flat buffer of C doubles, (q, dq, tau, sigma) per sample: the floats are freed as
+    # they are stored, instead of living on as millions of objects.
     recorded = array('d')
-    record = recorded.extend
-    update = controller.update
-    pipeline = None if plant_config.delay.ideal else CommandPipeline(plant_config.delay)
+    pipeline = None if plant_config.delay.ideal else CommandPipeline(plant_config.delay, count)
     change_sample = plant_config.mass_change_sample
+    run = _run_pair if count == 2 else _run_joints
     done = 0
     while done < total:
         if plant.mass_change_due:
-            plant.set_masses(plant_config.mass_change_m1, plant_config.mass_change_m2)
-            events.append(Event(
-                plant.time, 'mass', f'm1 = {plant.arm.m1:g} kg, m2 = {plant.arm.m2:g} kg',
-                {'m1': plant.arm.m1, 'm2': plant.arm.m2, 'source': 'scheduled'}))
+            change = plant_config.scheduled_change
+            plant.change_mass(change)
+            events.append(mass_event(plant.time, plant.model, 'scheduled', change))
         end = min(total, done + progress_every)
         if change_sample is not None and done < change_sample < end:
             end = change_sample
-        # The hot loop: what plant.advance does, on local variables; qd(k), qd(k+1) for k in
-        # [done, end) are entries k + 1 and k + 2 of the table, which starts at k = -1.
-        step = plant.step
-        q1, q2, dq1, dq2 = plant.state
-        references = zip(qd1_all[done + 1:end + 1], qd2_all[done + 1:end + 1],
-                         qd1_all[done + 2:end + 2], qd2_all[done + 2:end + 2])
-        if pipeline is None:
-            for qd1, qd2, next_qd1, next_qd2 in references:
-                tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
-                record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
-                q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
-        else:
-            offer = pipeline.offer
-            apply = pipeline.apply
-            for sample, (qd1, qd2, next_qd1, next_qd2) in enumerate(references, done):
-                tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
-                offer(sample, (tau1, tau2))
-                (tau1, tau2), _ = apply(sample)
-                record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
-                q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
-        plant.set_state((q1, q2, dq1, dq2), end)
+        # qd(k), qd(k+1) for k in [done, end) are entries k + 1 and k + 2 of the table, which
+        # starts at k = -1.
+        rows = zip(*[c[done + 1:end + 1] for c in columns],
+                   *[c[done + 2:end + 2] for c in columns])
+        state = run(plant.step, controller, plant.state, rows, recorded, pipeline, done)
+        plant.set_state(state, end)
         done = end
         if progress is not None:
             progress(done, total)
-    data = np.frombuffer(recorded, dtype=np.float64).reshape(total, 8)
+    data = np.frombuffer(recorded, dtype=np.float64).reshape(total, 4 * count)
     trajectory = Trajectory(
-        t=times[1:total + 1], q=data[:, 0:2], dq=data[:, 2:4],
-        qd=reference[1:total + 1], tau=data[:, 4:6], sigma=data[:, 6:8],
-        joints=plant_config.joints, sample_time=sample_time,
-        epsilon=controller_config.gains.epsilon,
+        t=times[1:total + 1], q=data[:, 0:count], dq=data[:, count:2 * count],
+        qd=reference[1:total + 1], tau=data[:, 2 * count:3 * count],
+        sigma=data[:, 3 * count:], joints=plant_config.joints, sample_time=sample_time,
+        epsilon=controller_config.gains.layer_width,
         mass_change_time=plant_config.mass_change_time
         if plant_config.mass_change_sample is not None
         and plant_config.mass_change_sample < total else None,
         events=tuple(events))
     return SimulationResult(trajectory=trajectory, final_state=plant.state,
-                            final_arm=plant.arm)
+                            final_arm=plant.arm, final_model=plant.model)
+
+
+def _run_pair(step: PlantStep, controller: DiscreteSlidingModeController, state: ArmState,
+              rows: object, recorded: array, pipeline: CommandPipeline | None,
+              first: int) -> ArmState:
+    """Run the two-joint hot loop: what ArmPlant.advance does, on local variables."""
+    record = recorded.extend
+    update = controller.update
+    q1, q2, dq1, dq2 = state
+    if pipeline is None:
+        for qd1, qd2, next_qd1, next_qd2 in rows:  # type: ignore[attr-defined]
+            tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
+            record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
+            q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
+    else:
+        offer = pipeline.offer
+        apply = pipeline.apply
+        for sample, (qd1, qd2, next_qd1, next_qd2) in enumerate(rows, first):  # type: ignore
+            tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
+            offer(sample, (tau1, tau2))
+            (tau1, tau2), _ = apply(sample)
+            record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
+            q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
+    return q1, q2, dq1, dq2
+
+
+def _run_joints(step: PlantStep, controller: DiscreteSlidingModeController, state: ArmState,
+                rows: object, recorded: array, pipeline: CommandPipeline | None,
+                first: int) -> ArmState:
+    """Run the n-joint loop: state (q, dq), answer (tau, sigma), recorded in that order."""
+    record = recorded.extend
+    update = controller.update
+    n = controller.joint_count
+    for sample, row in enumerate(rows, first):  # type: ignore[arg-type]
+        answer = update(*state[:n], *row)
+        tau = answer[:n]
+        if pipeline is not None:
+            pipeline.offer(sample, tau)
+            tau, _ = pipeline.apply(sample)
+            answer = (*tau, *answer[n:])
+        record(state)
+        record(answer)
+        state = step(*state, *tau)
+    return state

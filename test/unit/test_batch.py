@@ -10,16 +10,16 @@ from dataclasses import replace
 import math
 
 from dsmc_ros.core.batch import MAX_RECORDED_VALUES, simulate_batch
-from dsmc_ros.core.batch_step import (
-    batch_dynamics_terms, batch_equivalent_control, batch_switching_torque, BatchPlantStep)
+from dsmc_ros.core.batch_step import batch_equivalent_control, batch_switching_torque
 from dsmc_ros.core.delay import DelayModel, miss_draws
 from dsmc_ros.core.integrator import make_plant_step
 from dsmc_ros.core.laws import equivalent_control, Law, switching_torque
-from dsmc_ros.core.model import arm_coefficients, ArmParameters, make_dynamics_terms
 from dsmc_ros.core.reference import SinusoidReference
 from dsmc_ros.core.simulation import simulate
 from dsmc_ros.core.study_metrics import (
     DEFAULT_DIVERGENCE_BOUND, STUDY_METRIC_NAMES, StudyMetricsAccumulator)
+from dsmc_ros.core.two_link_arm import (
+    ArmParameters, batch_dynamics_terms, make_dynamics_terms, TwoLinkArm)
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.metrics import compute_metrics
 from harness.paths import PAPER, REALTIME
@@ -63,8 +63,9 @@ def test_batch_plant_step_equals_the_scalar_plant_step_at_random_states(
     expected = np.array([make_plant_step(a, sample_time, substeps)(*state[:, i], *torque[:, i])
                          for i, a in enumerate(arm)]).T
     batch = state.copy()
-    BatchPlantStep(np.array([arm_coefficients(a) for a in arm]).T, sample_time,
-                   substeps)(batch, torque)
+    batch_step = TwoLinkArm.stack([TwoLinkArm(a) for a in arm]).make_plant_step(sample_time,
+                                                                                substeps)
+    batch_step(batch, torque)
     assert batch.shape == (4, count)
     np.testing.assert_allclose(batch, expected, rtol=0, atol=1e-12)
 
@@ -82,22 +83,24 @@ def test_batch_laws_equal_the_scalar_laws_at_random_states(nominal, data, sample
     q, previous_q = values[0:2], values[0:2] - sample_time * values[2:4]
     error, previous_error, next_reference = values[4:6], values[6:8], values[8:10]
     lambdas, gain, epsilon = values[10:12], values[12], values[13]
-    coefficients = np.array([arm_coefficients(a) for a in nominal]).T
+    models = TwoLinkArm.stack([TwoLinkArm(a) for a in nominal])
     equivalent = batch_equivalent_control(q, previous_q, error, previous_error, next_reference,
-                                          lambdas, coefficients, sample_time)
+                                          lambdas, models, sample_time)
     sigma = error + lambdas * previous_error
     switching = batch_switching_torque(sigma, gain, epsilon)
-    terms = batch_dynamics_terms(coefficients, q, values[2:4])
+    terms = batch_dynamics_terms(models.coefficients, q, values[2:4])
     for i, arm in enumerate(nominal):
         dynamics = make_dynamics_terms(arm)
         assert np.array([t[i] for t in terms]).tolist() == pytest.approx(
             dynamics(*q[:, i], *values[2:4, i]), rel=1e-14, abs=1e-12)
         expected = equivalent_control(q[:, i], previous_q[:, i], error[:, i],
                                       previous_error[:, i], next_reference[:, i],
-                                      lambdas[:, i], dynamics, sample_time)
+                                      lambdas[:, i], TwoLinkArm(arm).make_inverse_dynamics(),
+                                      sample_time)
         assert equivalent[:, i].tolist() == pytest.approx(expected, rel=1e-12, abs=1e-6)
         assert switching[:, i].tolist() == pytest.approx(
-            switching_torque(*sigma[:, i], gain[i], epsilon[i]), rel=1e-14, abs=1e-300)
+            switching_torque(sigma[:, i], (gain[i],) * 2, (epsilon[i],) * 2), rel=1e-14,
+            abs=1e-300)
 
 
 @pytest.fixture(scope='module')

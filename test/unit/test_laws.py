@@ -4,7 +4,7 @@ import math
 from dsmc_ros.core.laws import (
     characteristic_model_step, ControllerGains, DiscreteSlidingModeController, equivalent_control,
     Law, phi, sliding_surface, switching_torque)
-from dsmc_ros.core.model import ArmParameters, make_dynamics_terms
+from dsmc_ros.core.two_link_arm import ArmParameters, TwoLinkArm
 from hypothesis import given, strategies as st
 import pytest
 
@@ -12,6 +12,11 @@ small = st.floats(-0.3, 0.3)
 angle = st.floats(-2.0, 2.0)
 lambdas = st.floats(-0.99, 0.99)
 TS = 1e-4
+
+
+def nominal_inverse(params):
+    """Return the closed form's inverse dynamics on floats, u_eq's nominal model."""
+    return TwoLinkArm(params).make_inverse_dynamics()
 
 
 def test_sliding_surface_and_phi_formulas():
@@ -23,9 +28,10 @@ def test_sliding_surface_and_phi_formulas():
 @given(st.floats(0.001, 1.0), st.floats(0.0, 100.0), st.floats(0.0, 2 * math.pi))
 def test_boundary_layer_law_is_continuous_at_epsilon(epsilon, gain, direction):
     unit = (math.cos(direction), math.sin(direction))
-    inside = switching_torque(*(epsilon * (1 - 1e-9) * u for u in unit), gain, epsilon)
-    on = switching_torque(*(epsilon * u for u in unit), gain, epsilon)
-    outside = switching_torque(*(epsilon * (1 + 1e-9) * u for u in unit), gain, epsilon)
+    gains, widths = (gain, gain), (epsilon, epsilon)
+    inside = switching_torque([epsilon * (1 - 1e-9) * u for u in unit], gains, widths)
+    on = switching_torque([epsilon * u for u in unit], gains, widths)
+    outside = switching_torque([epsilon * (1 + 1e-9) * u for u in unit], gains, widths)
     scale = 1e-6 * (1.0 + gain)
     assert all(abs(a - b) <= scale for a, b in zip(inside, on))
     assert all(abs(a - b) <= scale for a, b in zip(outside, on))
@@ -34,7 +40,7 @@ def test_boundary_layer_law_is_continuous_at_epsilon(epsilon, gain, direction):
 @given(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(0.01, 100.0),
        st.floats(0.001, 0.5))
 def test_switching_law_opposes_sigma_with_the_papers_magnitude(s1, s2, gain, epsilon):
-    u1, u2 = switching_torque(s1, s2, gain, epsilon)
+    u1, u2 = switching_torque((s1, s2), (gain, gain), (epsilon, epsilon))
     norm = math.hypot(s1, s2)
     assert u1 * s1 + u2 * s2 <= 0.0  # eq. (25): sigma . u_sm = -phi eta ||sigma|| <= 0
     expected = phi(norm) * gain * (1.0 if norm > epsilon else norm / epsilon)
@@ -51,7 +57,7 @@ def test_u_eq_on_the_discrete_model_keeps_sigma_constant(
     previous_q = (q[0] - dq1, q[1] - dq2)
     next_reference = (q[0] - error[0] + step[0] * 0.01, q[1] - error[1] + step[1] * 0.01)
     tau = equivalent_control(q, previous_q, error, previous_error, next_reference, lams,
-                             make_dynamics_terms(params), TS)
+                             nominal_inverse(params), TS)
     next_q = characteristic_model_step(q, previous_q, tau, params, TS)
     next_error = (next_q[0] - next_reference[0], next_q[1] - next_reference[1])
     sigma = sliding_surface(error, previous_error, lams)
@@ -69,7 +75,7 @@ def test_printed_eq15_sign_does_not_hold():
     error, previous_error, lams = (0.05, -0.02), (0.04, -0.01), (0.5, 0.5)
     next_reference = (1.001, 0.8)
     tau = equivalent_control(q, previous_q, error, previous_error, next_reference, lams,
-                             make_dynamics_terms(params), TS)
+                             nominal_inverse(params), TS)
     next_q = characteristic_model_step(q, previous_q, tau, params, TS)
     next_error = next_q[0] - next_reference[0]
     printed = next_error + (1 - lams[0]) * error[0] + lams[0] * previous_error[0]
@@ -79,22 +85,22 @@ def test_printed_eq15_sign_does_not_hold():
 def test_equivalent_control_equals_eq14_with_f1_f2_of_eq4():
     """The cancellation-free form equals eq. (14) written with f1, f2 of eq. (4)."""
     import numpy as np
-    from dsmc_ros.core.model import coriolis_matrix, gravity_vector, mass_matrix
     params = ArmParameters(m1=1.1, m2=0.8, l1=0.9, l2=1.1)
+    arm = TwoLinkArm(params)
     ts = 1e-3
     q, previous_q = np.array([1.0, 0.7]), np.array([0.998, 0.701])
     error, previous_error = np.array([0.02, -0.01]), np.array([0.018, -0.012])
     next_reference = np.array([0.985, 0.712])
     lam = np.diag([0.4, -0.3])
     dq_hat = (q - previous_q) / ts
-    mass, v = mass_matrix(q, params), coriolis_matrix(q, dq_hat, params)
+    mass, v = arm.mass_matrix(q), arm.coriolis_matrix(q, dq_hat)
     f1 = -2.0 / ts ** 2 * mass + v / ts
     f2 = mass / ts ** 2 - v / ts
     expected = (mass / ts ** 2 @ (next_reference + (np.eye(2) - lam) @ error
                                   + lam @ previous_error)
-                + f1 @ q + f2 @ previous_q + gravity_vector(q, params))
+                + f1 @ q + f2 @ previous_q + arm.gravity_torques(q))
     got = equivalent_control(tuple(q), tuple(previous_q), tuple(error), tuple(previous_error),
-                             tuple(next_reference), (0.4, -0.3), make_dynamics_terms(params), ts)
+                             tuple(next_reference), (0.4, -0.3), nominal_inverse(params), ts)
     assert np.allclose(got, expected, rtol=1e-9, atol=1e-6)
 
 
@@ -119,7 +125,7 @@ def test_dsmc_is_computed_torque_plus_switching():
     dsmc = make_controller(law=Law.DSMC, eta_sm=20.0, epsilon=0.05)
     tau_ct = ct.update(1.01, 0.79, 1.0, 0.8, 1.0001, 0.8)
     tau_dsmc = dsmc.update(1.01, 0.79, 1.0, 0.8, 1.0001, 0.8)
-    u1, u2 = switching_torque(tau_ct[2], tau_ct[3], 20.0, 0.05)
+    u1, u2 = switching_torque(tau_ct[2:], (20.0, 20.0), (0.05, 0.05))
     assert tau_dsmc[0] == pytest.approx(tau_ct[0] + u1, rel=1e-12)
     assert tau_dsmc[1] == pytest.approx(tau_ct[1] + u2, rel=1e-12)
 
@@ -141,7 +147,9 @@ def test_controller_history_and_torque_limit():
 
 @pytest.mark.parametrize('bad', [
     {'epsilon': 0.0}, {'epsilon': -1.0}, {'eta_eq': -1.0}, {'eta_sm': math.nan},
-    {'lambdas': (1.0, 0.0)}, {'lambdas': (0.0, -1.0)}, {'lambdas': (0.1,)},
+    {'lambdas': (1.0, 0.0)}, {'lambdas': (0.0, -1.0)}, {'lambdas': ()},
+    {'lambdas': (0.1, 0.2, 0.3), 'eta_sm': (1.0, 2.0)}, {'epsilon': (0.01, -0.01)},
+    {'torque_limit': (5.0, math.nan)},
     {'torque_limit': 0.0}, {'law': 'pid'}, {'epsilon': math.inf}])
 def test_invalid_gains_raise(bad):
     with pytest.raises(ValueError):

@@ -1,13 +1,36 @@
-"""Arm model of eq. (29): structure, the paper's equation, energy, and the integrator."""
+"""The closed form of eq. (29): structure, the paper's equation, energy, and the integrator."""
 import math
 
 from dsmc_ros.core.integrator import make_plant_step
-from dsmc_ros.core.model import (
-    ArmParameters, coriolis_matrix, forward_dynamics, gravity_vector, inverse_dynamics,
-    make_joint_accelerations, mass_matrix, mechanical_energy, velocity_torques)
+from dsmc_ros.core.two_link_arm import ArmParameters, TwoLinkArm
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
+
+
+def mass_matrix(q, params):
+    return TwoLinkArm(params).mass_matrix(q)
+
+
+def coriolis_matrix(q, dq, params):
+    return TwoLinkArm(params).coriolis_matrix(q, dq)
+
+
+def gravity_vector(q, params):
+    return TwoLinkArm(params).gravity_torques(q)
+
+
+def forward_dynamics(q, dq, tau, params):
+    return TwoLinkArm(params).forward_dynamics(q, dq, tau)
+
+
+def inverse_dynamics(q, dq, ddq, params):
+    return TwoLinkArm(params).inverse_dynamics(q, dq, ddq)
+
+
+def mechanical_energy(q, dq, params):
+    return TwoLinkArm(params).mechanical_energy(q, dq)
+
 
 angles = st.floats(-2 * math.pi, 2 * math.pi)
 rates = st.floats(-10.0, 10.0)
@@ -60,8 +83,8 @@ def test_model_reproduces_eq29(params, q, dq, ddq):
     assert np.allclose(from_matrices, expected, rtol=0, atol=1e-12 * scale)
     assert np.allclose(inverse_dynamics(q, dq, ddq, params), expected, rtol=0,
                        atol=1e-12 * scale)
-    assert np.allclose(velocity_torques(q, dq, params), v @ np.array(dq), rtol=0,
-                       atol=1e-12 * scale)
+    velocity_torques = TwoLinkArm(params).bias_forces(q, dq) - g
+    assert np.allclose(velocity_torques, v @ np.array(dq), rtol=0, atol=1e-12 * scale)
 
 
 @given(arms, pairs(angles, angles), pairs(rates, rates), pairs(torques, torques))
@@ -74,10 +97,10 @@ def test_forward_dynamics_inverts_inverse_dynamics(params, q, dq, tau):
        st.floats(1e-5, 1e-2))
 def test_plant_step_is_rk4_over_the_inverse_form(params, q, dq, tau, sample_time):
     """The plant's closed-form ddq (forward form) agrees with solving M ddq = tau - n."""
-    accelerations = make_joint_accelerations(params)
+    arm = TwoLinkArm(params)
 
     def derivative(state):
-        return (state[2], state[3], *accelerations(*state, *tau))
+        return (state[2], state[3], *arm.forward_dynamics(state[:2], state[2:], tau).tolist())
 
     def shifted(state, slope, factor):
         return tuple(x + factor * k for x, k in zip(state, slope))

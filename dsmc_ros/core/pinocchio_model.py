@@ -1,0 +1,363 @@
+"""Any fixed-base arm from its URDF, with pinocchio: the `RobotModel` beyond eq. (29).
+
+This is the only module that imports pinocchio (`robot_model.load_urdf_model` imports it on
+first use, so the paper's closed-form path never loads it). The URDF is read and checked by
+`urdf.read_urdf` first, then built by pinocchio's own parser (fixed joints merged into their
+parent bodies), with locked joints removed by `pin.buildReducedModel`.
+
+- Joints: the URDF's moving joints in file order, minus the locked ones, each mapped to
+  pinocchio's velocity index by name (pinocchio orders them depth-first; the two orders
+  differ for some files).
+- Continuous joints: pinocchio stores one as (cos, sin), nq = 2, nv = 1. The model's
+  coordinate is the angle: the plant integrates angles, and pinocchio's configuration is
+  built from them at each use (every RK4 stage).
+- Dynamics: `aba` (forward), `rnea` (inverse, u_eq of eq. (14)), `crba` and
+  `nonLinearEffects` (M and n apart), `computeMechanicalEnergy`. URDF <dynamics damping> and
+  friction are ignored, as pinocchio's algorithms ignore them.
+- Mass changes: a joint's body inertia is rebuilt from the URDF inertials of the links merged
+  into it (each at its body frame's placement), with the new link masses and the payloads, in
+  a copy of pinocchio's model; the model it was called on stays as it was.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+import pinocchio as pin
+
+from .integrator import rk4_tableau
+from .robot_model import (
+    BatchDynamics, FloatArray, InverseDynamics, LinkMass, MassChange, PlantStep, RobotModel,
+    RobotModelError)
+from .urdf import read_urdf, Urdf
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
+
+
+def _urdf_inertia(urdf: Urdf, link: str) -> pin.Inertia:
+    """Return a link's spatial inertia in its own frame, as the URDF gives it (zero if none)."""
+    inertial = urdf.inertials[link]
+    if inertial is None:
+        return pin.Inertia.Zero()
+    return pin.Inertia(inertial.mass, np.array(inertial.center_of_mass), inertial.in_link_axes())
+
+
+def _changed_inertia(inertia: pin.Inertia, change: LinkMass) -> pin.Inertia:
+    """Apply a LinkMass: the rotational inertia about the centre of mass scales with the mass."""
+    mass, center, rotational = inertia.mass, inertia.lever.copy(), inertia.inertia.copy()
+    if change.mass is not None:
+        rotational = rotational * (change.mass / mass) if mass > 0.0 else np.zeros((3, 3))
+        mass = change.mass
+    if change.center_of_mass is not None:
+        center = np.array(change.center_of_mass)
+    return pin.Inertia(mass, center, rotational)
+
+
+class PinocchioModel:
+    """A fixed-base arm of pinocchio, built from URDF text (`from_urdf`), as a `RobotModel`.
+
+    Args:
+        model: pinocchio's model (reduced by the locked joints).
+        urdf: The checked URDF it was built from.
+        joint_names: The model's joints, in the URDF's order.
+        links: Each link's spatial inertia in its own frame (None: the URDF's).
+        payloads: The payloads added so far: (joint index, inertia in the joint's frame).
+        changes: The mass changes applied so far, in order.
+
+    """
+
+    def __init__(self, model: pin.Model, urdf: Urdf, joint_names: Sequence[str],
+                 links: Mapping[str, pin.Inertia] | None = None,
+                 payloads: Sequence[tuple[int, pin.Inertia]] = (),
+                 changes: Sequence[MassChange] = ()) -> None:
+        self._model = model
+        self._data = model.createData()
+        self._urdf = urdf
+        self._joint_names = tuple(joint_names)
+        self._links = dict(links) if links is not None else {
+            link: _urdf_inertia(urdf, link) for link in urdf.inertials}
+        self._payloads = tuple(payloads)
+        self.changes = tuple(changes)
+        """The mass changes applied since the URDF, in order."""
+        joints = [model.joints[model.getJointId(name)] for name in self._joint_names]
+        self._order = np.array([joint.idx_v for joint in joints], dtype=np.intp)
+        if self._order.tolist() == list(range(len(joints))):
+            self._to_pin: np.ndarray | None = None
+        else:  # our order -> pinocchio's, for q, dq, tau stacked (3n) and back (2n)
+            inverse = np.argsort(self._order)
+            n = len(joints)
+            self._to_pin = np.concatenate([inverse + i * n for i in range(3)])
+            self._from_pin = np.concatenate([self._order + i * n for i in range(2)])
+        # pinocchio's configuration from angles (in pinocchio's velocity order)
+        self._plain_q = np.array([j.idx_q for j in model.joints[1:] if j.nq == j.nv], np.intp)
+        self._plain_v = np.array([j.idx_v for j in model.joints[1:] if j.nq == j.nv], np.intp)
+        circle = [j for j in model.joints[1:] if j.nq == 2 and j.nv == 1]
+        self._circle_cos = np.array([j.idx_q for j in circle], dtype=np.intp)
+        self._circle_sin = self._circle_cos + 1
+        self._circle_v = np.array([j.idx_v for j in circle], dtype=np.intp)
+        if len(self._plain_q) + len(circle) != model.njoints - 1:
+            raise RobotModelError('the URDF has a joint that is not one coordinate')
+        by_name = {joint.name: joint for joint in urdf.moving_joints}
+        self._effort = tuple(by_name[name].effort for name in self._joint_names)
+        self._lower = tuple(by_name[name].lower for name in self._joint_names)
+        self._upper = tuple(by_name[name].upper for name in self._joint_names)
+        self._check_mass_matrix()
+
+    # -- building ---------------------------------------------------------------------------
+
+    @classmethod
+    def from_urdf(cls, text: str, locked_joints: Mapping[str, float],
+                  gravity: float = 9.81) -> PinocchioModel:
+        """Build the model from URDF text, with joints locked at positions [rad or m]."""
+        urdf = read_urdf(text)
+        if not (math.isfinite(gravity) and gravity >= 0.0):
+            raise RobotModelError(f'gravity must be finite and >= 0, got {gravity!r}')
+        try:
+            full = pin.buildModelFromXML(text)
+        except (RuntimeError, ValueError) as error:
+            raise RobotModelError(
+                f'pinocchio cannot read the URDF: {_first_line(error)}') from None
+        full.gravity = pin.Motion(np.array([0.0, 0.0, -float(gravity)]), np.zeros(3))
+        moving = [joint.name for joint in urdf.moving_joints]
+        if sorted(full.names[1:]) != sorted(moving):
+            raise RobotModelError('pinocchio built other joints than the URDF has: '
+                                  f'{", ".join(full.names[1:])}')
+        for name, position in locked_joints.items():
+            if name not in moving:
+                raise RobotModelError(f'cannot lock joint {name!r}: the URDF has no moving joint '
+                                      'of that name')
+            if not math.isfinite(float(position)):
+                raise RobotModelError(f'locked joint {name}: position {position!r} is not finite')
+        names = [name for name in moving if name not in locked_joints]
+        if not names:
+            raise RobotModelError('every joint of the URDF is locked')
+        model = full
+        if locked_joints:
+            reference = pin.neutral(full)
+            for name, position in locked_joints.items():
+                joint = full.joints[full.getJointId(name)]
+                if joint.nq == 2:
+                    reference[joint.idx_q:joint.idx_q + 2] = (math.cos(position),
+                                                              math.sin(position))
+                else:
+                    reference[joint.idx_q] = position
+            model = pin.buildReducedModel(
+                full, [full.getJointId(name) for name in locked_joints], reference)
+        return cls(model, urdf, names)
+
+    def _check_mass_matrix(self) -> None:
+        """Refuse a model whose M(0) is singular, naming the first joint that moves no mass."""
+        mass = self.mass_matrix(np.zeros(self.joint_count))
+        if np.all(np.isfinite(mass)):
+            try:
+                np.linalg.cholesky(mass)
+                return
+            except np.linalg.LinAlgError:
+                pass
+        for index in range(1, self.joint_count + 1):
+            try:
+                np.linalg.cholesky(mass[:index, :index])
+            except np.linalg.LinAlgError:
+                break
+        raise RobotModelError(f'the mass matrix is singular: joint {self._joint_names[index - 1]} '
+                              'moves no inertia about its axis')
+
+    def __repr__(self) -> str:
+        change = ''.join(f', {change.describe()}' for change in self.changes)
+        return f'PinocchioModel({self._urdf.name!r}, {len(self._joint_names)} joints{change})'
+
+    # -- the RobotModel interface -----------------------------------------------------------
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The moving, unlocked joints in the URDF's order."""
+        return self._joint_names
+
+    @property
+    def joint_count(self) -> int:
+        """n."""
+        return len(self._joint_names)
+
+    @property
+    def effort_limits(self) -> tuple[float, ...]:
+        """<limit effort> per joint (inf if missing or 0)."""
+        return self._effort
+
+    @property
+    def position_limits(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """<limit lower, upper> per joint (+-inf if missing, and for continuous joints)."""
+        return self._lower, self._upper
+
+    @property
+    def urdf(self) -> Urdf:
+        """The checked URDF the model was built from."""
+        return self._urdf
+
+    def _vector(self, values: ArrayLike, name: str) -> FloatArray:
+        """Return a vector of our joint order in pinocchio's velocity order."""
+        array = np.array(values, dtype=np.float64)
+        if array.shape != (self.joint_count,):
+            raise ValueError(f'{name} must have shape ({self.joint_count},), got {array.shape}')
+        if self._to_pin is None:
+            return array
+        pinned = np.empty_like(array)
+        pinned[self._order] = array
+        return pinned
+
+    def _ours(self, vector: FloatArray) -> FloatArray:
+        return vector if self._to_pin is None else vector[self._order]
+
+    def _configuration(self, angles: FloatArray) -> FloatArray:
+        """Return pinocchio's q for coordinates in pinocchio's velocity order."""
+        if len(self._circle_v) == 0:
+            return angles
+        q = np.empty(self._model.nq)
+        q[self._plain_q] = angles[self._plain_v]
+        circle = angles[self._circle_v]
+        q[self._circle_cos] = np.cos(circle)
+        q[self._circle_sin] = np.sin(circle)
+        return q
+
+    def mass_matrix(self, q: ArrayLike) -> FloatArray:
+        """M(q), crba, shape (n, n)."""
+        mass = pin.crba(self._model, self._data, self._configuration(self._vector(q, 'q')))
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        return mass if self._to_pin is None else mass[np.ix_(self._order, self._order)]
+
+    def bias_forces(self, q: ArrayLike, dq: ArrayLike) -> FloatArray:
+        """n(q, dq) = V dq + G, nonLinearEffects, shape (n,)."""
+        return self._ours(pin.nonLinearEffects(
+            self._model, self._data, self._configuration(self._vector(q, 'q')),
+            self._vector(dq, 'dq')).copy())
+
+    def forward_dynamics(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> FloatArray:
+        """Ddq, aba, shape (n,)."""
+        return self._ours(pin.aba(self._model, self._data,
+                                  self._configuration(self._vector(q, 'q')),
+                                  self._vector(dq, 'dq'), self._vector(tau, 'tau')).copy())
+
+    def inverse_dynamics(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> FloatArray:
+        """Tau, rnea, shape (n,)."""
+        return self._ours(pin.rnea(self._model, self._data,
+                                   self._configuration(self._vector(q, 'q')),
+                                   self._vector(dq, 'dq'), self._vector(ddq, 'ddq')).copy())
+
+    def mechanical_energy(self, q: ArrayLike, dq: ArrayLike) -> float:
+        """Kinetic plus potential energy [J] (potential zero at the base frame's height)."""
+        return float(pin.computeMechanicalEnergy(
+            self._model, self._data, self._configuration(self._vector(q, 'q')),
+            self._vector(dq, 'dq')))
+
+    def with_mass_change(self, change: MassChange) -> PinocchioModel:
+        """Return a new model with this one's link masses changed, then the payloads added.
+
+        Changes add up: a model changed twice has both. Each joint's body inertia is rebuilt
+        from its links (at their body frames' placements) and payloads, in a copy of
+        pinocchio's model. Raises RobotModelError naming an unknown or immovable link or
+        frame, or a change that leaves a joint moving no mass.
+        """
+        model = self._model.copy()
+        links = dict(self._links)
+        for link in change.links:
+            self._moving_frame(link.link, f'link {link.link}', body=True)
+            links[link.link] = _changed_inertia(links[link.link], link)
+        payloads = list(self._payloads)
+        for payload in change.payloads:
+            frame = self._moving_frame(payload.frame, f'payload at {payload.frame}')
+            point = pin.Inertia(payload.mass, np.array(payload.offset), np.zeros((3, 3)))
+            payloads.append((frame.parentJoint, frame.placement.act(point)))
+        bodies = {joint: pin.Inertia.Zero() for joint in range(1, model.njoints)}
+        for link, inertia in links.items():
+            frame = model.frames[model.getFrameId(link, pin.BODY)]
+            if frame.parentJoint != 0:
+                bodies[frame.parentJoint] = bodies[frame.parentJoint] + frame.placement.act(
+                    inertia)
+        for joint, inertia in payloads:
+            bodies[joint] = bodies[joint] + inertia
+        for joint, inertia in bodies.items():
+            model.inertias[joint] = inertia
+        return PinocchioModel(model, self._urdf, self._joint_names, links, payloads,
+                              self.changes + (change,))
+
+    def _moving_frame(self, name: str, what: str, body: bool = False) -> pin.Frame:
+        """Return the frame called `name` (a link's body frame first); refuse one on the base."""
+        model = self._model
+        if body and name not in self._urdf.inertials:
+            raise RobotModelError(f'{what}: the URDF has no link {name!r}')
+        frame_id = model.getFrameId(name, pin.BODY)
+        if frame_id == model.nframes:
+            if not model.existFrame(name):
+                raise RobotModelError(f'{what}: the URDF has no link or frame {name!r}')
+            frame_id = model.getFrameId(name)
+        frame = model.frames[frame_id]
+        if frame.parentJoint == 0:
+            raise RobotModelError(f'{what}: {name} is fixed to the base and does not move')
+        return frame
+
+    def make_plant_step(self, sample_time: float, substeps: int = 1) -> PlantStep:
+        """Return step(*q, *dq, *tau) -> (*q, *dq): RK4 of `aba`, torque held, angles integrated.
+
+        The state is stacked, x = (q, dq), x' = (dq, aba(q, dq, tau)); each stage is one aba at
+        the stage point (pinocchio's configuration built from the stage's angles).
+        """
+        tableau = rk4_tableau(sample_time, substeps)
+        (half, first), (_, second), (whole, _), _ = tableau
+        model, data, aba = self._model, self._model.createData(), pin.aba
+        configuration = self._configuration
+        n = self.joint_count
+        to_pin = self._to_pin
+        from_pin = None if to_pin is None else self._from_pin
+        concatenate = np.concatenate
+
+        def rk4(*values: float) -> tuple[float, ...]:
+            x = np.array(values)
+            if to_pin is not None:
+                x = x[to_pin]
+            tau = x[2 * n:]
+            x = x[:2 * n]
+            for _ in range(substeps):
+                q, dq = x[:n], x[n:]
+                k1 = concatenate((dq, aba(model, data, configuration(q), dq, tau)))
+                stage = x + half * k1
+                k2 = concatenate((stage[n:], aba(model, data, configuration(stage[:n]),
+                                                 stage[n:], tau)))
+                stage = x + half * k2
+                k3 = concatenate((stage[n:], aba(model, data, configuration(stage[:n]),
+                                                 stage[n:], tau)))
+                stage = x + whole * k3
+                k4 = concatenate((stage[n:], aba(model, data, configuration(stage[:n]),
+                                                 stage[n:], tau)))
+                x = x + (first * (k1 + k4) + second * (k2 + k3))
+            if from_pin is not None:
+                x = x[from_pin]
+            return tuple(x.tolist())
+
+        return rk4
+
+    def make_inverse_dynamics(self) -> InverseDynamics:
+        """Return inverse(*q, *dq, *ddq) -> tau (rnea) on Python floats."""
+        model, data, rnea = self._model, self._model.createData(), pin.rnea
+        configuration = self._configuration
+        n = self.joint_count
+        to_pin = self._to_pin
+        order = self._order
+
+        def inverse_dynamics(*values: float) -> tuple[float, ...]:
+            x = np.array(values)
+            if to_pin is not None:
+                x = x[to_pin]
+            tau = rnea(model, data, configuration(x[:n]), x[n:2 * n], x[2 * n:])
+            return tuple((tau if to_pin is None else tau[order]).tolist())
+
+        return inverse_dynamics
+
+    @classmethod
+    def stack(cls, models: Sequence[RobotModel]) -> BatchDynamics:
+        """Not yet: batch rigid-body dynamics across scenarios are issue 19's."""
+        raise RobotModelError('the batch simulator runs the closed form of eq. (29) only; batch '
+                              'dynamics of URDF models are not implemented yet')
