@@ -73,7 +73,7 @@ def sliding_surface(
     error: Sequence[float], previous_error: Sequence[float], lambdas: Sequence[float],
 ) -> tuple[float, ...]:
     """Eq. (8): sigma(k) = e(k) + Lambda e(k-1) with diagonal Lambda [rad]."""
-    return tuple(e + lam * p for e, lam, p in zip(error, lambdas, previous_error))
+    return tuple([e + lam * p for e, lam, p in zip(error, lambdas, previous_error)])
 
 
 def phi(sigma_norm: float) -> float:
@@ -96,9 +96,9 @@ def switching_torque(sigma: Sequence[float], gain: Sequence[float],
 
     """
     norm = math.sqrt(sum([s * s for s in sigma]))
-    weight = -phi(norm)
-    return tuple(weight * g / (norm if norm > e else e) * s
-                 for s, g, e in zip(sigma, gain, epsilon))
+    weight = -(1.0 + norm + norm * norm)  # -phi(k), eq. (10)
+    return tuple([weight * g / (norm if norm > e else e) * s
+                  for s, g, e in zip(sigma, gain, epsilon)])
 
 
 def _switching_torque_pair(
@@ -436,7 +436,7 @@ class DiscreteSlidingModeController:
         gains = self._joint_gains
         q = values[:n]
         error = tuple([a - b for a, b in zip(q, values[n:2 * n])])
-        sigma = sliding_surface(error, previous_error, gains.lambdas)
+        sigma = tuple([e + lam * p for e, lam, p in zip(error, gains.lambdas, previous_error)])
         law = self._gains.law
         if law is _MODEL_FREE_DSMC:
             tau = switching_torque(sigma, gains.switching_gain, gains.epsilon)

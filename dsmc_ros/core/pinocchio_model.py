@@ -194,6 +194,11 @@ class PinocchioModel:
         return self._lower, self._upper
 
     @property
+    def pinocchio_model(self) -> pin.Model:
+        """The pinocchio.Model (read it, do not change it: the model is shared)."""
+        return self._model
+
+    @property
     def urdf(self) -> Urdf:
         """The checked URDF the model was built from."""
         return self._urdf
@@ -303,16 +308,20 @@ class PinocchioModel:
         """Return step(*q, *dq, *tau) -> (*q, *dq): RK4 of `aba`, torque held, angles integrated.
 
         The state is stacked, x = (q, dq), x' = (dq, aba(q, dq, tau)); each stage is one aba at
-        the stage point (pinocchio's configuration built from the stage's angles).
+        the stage point (pinocchio's configuration built from the stage's angles). The four
+        stage slopes are rows of one array, summed with the RK4 weights in one product.
         """
         tableau = rk4_tableau(sample_time, substeps)
-        (half, first), (_, second), (whole, _), _ = tableau
+        (half, _), _, (whole, _), _ = tableau
+        weights = np.array([weight for _, weight in tableau])
         model, data, aba = self._model, self._model.createData(), pin.aba
         configuration = self._configuration
+        plain = len(self._circle_v) == 0  # pinocchio's q is the angles: no conversion
         n = self.joint_count
         to_pin = self._to_pin
         from_pin = None if to_pin is None else self._from_pin
-        concatenate = np.concatenate
+        slopes = np.empty((4, 2 * n))
+        k1, k2, k3, k4 = slopes
 
         def rk4(*values: float) -> tuple[float, ...]:
             x = np.array(values)
@@ -321,18 +330,21 @@ class PinocchioModel:
             tau = x[2 * n:]
             x = x[:2 * n]
             for _ in range(substeps):
-                q, dq = x[:n], x[n:]
-                k1 = concatenate((dq, aba(model, data, configuration(q), dq, tau)))
+                k1[:n] = x[n:]
+                k1[n:] = aba(model, data, x[:n] if plain else configuration(x[:n]), x[n:], tau)
                 stage = x + half * k1
-                k2 = concatenate((stage[n:], aba(model, data, configuration(stage[:n]),
-                                                 stage[n:], tau)))
+                k2[:n] = stage[n:]
+                k2[n:] = aba(model, data, stage[:n] if plain else configuration(stage[:n]),
+                             stage[n:], tau)
                 stage = x + half * k2
-                k3 = concatenate((stage[n:], aba(model, data, configuration(stage[:n]),
-                                                 stage[n:], tau)))
+                k3[:n] = stage[n:]
+                k3[n:] = aba(model, data, stage[:n] if plain else configuration(stage[:n]),
+                             stage[n:], tau)
                 stage = x + whole * k3
-                k4 = concatenate((stage[n:], aba(model, data, configuration(stage[:n]),
-                                                 stage[n:], tau)))
-                x = x + (first * (k1 + k4) + second * (k2 + k3))
+                k4[:n] = stage[n:]
+                k4[n:] = aba(model, data, stage[:n] if plain else configuration(stage[:n]),
+                             stage[n:], tau)
+                x = x + weights @ slopes
             if from_pin is not None:
                 x = x[from_pin]
             return tuple(x.tolist())
@@ -347,13 +359,21 @@ class PinocchioModel:
         to_pin = self._to_pin
         order = self._order
 
+        array = np.array
+
         def inverse_dynamics(*values: float) -> tuple[float, ...]:
-            x = np.array(values)
+            x = array(values)
             if to_pin is not None:
                 x = x[to_pin]
             tau = rnea(model, data, configuration(x[:n]), x[n:2 * n], x[2 * n:])
             return tuple((tau if to_pin is None else tau[order]).tolist())
 
+        def plain_inverse_dynamics(*values: float) -> tuple[float, ...]:
+            x = array(values)
+            return tuple(rnea(model, data, x[:n], x[n:2 * n], x[2 * n:]).tolist())
+
+        if to_pin is None and len(self._circle_v) == 0:
+            return plain_inverse_dynamics
         return inverse_dynamics
 
     @classmethod

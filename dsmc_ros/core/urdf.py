@@ -198,6 +198,9 @@ def _joint(element: ElementTree.Element, links: dict[str, Inertial | None]) -> J
     effort, lower, upper = math.inf, -math.inf, math.inf
     if limit is not None and kind != 'fixed':
         what = f'joint {name} <limit>'
+        for key in ('effort', 'velocity'):
+            if limit.get(key) is None:
+                raise RobotModelError(f'{what} has no {key} (the URDF needs effort and velocity)')
         given = _number(limit, 'effort', what)
         if given is not None and given < 0.0:
             raise RobotModelError(f'{what}: effort {given!r} must be >= 0')
