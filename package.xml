@@ -38,6 +38,10 @@
        the same versions as the machine that runs dsmc_study. -->
   <exec_depend>python3-dask</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
+  <!-- pinocchio, for robot models from a URDF (dsmc_ros/core/pinocchio_model.py, imported
+       only when a URDF arm is loaded): ros-jazzy-pinocchio on a ROS 2 machine; on a pip-only
+       machine the PyPI wheel pin, pinned in requirements.txt (4.1.0). -->
+  <exec_depend>pinocchio</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

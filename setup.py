@@ -23,6 +23,8 @@ setup(
         ('share/' + PACKAGE_NAME + '/config', sorted(glob('config/*.yaml'))),
         # The study files name their base params file as ../<name>.yaml, which holds here too.
         ('share/' + PACKAGE_NAME + '/config/studies', sorted(glob('config/studies/*.yaml'))),
+        # The robots of docs/robot-models.md (URDF), for robot models loaded from share/.
+        ('share/' + PACKAGE_NAME + '/config/robots', sorted(glob('config/robots/*.urdf'))),
     ],
     python_requires='>=3.10',
     install_requires=['numpy', 'matplotlib', 'pyyaml', 'rosbags'],

@@ -8,6 +8,8 @@
    reference for all six joints, per-joint gains, a 2 kg payload picked up at tool0 at half
    the duration (t = 6 s by default), laws model_free_dsmc (28) and dsmc (16) (the nominal
    model: the UR5 without the payload, u_eq one rnea per sample). Best of --repeat runs.
+Times are CPU times of this process (the machine is shared), least of --repeat runs.
+
 2. In the same run, the bare loop: the same number of RK4 steps, four pin.aba calls each and
    the stage arithmetic on NumPy arrays, nothing else (no controller, no recording, a
    constant torque). The issue's target: the closed loop at most 1.5 times the bare loop.
@@ -27,6 +29,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 import math
+import os
 from pathlib import Path
 import sys
 import time
@@ -77,24 +80,28 @@ def ur5_scenario(robot: RobotModel, law: Law, sample_time: float,
 
 
 def best_of(repeat: int, run) -> tuple[float, object]:  # noqa: ANN001
-    """Return the best wall time of `repeat` calls of run() and the last result."""
+    """Return the least CPU time of `repeat` calls of run() and the last result.
+
+    CPU time of this process (time.process_time), not wall time: the machine is shared, and
+    a busy neighbour stretches wall time but not the work done.
+    """
     best, result = math.inf, None
     for _ in range(max(1, repeat)):
-        started = time.perf_counter()
+        started = time.process_time()
         result = run()
-        best = min(best, time.perf_counter() - started)
+        best = min(best, time.process_time() - started)
     return best, result
 
 
 def bare_rk4(robot: RobotModel, sample_time: float, samples: int) -> float:
-    """Run `samples` RK4 steps of four pin.aba calls each on NumPy arrays; return the time."""
+    """Run `samples` RK4 steps of four pin.aba calls each on NumPy arrays; return CPU time."""
     model = robot.pinocchio_model  # type: ignore[attr-defined]
     data = model.createData()
     aba = pin.aba
     position, velocity, _ = UR5_REFERENCE.evaluate(0.0)
     q, dq, tau = position.copy(), velocity.copy(), np.zeros(6)
     h, half = sample_time, 0.5 * sample_time
-    started = time.perf_counter()
+    started = time.process_time()
     for _ in range(samples):
         a1 = aba(model, data, q, dq, tau)
         q2, v2 = q + half * dq, dq + half * a1
@@ -105,7 +112,7 @@ def bare_rk4(robot: RobotModel, sample_time: float, samples: int) -> float:
         a4 = aba(model, data, q4, v4, tau)
         q = q + h / 6.0 * (dq + 2.0 * v2 + 2.0 * v3 + v4)
         dq = dq + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return time.perf_counter() - started
+    return time.process_time() - started
 
 
 def parts(plant: PlantConfig, controller_config: ControllerConfig, trajectory,  # noqa: ANN001
@@ -145,42 +152,45 @@ def main() -> int:
     args = parser.parse_args()
     robot = load_urdf_model(ROOT / 'config' / 'robots' / 'ur5.urdf')
     samples = round(args.duration / args.sample_time)
-    bare, _ = best_of(args.repeat, lambda: bare_rk4(robot, args.sample_time, samples))
-    bare = min(bare, bare_rk4(robot, args.sample_time, samples))
     print(f'UR5 (pinocchio {pin.__version__}), {samples} samples at Ts = {args.sample_time:g} s, '
-          '2 kg at tool0 from half-time')
-    print(f'  bare RK4 loop, 4 pin.aba per step: {1e6 * bare / samples:.1f} us/sample')
+          '2 kg at tool0 from half-time; bare loop and closed loop alternate, least CPU time '
+          f'of {args.repeat} runs each; load average {os.getloadavg()[0]:.1f}')
     for law in (Law.MODEL_FREE_DSMC, Law.DSMC):
         plant, controller = ur5_scenario(robot, law, args.sample_time, args.duration)
-        wall, result = best_of(args.repeat, lambda: simulate(plant, controller))
+        bare = cpu = math.inf
+        for _ in range(max(1, args.repeat)):
+            bare = min(bare, bare_rk4(robot, args.sample_time, samples))
+            elapsed, result = best_of(1, lambda: simulate(plant, controller))
+            cpu = min(cpu, elapsed)
         trajectory = result.trajectory  # type: ignore[attr-defined]
+        print(f'  bare RK4 loop, 4 pin.aba per step: {1e6 * bare / samples:.1f} us/sample (CPU)')
         error = np.abs(trajectory.q - trajectory.qd).max(axis=0)
         step_time, update_time = parts(plant, controller, trajectory, args.repeat)
         per = 1e6 / samples
-        ratio = wall / bare
-        print(f'  closed loop, law {law.value} eq. {law.equation}: {per * wall:.1f} us/sample, '
+        ratio = cpu / bare
+        print(f'  closed loop, law {law.value} eq. {law.equation}: {per * cpu:.1f} us/sample, '
               f'{ratio:.2f} x the bare loop (target <= {TARGET_RATIO:g}: '
               f'{"met" if ratio <= TARGET_RATIO else "not met"})')
         print(f'    plant step {per * step_time:.1f} us, controller update '
               f'{per * update_time:.1f} us, the rest (loop, reference, recording) '
-              f'{per * max(wall - step_time - update_time, 0.0):.1f} us per sample')
+              f'{per * max(cpu - step_time - update_time, 0.0):.1f} us per sample')
         print('    max |e| per joint [rad]: ' + ', '.join(f'{v:.4f}' for v in error))
     paper_plant, paper_controller = load_scenario(ROOT / 'config' / 'paper.yaml')
-    wall, _ = best_of(args.paper_repeat, lambda: simulate(paper_plant, paper_controller))
+    cpu, _ = best_of(args.paper_repeat, lambda: simulate(paper_plant, paper_controller))
     paper_samples = paper_plant.sample_count
     print(f'paper arm, closed form of eq. (29), config/paper.yaml: {paper_samples} samples in '
-          f'{wall:.3f} s ({1e6 * wall / paper_samples:.2f} us/sample, best of '
+          f'{cpu:.3f} s of CPU ({1e6 * cpu / paper_samples:.2f} us/sample, best of '
           f'{args.paper_repeat})')
     deviation = 0.0
     if args.paper_urdf_duration > 0.0:
         urdf = load_urdf_model(ROOT / 'config' / 'robots' / 'paper_arm.urdf')
         plant = replace(paper_plant, duration=args.paper_urdf_duration)
-        started = time.perf_counter()
+        started = time.process_time()
         closed = simulate(plant, paper_controller).trajectory
-        closed_time = time.perf_counter() - started
-        started = time.perf_counter()
+        closed_time = time.process_time() - started
+        started = time.process_time()
         pinned = simulate(replace(plant, robot=urdf), paper_controller).trajectory
-        urdf_time = time.perf_counter() - started
+        urdf_time = time.process_time() - started
         deviation = float(np.abs(closed.q - pinned.q).max())
         count = len(closed.t)
         print(f'paper arm from config/robots/paper_arm.urdf (pinocchio), {count} samples: '

@@ -46,8 +46,9 @@ from numpy.typing import NDArray
 
 from .batch_step import batch_equivalent_control, batch_switching_torque
 from .laws import Law
+from .model import ArmParameters
 from .record import Trajectory
-from .robot_model import as_robot_model, stack_models
+from .robot_model import as_robot_model, RobotModel, stack_models
 from .scenario import ControllerConfig, PlantConfig
 from .simulation import mass_event
 from .study_metrics import (
@@ -92,6 +93,20 @@ class BatchResult:
 
 def _column(values: Sequence[float]) -> FloatArray:
     return np.asarray(values, dtype=np.float64)
+
+
+def _models(given: Sequence[object]) -> list[RobotModel]:
+    """Return a model for each entry: a RobotModel, or (ArmParameters, joints), built once each."""
+    built: dict[object, RobotModel] = {}
+    models = []
+    for entry in given:
+        if isinstance(entry, tuple):
+            if entry not in built:
+                built[entry] = as_robot_model(*entry)
+            models.append(built[entry])
+        else:
+            models.append(entry)  # type: ignore[arg-type]
+    return models
 
 
 def _gains(given: Sequence[object], expanded: Sequence[tuple[float, ...]]) -> FloatArray:
@@ -148,7 +163,7 @@ def simulate_batch(
                          'record fewer scenarios or shorter runs')
     changes = np.array([NO_CHANGE if p.mass_change_sample is None else p.mass_change_sample
                         for p in plants], dtype=np.int64)
-    models = [p.model for p in plants]
+    models = _models([p.robot if p.robot is not None else (p.arm, p.joints) for p in plants])
     if len({m.joint_count for m in models}) != 1 or models[0].joint_count != 2:
         raise ValueError('the batch simulator runs two-joint arms (its study metrics are '
                          'those of two joints)')
@@ -227,7 +242,8 @@ class _BatchLoop:
         self.uses_model = np.array([law is not Law.MODEL_FREE_DSMC for law in laws])
         self.any_model = bool(self.uses_model.any())
         self.all_model = bool(self.uses_model.all())
-        self.nominal = stack_models([as_robot_model(c.nominal, c.joints) for c in controllers])
+        self.nominal = stack_models(_models([(c.nominal, c.joints) if isinstance(
+            c.nominal, ArmParameters) else c.nominal for c in controllers]))
         limits = _gains([g.torque_limit for g in gains], [e.torque_limit for e in expanded])
         self.limit = limits if np.isfinite(limits).any() else None
         self.negative_limit = -limits

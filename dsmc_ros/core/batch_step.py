@@ -36,11 +36,12 @@ def batch_sliding_surface(error: FloatArray, previous_error: FloatArray,
 def batch_sigma_norm(sigma: FloatArray) -> FloatArray:
     """||sigma(k)|| per scenario, shape (N,): the rows' squares summed in order, as `laws`."""
     squared = sigma * sigma
-    if len(squared) == 1:
-        return np.sqrt(squared[0])
-    total = squared[0] + squared[1]
-    for row in squared[2:]:
-        total += row
+    count = len(squared)
+    if count == 2:  # the paper's arm
+        return np.sqrt(squared[0] + squared[1])
+    total = squared[0].copy()
+    for row in range(1, count):
+        total += squared[row]
     return np.sqrt(total)
 
 

@@ -95,10 +95,15 @@ def switching_torque(sigma: Sequence[float], gain: Sequence[float],
         epsilon: Boundary-layer width per joint [rad], > 0.
 
     """
+    return tuple(_switching(sigma, gain, epsilon))
+
+
+def _switching(sigma: Sequence[float], gain: Sequence[float],
+               epsilon: Sequence[float]) -> list[float]:
+    """`switching_torque` as a list (the controller's hot path)."""
     norm = math.sqrt(sum([s * s for s in sigma]))
     weight = -(1.0 + norm + norm * norm)  # -phi(k), eq. (10)
-    return tuple([weight * g / (norm if norm > e else e) * s
-                  for s, g, e in zip(sigma, gain, epsilon)])
+    return [weight * g / (norm if norm > e else e) * s for s, g, e in zip(sigma, gain, epsilon)]
 
 
 def _switching_torque_pair(
@@ -134,12 +139,12 @@ def equivalent_control(
         sample_time: Ts [s].
 
     """
-    velocity = [(a - b) / sample_time for a, b in zip(q, previous_q)]
     inverse_ts2 = 1.0 / (sample_time * sample_time)
-    target = [(r + (1.0 - lam) * e + lam * p - 2.0 * x + b) * inverse_ts2
-              for r, lam, e, p, x, b in zip(next_reference, lambdas, error, previous_error, q,
-                                            previous_q)]
-    return inverse_dynamics(*q, *velocity, *target)
+    return inverse_dynamics(
+        *q, *[(a - b) / sample_time for a, b in zip(q, previous_q)],
+        *[(r + (1.0 - lam) * e + lam * p - 2.0 * x + b) * inverse_ts2
+          for r, lam, e, p, x, b in zip(next_reference, lambdas, error, previous_error, q,
+                                        previous_q)])
 
 
 def _equivalent_control_pair(
@@ -435,17 +440,17 @@ class DiscreteSlidingModeController:
             raise ValueError(f'update needs {3 * n} values (q, qd, qd(k+1)), got {len(values)}')
         gains = self._joint_gains
         q = values[:n]
-        error = tuple([a - b for a, b in zip(q, values[n:2 * n])])
-        sigma = tuple([e + lam * p for e, lam, p in zip(error, gains.lambdas, previous_error)])
+        error = tuple([a - b for a, b in zip(q, values[n:n + n])])
+        sigma = [e + lam * p for e, lam, p in zip(error, gains.lambdas, previous_error)]
         law = self._gains.law
         if law is _MODEL_FREE_DSMC:
-            tau = switching_torque(sigma, gains.switching_gain, gains.epsilon)
+            tau = _switching(sigma, gains.switching_gain, gains.epsilon)
         else:
-            tau = equivalent_control(q, previous_q, error, previous_error, values[2 * n:],
+            tau = equivalent_control(q, previous_q, error, previous_error, values[n + n:],
                                      gains.lambdas, self._inverse_dynamics, self.sample_time)
             if law is _DSMC:
-                tau = tuple([a + b for a, b in zip(
-                    tau, switching_torque(sigma, gains.eta_sm, gains.epsilon))])
+                tau = [a + b for a, b in zip(tau, _switching(sigma, gains.eta_sm,
+                                                             gains.epsilon))]
         self.previous_q = q
         self.previous_error = error
         # Saturate per joint; a NaN compares false both ways and stays NaN.

@@ -308,8 +308,10 @@ class PinocchioModel:
         """Return step(*q, *dq, *tau) -> (*q, *dq): RK4 of `aba`, torque held, angles integrated.
 
         The state is stacked, x = (q, dq), x' = (dq, aba(q, dq, tau)); each stage is one aba at
-        the stage point (pinocchio's configuration built from the stage's angles). The four
-        stage slopes are rows of one array, summed with the RK4 weights in one product.
+        the stage point (pinocchio's configuration built from the stage's angles). Stage i
+        lives in row i of one array as (q_i, dq_i, ddq_i), so its slope (dq_i, ddq_i) is a view
+        of that row, never copied, and the four slopes are summed with the RK4 weights in one
+        product. The views are made once: a view costs as much as an add.
         """
         tableau = rk4_tableau(sample_time, substeps)
         (half, _), _, (whole, _), _ = tableau
@@ -320,34 +322,36 @@ class PinocchioModel:
         n = self.joint_count
         to_pin = self._to_pin
         from_pin = None if to_pin is None else self._from_pin
-        slopes = np.empty((4, 2 * n))
-        k1, k2, k3, k4 = slopes
+        stages = np.empty((4, 3 * n))
+        slopes = stages[:, n:]
+        (x1, x2, x3, x4), (q1, q2, q3, q4), (v1, v2, v3, v4), (a1, a2, a3, a4), (
+            k1, k2, k3, _) = (stages[:, :2 * n], stages[:, :n], stages[:, n:2 * n],
+                              stages[:, 2 * n:], slopes)
+        work = np.empty(2 * n)
+        array, multiply, add = np.array, np.multiply, np.add
 
         def rk4(*values: float) -> tuple[float, ...]:
-            x = np.array(values)
+            x = array(values)
             if to_pin is not None:
                 x = x[to_pin]
             tau = x[2 * n:]
-            x = x[:2 * n]
+            state = x[:2 * n]
             for _ in range(substeps):
-                k1[:n] = x[n:]
-                k1[n:] = aba(model, data, x[:n] if plain else configuration(x[:n]), x[n:], tau)
-                stage = x + half * k1
-                k2[:n] = stage[n:]
-                k2[n:] = aba(model, data, stage[:n] if plain else configuration(stage[:n]),
-                             stage[n:], tau)
-                stage = x + half * k2
-                k3[:n] = stage[n:]
-                k3[n:] = aba(model, data, stage[:n] if plain else configuration(stage[:n]),
-                             stage[n:], tau)
-                stage = x + whole * k3
-                k4[:n] = stage[n:]
-                k4[n:] = aba(model, data, stage[:n] if plain else configuration(stage[:n]),
-                             stage[n:], tau)
-                x = x + weights @ slopes
+                x1[:] = state
+                a1[:] = aba(model, data, q1 if plain else configuration(q1), v1, tau)
+                multiply(k1, half, out=work)
+                add(state, work, out=x2)
+                a2[:] = aba(model, data, q2 if plain else configuration(q2), v2, tau)
+                multiply(k2, half, out=work)
+                add(state, work, out=x3)
+                a3[:] = aba(model, data, q3 if plain else configuration(q3), v3, tau)
+                multiply(k3, whole, out=work)
+                add(state, work, out=x4)
+                a4[:] = aba(model, data, q4 if plain else configuration(q4), v4, tau)
+                state = state + weights @ slopes
             if from_pin is not None:
-                x = x[from_pin]
-            return tuple(x.tolist())
+                state = state[from_pin]
+            return tuple(state.tolist())
 
         return rk4
 

@@ -307,7 +307,11 @@ def load_urdf_model(urdf: str | os.PathLike[str], locked_joints: Mapping[str, fl
 
     """
     text = _urdf_text(urdf)
-    from .pinocchio_model import PinocchioModel
+    try:
+        from .pinocchio_model import PinocchioModel
+    except ImportError as error:
+        raise RobotModelError(f'a URDF arm needs pinocchio, which cannot be imported ({error}): '
+                              'pip install pin==4.1.0 (requirements.txt)') from None
     return PinocchioModel.from_urdf(text, locked_joints or {}, gravity)
 
 

@@ -37,7 +37,8 @@ of it; config/robots/paper_arm.urdf is the same arm for pinocchio (held equal by
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 import math
 from typing import NamedTuple
 
@@ -195,13 +196,16 @@ class TwoLinkArm:
 
     params: ArmParameters
     joint_names: tuple[str, ...] = ('joint1', 'joint2')
-    _terms: DynamicsTerms = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if len(self.joint_names) != 2:
             raise RobotModelError(f'the two-link arm has 2 joints, got {self.joint_names!r}')
         object.__setattr__(self, 'joint_names', tuple(self.joint_names))
-        object.__setattr__(self, '_terms', make_dynamics_terms(self.params))
+
+    @cached_property
+    def _terms(self) -> DynamicsTerms:
+        """The inverse form for these parameters, built on first use (batches never use it)."""
+        return make_dynamics_terms(self.params)
 
     @property
     def joint_count(self) -> int:
@@ -363,7 +367,8 @@ class TwoLinkArmBatch:
     joint_count = 2
 
     def __init__(self, coefficients: FloatArray) -> None:
-        self.coefficients = np.array(coefficients, dtype=np.float64)
+        # C order: each coefficient's row is contiguous, as the elementwise loops want it
+        self.coefficients = np.array(coefficients, dtype=np.float64, order='C')
         if self.coefficients.ndim != 2 or self.coefficients.shape[0] != 5:
             raise ValueError(f'coefficients must have shape (5, N), got '
                              f'{self.coefficients.shape}')

@@ -285,3 +285,13 @@ def test_a_payload_at_the_ur5_tool_weighs_on_the_joints_by_the_jacobian(ur5):
     np.testing.assert_allclose(difference, jacobian[:3].T @ np.array([0, 0, 2.0 * 9.81]),
                                atol=1e-9)
     assert abs(difference[1]) > 5.0
+
+
+def test_body_inertias_rebuilt_from_the_urdf_equal_pinocchios(ur5, paper_urdf):
+    """An empty mass change rebuilds every body from its links: pinocchio's own inertias."""
+    locked = load_urdf_model(UR5_URDF, {'wrist_2_joint': 0.4})
+    for model in (ur5, paper_urdf, locked):
+        rebuilt = model.with_mass_change(MassChange())
+        for ours, theirs in zip(rebuilt.pinocchio_model.inertias[1:],
+                                model.pinocchio_model.inertias[1:]):
+            np.testing.assert_allclose(ours.matrix(), theirs.matrix(), rtol=0, atol=1e-15)
