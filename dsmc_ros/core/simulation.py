@@ -10,7 +10,7 @@ over [t_k, t_k+1) is the one the `CommandPipeline` gives, as in the plant node.
 from __future__ import annotations
 
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 import math
 
@@ -57,6 +57,9 @@ class ArmPlant:
     def __init__(self, config: PlantConfig) -> None:
         self.config = config
         self.model: RobotModel = config.model
+        if tuple(config.joints) != self.model.joint_names:
+            raise ValueError(f'the plant\'s joints ({", ".join(config.joints)}) are not its '
+                             f'model\'s ({", ".join(self.model.joint_names)})')
         count = self.model.joint_count
         if len(config.initial_position) != count or len(config.initial_velocity) != count:
             raise ValueError(f'the arm has {count} joints: initial_position and '
@@ -201,21 +204,21 @@ def simulate(
 
 
 def _run_pair(step: PlantStep, controller: DiscreteSlidingModeController, state: ArmState,
-              rows: object, recorded: array, pipeline: CommandPipeline | None,
-              first: int) -> ArmState:
+              rows: Iterable[tuple[float, ...]], recorded: array,
+              pipeline: CommandPipeline | None, first: int) -> ArmState:
     """Run the two-joint hot loop: what ArmPlant.advance does, on local variables."""
     record = recorded.extend
     update = controller.update
     q1, q2, dq1, dq2 = state
     if pipeline is None:
-        for qd1, qd2, next_qd1, next_qd2 in rows:  # type: ignore[attr-defined]
+        for qd1, qd2, next_qd1, next_qd2 in rows:
             tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
             record((q1, q2, dq1, dq2, tau1, tau2, sigma1, sigma2))
             q1, q2, dq1, dq2 = step(q1, q2, dq1, dq2, tau1, tau2)
     else:
         offer = pipeline.offer
         apply = pipeline.apply
-        for sample, (qd1, qd2, next_qd1, next_qd2) in enumerate(rows, first):  # type: ignore
+        for sample, (qd1, qd2, next_qd1, next_qd2) in enumerate(rows, first):
             tau1, tau2, sigma1, sigma2 = update(q1, q2, qd1, qd2, next_qd1, next_qd2)
             offer(sample, (tau1, tau2))
             (tau1, tau2), _ = apply(sample)
@@ -225,13 +228,13 @@ def _run_pair(step: PlantStep, controller: DiscreteSlidingModeController, state:
 
 
 def _run_joints(step: PlantStep, controller: DiscreteSlidingModeController, state: ArmState,
-                rows: object, recorded: array, pipeline: CommandPipeline | None,
-                first: int) -> ArmState:
+                rows: Iterable[tuple[float, ...]], recorded: array,
+                pipeline: CommandPipeline | None, first: int) -> ArmState:
     """Run the n-joint loop: state (q, dq), answer (tau, sigma), recorded in that order."""
     record = recorded.extend
     update = controller.update
     n = controller.joint_count
-    for sample, row in enumerate(rows, first):  # type: ignore[arg-type]
+    for sample, row in enumerate(rows, first):
         answer = update(*state[:n], *row)
         tau = answer[:n]
         if pipeline is not None:

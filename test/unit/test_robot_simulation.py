@@ -12,7 +12,7 @@ from dsmc_ros.core.delay import DelayModel
 from dsmc_ros.core.laws import ControllerGains, Law
 from dsmc_ros.core.reference import SinusoidReference
 from dsmc_ros.core.robot_model import (
-    load_urdf_model, MassChange, PointPayload, RobotModelError)
+    BatchDynamics, load_urdf_model, MassChange, PointPayload, RobotModel, RobotModelError)
 from dsmc_ros.core.scenario import ControllerConfig, PlantConfig
 from dsmc_ros.core.simulation import ArmPlant, simulate
 from dsmc_ros.core.two_link_arm import ArmParameters, TwoLinkArm
@@ -95,6 +95,9 @@ def test_the_plant_steps_a_urdf_arm_and_changes_its_payload(ur5):
     assert plant.model.changes[-1].payloads[0].mass == 1.0  # unchanged by the refusal
     with pytest.raises(ValueError, match='6 joints'):
         ArmPlant(PlantConfig(**{**plant_config.__dict__, 'initial_position': (0.0, 0.0)}))
+    renamed = ('j1', *ur5.joint_names[1:])
+    with pytest.raises(ValueError, match='not its model'):  # joints go by name
+        ArmPlant(PlantConfig(**{**plant_config.__dict__, 'joints': renamed}))
 
 
 def test_joint_counts_must_agree_between_plant_controller_and_reference(ur5):
@@ -139,6 +142,13 @@ def test_the_generic_batch_rk4_equals_the_fused_closed_form_step(arm, data, subs
     generic = state.copy()
     BatchRK4Step(batch, 1e-3, substeps)(generic, torque)
     np.testing.assert_allclose(generic, fused, rtol=1e-12, atol=1e-12)
+
+
+def test_both_models_implement_the_interface(ur5):
+    for model in (TwoLinkArm(ArmParameters()), ur5):
+        assert isinstance(model, RobotModel)
+        assert isinstance(type(model).stack([model]) if model is not ur5 else
+                          TwoLinkArm.stack([TwoLinkArm(ArmParameters())]), BatchDynamics)
 
 
 def test_the_papers_path_does_not_import_pinocchio():
