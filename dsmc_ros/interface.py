@@ -77,6 +77,16 @@ SLIDING_SURFACE: Final = Topic('dsmc_controller/sliding_surface', 'sensor_msgs/m
 MASS_CHANGE: Final = Topic('dsmc_plant/mass_change', 'diagnostic_msgs/msg/DiagnosticArray',
                            '~/mass_change')
 """Plant: one message per payload change; reliable, transient local."""
+PLANT_PARAMETER_CHANGES: Final = Topic('dsmc_plant/parameter_changes',
+                                       'diagnostic_msgs/msg/DiagnosticArray',
+                                       '~/parameter_changes')
+"""Plant: its parameter values at the start, then each accepted change, stamped with the
+simulation time it takes effect; signed with a run key (/parameter_events cannot carry a tag).
+Reliable, transient local."""
+CONTROLLER_PARAMETER_CHANGES: Final = Topic('dsmc_controller/parameter_changes',
+                                            'diagnostic_msgs/msg/DiagnosticArray',
+                                            '~/parameter_changes')
+"""Controller: as PLANT_PARAMETER_CHANGES, for its parameters."""
 CLOCK: Final = Topic('/clock', 'rosgraph_msgs/msg/Clock')
 """Plant: simulation time t_k, before each joint_states."""
 DIAGNOSTICS: Final = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
@@ -85,7 +95,8 @@ PARAMETER_EVENTS: Final = Topic('/parameter_events', 'rcl_interfaces/msg/Paramet
 """Every node: parameter declarations and changes."""
 
 LOOP_TOPICS: Final = (JOINT_STATES, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
-                      PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS)
+                      PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS, PLANT_PARAMETER_CHANGES,
+                      CONTROLLER_PARAMETER_CHANGES)
 """What the recorder records by default, in this order."""
 STAMPED_TOPICS: Final = frozenset({JOINT_STATES.name, JOINT_COMMANDS.name, REFERENCE.name,
                                    SLIDING_SURFACE.name, CLOCK.name})
@@ -95,9 +106,23 @@ PLANT_SAMPLE_TOPICS: Final = (JOINT_STATES.name, CLOCK.name)
 """Per-sample topics of the plant: one distinct stamp per state it published."""
 CONTROLLER_SAMPLE_TOPICS: Final = (JOINT_COMMANDS.name, REFERENCE.name, SLIDING_SURFACE.name)
 """Per-sample topics of the controller: one distinct stamp per state it answered."""
-TRANSIENT_LOCAL_TOPICS: Final = frozenset({MASS_CHANGE.name})
+TRANSIENT_LOCAL_TOPICS: Final = frozenset({MASS_CHANGE.name, PLANT_PARAMETER_CHANGES.name,
+                                           CONTROLLER_PARAMETER_CHANGES.name})
 """Topics whose publishers are transient local (a late subscriber still gets their history)."""
 TOPIC_TYPES: Final = {topic.name: topic.msgtype for topic in LOOP_TOPICS}
+
+ROLE_PLANT: Final = 'plant'
+ROLE_CONTROLLER: Final = 'controller'
+SIGNED_BY: Final = {
+    JOINT_STATES.name: ROLE_PLANT, MASS_CHANGE.name: ROLE_PLANT,
+    PLANT_PARAMETER_CHANGES.name: ROLE_PLANT, JOINT_COMMANDS.name: ROLE_CONTROLLER,
+    EFFORT_COMMANDS.name: ROLE_CONTROLLER, REFERENCE.name: ROLE_CONTROLLER,
+    SLIDING_SURFACE.name: ROLE_CONTROLLER, CONTROLLER_PARAMETER_CHANGES.name: ROLE_CONTROLLER}
+"""With a run key (dsmc_ros.runkey): the topics whose messages carry a tag, and the role of the
+node that signs them. /diagnostics carries tags too, of either role (each node signs its own
+status); /clock and /parameter_events cannot carry one."""
+NODE_ROLES: Final = {PLANT_NODE: ROLE_PLANT, CONTROLLER_NODE: ROLE_CONTROLLER}
+"""The role of each loop node (a renamed node keeps its role)."""
 
 APPLY_MASS_CHANGE_SERVICE: Final = '~/apply_mass_change'
 """Plant service (std_srvs/srv/Trigger): apply mass_change_m1, mass_change_m2 now."""
@@ -169,7 +194,11 @@ class RecordedTopic:
     topic: str
     messages: int
     stamps: int | None
-    """Distinct stamps of a stamped topic (None for the others)."""
+    """Distinct stamps of a stamped topic (None for the others); with a run key, of the
+    messages whose tag is right only."""
+    unauthenticated: int | None = None
+    """With a run key: the messages whose tag is missing or wrong (None: no key, or a topic
+    that cannot carry a tag)."""
 
 
 @dataclass(frozen=True)
@@ -205,7 +234,7 @@ _FIELD: Final = re.compile(r'(?P<key>[a-z_0-9]+)=(?P<value>\S*)')
 _CONTROLLER_DONE: Final = re.compile(rf'{CONTROLLER_NODE}: done (?P<fields>[^\n]*)')
 _RECORDED: Final = re.compile(
     rf'{RECORDER_NODE}: recorded (?P<topic>\S+) messages=(?P<messages>\d+)'
-    r'(?: stamps=(?P<stamps>\d+))?')
+    r'(?: stamps=(?P<stamps>\d+))?(?: unauthenticated=(?P<unauthenticated>\d+))?')
 _ERROR: Final = re.compile(r'(?P<node>dsmc_[a-z_]+): error (?P<message>.+)$', re.MULTILINE)
 _MATCHED: Final = re.compile(rf'{RECORDER_NODE}: matched (?P<topic>\S+) publishers=(?P<count>\d+)')
 
@@ -238,10 +267,16 @@ def format_controller_done_line(answered: int, resent: int,
     return f'{line} {_fields_text(fields)}' if fields else line
 
 
-def format_recorded_line(topic: str, messages: int, stamps: int | None) -> str:
-    """Return the recorder's line about one topic of the closed bag."""
+def format_recorded_line(topic: str, messages: int, stamps: int | None,
+                         unauthenticated: int | None = None) -> str:
+    """Return the recorder's line about one topic of the closed bag.
+
+    `unauthenticated` (with a run key) is added last, so older readers still read the line.
+    """
     line = f'{RECORDER_NODE}: recorded {topic} messages={messages}'
-    return line if stamps is None else f'{line} stamps={stamps}'
+    if stamps is not None:
+        line = f'{line} stamps={stamps}'
+    return line if unauthenticated is None else f'{line} unauthenticated={unauthenticated}'
 
 
 def format_error_line(node: str, message: str) -> str:
@@ -306,9 +341,10 @@ def parse_recorded_line(line: str) -> RecordedTopic | None:
     match = _RECORDED.search(line)
     if match is None:
         return None
-    stamps = match['stamps']
+    stamps, unauthenticated = match['stamps'], match['unauthenticated']
     return RecordedTopic(match['topic'], int(match['messages']),
-                         None if stamps is None else int(stamps))
+                         None if stamps is None else int(stamps),
+                         None if unauthenticated is None else int(unauthenticated))
 
 
 def parse_error_line(line: str) -> NodeError | None:

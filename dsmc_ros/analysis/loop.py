@@ -29,6 +29,10 @@ from ..results.timing import DurationHistogram
 
 MAX_LISTED_GAPS = 10
 """Missing samples named per topic (the count is always complete)."""
+REPLAY_TOLERANCE = 1e-9
+"""Largest replay deviation [rad, rad/s] of a bag whose states are all the plant's: the replay
+uses the plant's own RK4 step and is exact (0.0); a larger one means states (or torques, or
+masses) that the plant did not produce, and dsmc_analyze warns."""
 
 
 def _number(text: str) -> Any:

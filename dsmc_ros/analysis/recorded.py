@@ -14,28 +14,40 @@ receive-time stamps):
 - `dsmc_controller/reference` and `dsmc_controller/sliding_surface` give qd(k), sigma(k) by
   stamp. A bag without them (e.g. one with joint_states only) gets qd from the params file's
   reference and sigma(k) = e(k) + Lambda e(k-1) from its Lambda, with e(-1) = e(0).
-- Ts, Lambda, epsilon and the nominal parameters come from the nodes' declarations on
-  `/parameter_events` when the recorder saw them, else from `--params`, else from the paper's
+- Ts, Lambda, epsilon and the nominal parameters come from the nodes' own records on
+  `dsmc_plant/parameter_changes` and `dsmc_controller/parameter_changes` (their values at the
+  start, and each change at the simulation time it takes effect), else from their declarations
+  on `/parameter_events` (a bag of an older recorder), over `--params`, over the paper's
   defaults; Ts can also be given with `--sample-time`.
 - `dsmc_plant/mass_change` gives the payload changes at their simulation time; a parameter
-  change on `/parameter_events` is placed at the last state received before it.
+  change seen only on `/parameter_events` is placed at the last state received before it.
+
+With the run's key (`read_run(..., key=...)`) only the messages its nodes signed are used, and
+never /parameter_events; without one, conflicting messages are found and counted
+(dsmc_ros.analysis.provenance).
 """
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .provenance import (
+    authenticated_only, check_against_params, first_by_stamp, forged_parameter_events,
+    Provenance)
 from ..bag import BagError, header_stamp_ns, IncompleteBagError, read_bag
 from ..core.record import Event, Trajectory
 from ..interface import (
-    CONTROLLER_NODE, DIAGNOSTICS, EFFORT_COMMANDS, JOINT_COMMANDS, JOINT_STATES, MASS_CHANGE,
-    PARAMETER_EVENTS, PLANT_NODE, REFERENCE, SLIDING_SURFACE)
+    CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, DIAGNOSTICS, EFFORT_COMMANDS, JOINT_COMMANDS,
+    JOINT_STATES, MASS_CHANGE, PARAMETER_EVENTS, PLANT_NODE, PLANT_PARAMETER_CHANGES, REFERENCE,
+    SLIDING_SURFACE)
 from ..params import ConfigError, defaults, load_params_file, reference_from, validate
 from ..params.values import parameter_value
+from ..runkey import Tagger
 
 TOPICS = {
     'joint_states': JOINT_STATES.absolute,
@@ -46,6 +58,8 @@ TOPICS = {
     'mass_change': MASS_CHANGE.absolute,
     'parameter_events': PARAMETER_EVENTS.absolute,
     'diagnostics': DIAGNOSTICS.absolute,
+    'plant_parameters': PLANT_PARAMETER_CHANGES.absolute,
+    'controller_parameters': CONTROLLER_PARAMETER_CHANGES.absolute,
 }
 """Where the analysis finds each stream in a bag (dsmc_analyze's --<stream>-topic flags)."""
 
@@ -72,10 +86,16 @@ class BagRun:
     """Stamped commands by stamp (None: the bag has no such topic)."""
     plant_status: dict[str, str] | None = None
     """The values of the plant's last /diagnostics status (its final one), if recorded."""
+    plant_statuses: list[dict[str, str]] = field(default_factory=list)
+    """The values of every status of the plant, in bag order."""
+    parameter_records: dict[str, list[tuple[int, str, dict[str, Any]]]] = field(
+        default_factory=dict)
+    """Node -> its parameter_changes records: (sample, 'initial' | 'changed', values)."""
+    provenance: Provenance = field(default_factory=Provenance)
 
 
-def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
-    """Decode the topics analysis needs from a bag.
+def read_run(bag: Path, topics: Mapping[str, str] = TOPICS, key: bytes | None = None) -> BagRun:
+    """Decode the topics analysis needs from a bag (with `key`: the run's messages only).
 
     Raises:
         IncompleteRecordingError: The bag was not closed.
@@ -87,36 +107,76 @@ def read_run(bag: Path, topics: Mapping[str, str] = TOPICS) -> BagRun:
         raise IncompleteRecordingError(f'cannot read bag {bag}: {error}') from None
     except (BagError, OSError) as error:
         raise AnalysisError(f'cannot read bag {bag}: {error}') from None
+    provenance = Provenance(authenticated=key is not None)
+    declarations = data.get(topics['parameter_events'], [])
+    if key is not None:
+        data = authenticated_only(data, topics, Tagger(key), provenance)
     raw_states = data.get(topics['joint_states'], [])
     if not raw_states:
-        raise AnalysisError(f'{bag} has no {topics["joint_states"]} messages')
-    states, seen = [], set()
-    for bag_ns, message in raw_states:
-        stamp = header_stamp_ns(message)
-        if stamp not in seen:  # the lockstep watchdog re-publishes a held state unchanged
-            seen.add(stamp)
-            states.append((stamp, bag_ns, message))
-    states.sort(key=lambda item: item[0])
-    return BagRun(
-        states=states,
-        commands=data.get(topics['commands'], []),
-        references={header_stamp_ns(m): m for _, m in data.get(topics['reference'], [])},
-        sigmas={header_stamp_ns(m): m for _, m in data.get(topics['sliding_surface'], [])},
+        raise AnalysisError(f'{bag} has no {topics["joint_states"]} messages' + (
+            ' signed with the run key (is it the key of this run?)' if key is not None else ''))
+
+    def by_stamp(stream: str) -> dict[int, Any]:
+        first = first_by_stamp(data.get(topics[stream], []), header_stamp_ns, topics[stream],
+                               provenance)
+        return {stamp: message for stamp, (_, message) in first.items()}
+
+    # the lockstep watchdog re-publishes a held state unchanged: one per stamp
+    first_states = first_by_stamp(raw_states, header_stamp_ns, topics['joint_states'],
+                                  provenance)
+    states = sorted((stamp, bag_ns, message)
+                    for stamp, (bag_ns, message) in first_states.items())
+    statuses = _statuses(data.get(topics['diagnostics'], []), PLANT_NODE)
+    run = BagRun(
+        states=states, commands=data.get(topics['commands'], []),
+        references=by_stamp('reference'), sigmas=by_stamp('sliding_surface'),
         mass_events=[m for _, m in data.get(topics['mass_change'], [])],
         parameter_events=data.get(topics['parameter_events'], []),
-        joint_commands=({header_stamp_ns(m): m for _, m in data[topics['joint_commands']]}
-                        if topics['joint_commands'] in data else None),
-        plant_status=_last_status(data.get(topics['diagnostics'], []), PLANT_NODE))
+        joint_commands=by_stamp('joint_commands') if topics['joint_commands'] in data else None,
+        plant_status=statuses[-1] if statuses else None, plant_statuses=statuses,
+        parameter_records={
+            PLANT_NODE: _records(data.get(topics['plant_parameters'], [])),
+            CONTROLLER_NODE: _records(data.get(topics['controller_parameters'], []))},
+        provenance=provenance)
+    if key is not None:  # unused anyway; counted if they contradict the signed records
+        provenance.ignore(topics['parameter_events'], forged_parameter_events(
+            declarations, run.parameter_records, parameter_value),
+            "the run's nodes (they disagree with their signed parameter records)")
+    return run
 
 
-def _last_status(messages: Sequence[tuple[int, Any]], node: str) -> dict[str, str] | None:
-    """Return the values of the last DiagnosticStatus named `node` (or '.../node'), or None."""
-    last = None
+def _statuses(messages: Sequence[tuple[int, Any]], node: str) -> list[dict[str, str]]:
+    """Return the values of every DiagnosticStatus named `node` (or '.../node'), in order."""
+    return [{str(kv.key): str(kv.value) for kv in status.values}
+            for _, message in messages for status in getattr(message, 'status', ())
+            if str(status.name).rsplit('/', 1)[-1] == node]
+
+
+def _records(messages: Sequence[tuple[int, Any]]) -> list[tuple[int, str, dict[str, Any]]]:
+    """Return the parameter records of one node: (sample, source, values), in sample order."""
+    records = []
     for _, message in messages:
-        for status in getattr(message, 'status', ()):
-            if str(status.name).rsplit('/', 1)[-1] == node:
-                last = {str(kv.key): str(kv.value) for kv in status.values}
-    return last
+        for status in message.status:
+            values = {}
+            for pair in status.values:
+                try:
+                    values[str(pair.key)] = json.loads(str(pair.value))
+                except ValueError:
+                    continue
+            sample = values.pop('sample', None)
+            if isinstance(sample, int) and not isinstance(sample, bool):
+                records.append((sample, str(status.message), values))
+    records.sort(key=lambda record: (record[0], record[1] != 'initial'))
+    return records
+
+
+def check_conflicts(run: BagRun, params_file: Path | None,
+                    topics: Mapping[str, str] = TOPICS) -> None:
+    """Without a key: count what contradicts the params file or itself (run.provenance)."""
+    file_values = load_params_file(params_file) if params_file else {}
+    plant, controller = node_values(run, params_file)
+    check_against_params(run, file_values, {PLANT_NODE: plant, CONTROLLER_NODE: controller},
+                         topics, parameter_value)
 
 
 def node_values(run: BagRun, params_file: Path | None) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -133,11 +193,20 @@ def node_values(run: BagRun, params_file: Path | None) -> tuple[dict[str, Any], 
 
 
 def declared_parameters(run: BagRun) -> dict[str, dict[str, Any]]:
-    """Return the initial parameter values of our nodes, declared on /parameter_events."""
+    """Return the initial parameter values of our nodes.
+
+    From a node's initial parameter record where the bag has it, else from its declarations
+    on /parameter_events.
+    """
     declared: dict[str, dict[str, Any]] = {PLANT_NODE: {}, CONTROLLER_NODE: {}}
+    for node in declared:
+        initial = [values for _, source, values in run.parameter_records.get(node, ())
+                   if source == 'initial']
+        if initial:
+            declared[node].update(initial[0])
     for _, event in run.parameter_events:
         node = str(event.node).rsplit('/', 1)[-1]
-        if node in declared:
+        if node in declared and not run.parameter_records.get(node):
             for parameter in event.new_parameters:
                 declared[node].setdefault(parameter.name, parameter_value(parameter.value))
     return declared
@@ -264,6 +333,11 @@ def _build_trajectory(run: BagRun, file_values: Mapping[str, Mapping[str, Any]],
 
 def _final_value(run: BagRun, node: str, name: str, initial: float) -> float:
     value = initial
+    if run.parameter_records.get(node):
+        for _, source, values in run.parameter_records[node]:
+            if source != 'initial' and name in values:
+                value = values[name]
+        return value
     for _, event in run.parameter_events:
         if str(event.node).rsplit('/', 1)[-1] == node:
             for parameter in event.changed_parameters:
@@ -288,11 +362,21 @@ def _events(run: BagRun, by_sample: Mapping[int, tuple[int, Any, Any]], sample_t
             mass_change_time = time
     receive_times = sorted((bag_ns, k) for k, (bag_ns, _, _) in by_sample.items())
     bag_times = np.array([bag_ns for bag_ns, _ in receive_times], dtype=np.int64)
+    for node, records in run.parameter_records.items():
+        for sample, source, values in records:
+            changed = {name: value for name, value in values.items()
+                       if source != 'initial' and not (node == PLANT_NODE
+                                                       and name in ('m1', 'm2'))}
+            if changed:
+                text = ', '.join(f'{name} = {value}' for name, value in changed.items())
+                events.append(Event(sample * sample_time, 'parameter', f'{node}: {text}',
+                                    {'node': node, **changed}))
     for bag_ns, event in run.parameter_events:
         node = str(event.node).rsplit('/', 1)[-1]
         changed = [p for p in event.changed_parameters
                    if not (node == PLANT_NODE and p.name in ('m1', 'm2'))]
-        if node not in (PLANT_NODE, CONTROLLER_NODE) or not changed:
+        if (node not in (PLANT_NODE, CONTROLLER_NODE) or not changed
+                or run.parameter_records.get(node)):
             continue
         index = int(np.searchsorted(bag_times, bag_ns, side='right')) - 1
         time = receive_times[max(index, 0)][1] * sample_time if len(bag_times) else start

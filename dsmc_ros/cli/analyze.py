@@ -14,6 +14,13 @@ recorded state and one RK4 step of the state before it under the recorded torque
 plant did exactly what dsmc_sim's plant does). A bag with the plant's histograms also gets
 timing.png: the answer latency and tick jitter histograms.
 
+Authentication (dsmc_ros.analysis.provenance): with `--key-file` (the run's key, which
+dsmc_bringup passes) only the messages the run's nodes signed are used, and what else the bag
+holds is counted in metrics.json's `authentication` section and in a warning per topic;
+without it the analysis says that the bag cannot be authenticated, and counts the messages
+that contradict each other or the params file. A replay check beyond `REPLAY_TOLERANCE` is a
+warning too.
+
 Exit code: 0 done; 1 the results cannot be written (DIR is read-only, the disk is full); 2 bad
 arguments or params file, or a bag that cannot be read (no bag, damaged) or holds no run;
 3 the bag was not closed (recorder killed, disk full): `dsmc_repair BAG` first. Every error is
@@ -30,15 +37,16 @@ from typing import Any
 from .common import (
     EXIT_FAILED, EXIT_INCOMPLETE_BAG, EXIT_OK, EXIT_USAGE, os_error_text, OutputError,
     print_error, writable_folder)
-from ..analysis.loop import plant_timing, replay_deviation, sample_gaps
+from ..analysis.loop import plant_timing, replay_deviation, REPLAY_TOLERANCE, sample_gaps
 from ..analysis.recorded import (
-    AnalysisError, BagRun, build_trajectory, IncompleteRecordingError, node_values, read_run,
-    TOPICS)
+    AnalysisError, BagRun, build_trajectory, check_conflicts, IncompleteRecordingError,
+    node_values, read_run, TOPICS)
 from ..core.record import Trajectory
 from ..params import ConfigError, load_scenario
 from ..results.figures import plot_timing
 from ..results.files import write_metrics_json
 from ..results.outputs import summary_lines, write_outputs
+from ..runkey import KeyFileError, read_key_file
 
 PROG = 'dsmc_analyze'
 
@@ -52,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--output', required=True, type=Path, help='output directory')
     parser.add_argument('--params', type=Path, default=None,
                         help='params file for what the bag lacks (reference, Lambda, Ts)')
+    parser.add_argument('--key-file', type=Path, default=None,
+                        help="the run's key (dsmc_bringup: <output>/run.key): use only the "
+                        "messages the run's nodes signed")
     parser.add_argument('--sample-time', type=float, default=None,
                         help='Ts [s] (default: from the bag, the params file, or the stamps)')
     for name, topic in TOPICS.items():
@@ -66,10 +77,13 @@ def loop_section(run: BagRun, trajectory: Trajectory, params: Path | None,
     timing, histograms = plant_timing(run)
     plant, _ = node_values(run, params)
     gaps = sample_gaps(run, trajectory.sample_time)
+    deviation = replay_deviation(run, trajectory, plant)
     section: dict[str, Any] = {
         'timing': timing,
         'gaps': gaps,
-        'replay_max_deviation': replay_deviation(run, trajectory, plant),
+        'replay_max_deviation': deviation,
+        'replay_tolerance': REPLAY_TOLERANCE,
+        'replay_within_tolerance': None if deviation is None else deviation <= REPLAY_TOLERANCE,
         'units': {'replay_max_deviation': 'rad, rad/s', 'timing': 'us where the key says _us'},
     }
     if histograms:
@@ -86,13 +100,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ConfigError(f'--sample-time must be > 0, got {args.sample_time}')
         if args.params is not None:
             load_scenario(args.params)  # the checks of dsmc_sim and dsmc_bringup
+        key = read_key_file(args.key_file) if args.key_file is not None else None
         print(f'{PROG}: reading {args.bag}', file=sys.stderr, flush=True)
-        run = read_run(args.bag, topics)
+        run = read_run(args.bag, topics, key)
+        if key is None:
+            check_conflicts(run, args.params, topics)
         trajectory = build_trajectory(run, args.params, args.sample_time)
     except IncompleteRecordingError as error:
         print_error(PROG, str(error))
         return EXIT_INCOMPLETE_BAG
-    except (AnalysisError, ConfigError) as error:
+    except (AnalysisError, ConfigError, KeyFileError) as error:
         print_error(PROG, str(error))
         return EXIT_USAGE
     try:
@@ -101,6 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 title=f'{args.bag.name}: recorded run')
         metrics['loop'] = loop_section(run, trajectory, args.params, args.output,
                                        f'{args.bag.name}: loop timing')
+        metrics['authentication'] = run.provenance.to_json()
         write_metrics_json(args.output / 'metrics.json', metrics)
     except OutputError as error:
         print_error(PROG, str(error))
@@ -116,9 +134,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'{PROG}: warning: {topic} lacks {gap["missing"]} sample(s) '
               f'(first: {", ".join(map(str, gap["first_missing"]))}): the bag has gaps',
               file=sys.stderr)
+    for line in run.provenance.warnings():
+        print(f'{PROG}: warning: {line}', file=sys.stderr)
     if loop['replay_max_deviation'] is not None:
         print(f'  replay: recorded states = one RK4 step of the state before under the '
               f'recorded torque, to {loop["replay_max_deviation"]:.3g} (rad, rad/s)')
+    if loop['replay_within_tolerance'] is False:
+        print(f'{PROG}: warning: the replay check deviates by {loop["replay_max_deviation"]:.3g}'
+              f' (tolerance {REPLAY_TOLERANCE:g} rad, rad/s): the bag holds states, torques or '
+              'masses the plant did not produce', file=sys.stderr)
     if loop['timing'] is not None:
         timing = loop['timing']
         print(f'  timing: {timing.get("deadline_misses")} deadline misses, answer latency '

@@ -12,7 +12,10 @@ analysis/ of the earlier run in it are deleted first, and only those); an output
 cannot be written (read-only, full).
 
 Starts the same executables `ros2 run dsmc_ros ...` starts, each with
-``--ros-args --params-file FILE``: the recorder first (and waits for its ``dsmc_recorder: ready``
+``--ros-args --params-file FILE -p key_file:=DIR/run.key``: a run key made for this run
+(dsmc_ros.runkey, mode 0600, before any child starts), so the loop accepts only the processes
+bringup started, the recorder counts only their messages and the analysis uses only those.
+The recorder first (and waits for its ``dsmc_recorder: ready``
 line), then the controller, then the plant. Their output is forwarded with a ``[name]`` prefix;
 the plant's progress lines become one progress display. When the plant exits (it does at the
 end of the simulated duration), the controller and then the recorder are stopped: SIGINT,
@@ -60,6 +63,7 @@ from ..interface import (
     CONTROLLER_EXECUTABLE, CONTROLLER_NODE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE,
     RECORDER_EXECUTABLE, RECORDER_NODE, RECORDER_READY_PREFIX)
 from ..params import check_node_arguments, ConfigError, load_params_file, load_scenario
+from ..runkey import KeyFileError, write_key_file
 
 PACKAGE_NAME: Final = PACKAGE
 #: The node each child runs.
@@ -158,7 +162,8 @@ def realtime_overrides(nodes: Mapping[str, Mapping[str, Any]], node: str,
 
 def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     """Return the children in start order and whether any needs the package on PYTHONPATH."""
-    params = ['--ros-args', '--params-file', str(plan.params_file)]
+    params = ['--ros-args', '--params-file', str(plan.params_file),
+              '-p', f'key_file:={ros_string_argument(str(plan.key_file))}']
     try:
         file_values = load_params_file(plan.params_file)
     except ConfigError:  # check_inputs reports it before anything starts
@@ -229,18 +234,27 @@ def prepare_output(plan: RunPlan) -> None:
     writable_folder(plan.run_directory)
     if plan.bag is not None:
         writable_folder(plan.bag.parent)
+    try:
+        if plan.overwrite:  # the key of the earlier run: this run gets a new one
+            plan.key_file.unlink(missing_ok=True)
+        write_key_file(plan.key_file)
+    except (KeyFileError, OSError) as error:
+        raise OutputError(str(error)) from None
 
 
-def run_analysis(bag: Path, output: Path, params: Path | None = None) -> tuple[int, str]:
-    """Call dsmc_ros.analyze.main([bag, '--output', output, '--params', params]).
+def run_analysis(bag: Path, output: Path, params: Path | None = None,
+                 key_file: Path | None = None) -> tuple[int, str]:
+    """Run dsmc_analyze on `bag` into `output`, with the params file and the run key.
 
     Returns (exit code, note). The params file fills in what the bag may lack (the nodes'
-    parameter declarations happen before the recorder has discovered them).
+    parameter declarations happen before the recorder has discovered them); with the run's
+    key the analysis uses only the messages of the run's nodes.
     """
     analyze = importlib.import_module(f'{PACKAGE_NAME}.cli.analyze')  # lazily: matplotlib
     try:
         code = analyze.main([str(bag), '--output', str(output)]
-                            + (['--params', str(params)] if params is not None else []))
+                            + (['--params', str(params)] if params is not None else [])
+                            + (['--key-file', str(key_file)] if key_file is not None else []))
     except SystemExit as exit_request:
         code = exit_request.code
     if code is None:
@@ -274,13 +288,14 @@ def run(plan: RunPlan, sink: OutputSink | None = None) -> int:
         if code == 0:
             sink.info(f'analyzing {plan.bag}')
             analysis_code, analysis_note = run_analysis(
-                plan.bag, plan.run_directory / 'analysis', plan.params_file)
+                plan.bag, plan.run_directory / 'analysis', plan.params_file, plan.key_file)
             if analysis_code == 0:
                 analysis = plan.run_directory / 'analysis'
             else:
                 code = 1
         else:
-            later = f'dsmc_analyze {plan.bag} --output {plan.run_directory / "analysis"}'
+            later = (f'dsmc_analyze {plan.bag} --output {plan.run_directory / "analysis"} '
+                     f'--key-file {plan.key_file}')
             if plan.bag.is_dir() and not (plan.bag / 'metadata.yaml').exists():
                 later = f'dsmc_repair {plan.bag}, then {later}'
             analysis_note = f'skipped (run did not complete); later: {later}'

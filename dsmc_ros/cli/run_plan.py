@@ -22,6 +22,7 @@ from typing import Final
 from .child_process import DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT
 from ..interface import PACKAGE, PLANT_NODE
 from ..params import SPECS
+from ..runkey import KEY_FILE_NAME
 
 PROG: Final = 'dsmc_bringup'
 DEFAULT_DOMAIN_ID: Final = 0
@@ -47,6 +48,11 @@ class RunPlan:
     stop_timeout: float
     ready_timeout: float
     overwrite: bool = False
+
+    @property
+    def key_file(self) -> Path:
+        """The run key the children are given (dsmc_ros.runkey), made before they start."""
+        return self.run_directory / KEY_FILE_NAME
 
 
 def _ament_share_directory() -> Path | None:

@@ -184,6 +184,12 @@ def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
         state = ('INCOMPLETE: ' + '; '.join(shortfall)) if shortfall else (
             'every sample the plant published and the controller answered')
         lines.append(f'  recorded    {messages:,} messages; {state}')
+        strangers = [f'{report.unauthenticated:,} on {topic}'
+                     for topic, report in sorted(tracker.recorded.items())
+                     if report.unauthenticated]
+        if strangers:
+            lines.append(f'  strangers   {", ".join(strangers)}: messages without the run '
+                         "key's tag, recorded but not counted (not from the run's nodes)")
     if analysis is not None:
         lines.append(f'  analysis    {analysis}')
         lines.extend(headline_metrics(analysis))

@@ -11,9 +11,15 @@ The binding is released when the peer's publisher leaves the graph (a clean stop
 input has been silent for the node's timeout (a killed peer: its ghost stays in the graph for
 Fast DDS's 20 s lease), so a restarted peer is bound again.
 
-What remains without DDS security: a stranger that names its node like the peer and is the
-first to publish a valid message, while no peer is bound, is bound instead (documented in
-docs/fault-tolerance.md).
+With a run key the node checks each message's tag before it counts as valid, so only the run's
+own peer is ever bound (dsmc_ros.nodes.authentication). Without one (`refuse_two`), what
+remains is the first comer: a stranger that names its node like the peer and is the first to
+publish a valid message while no peer is bound is bound instead. But a node that sees two
+candidates at once (two publishers on the topic whose nodes have the peer's name, while
+nothing is bound) refuses to choose: it binds neither, says so (`ambiguous`, an error naming
+both), and waits until only one is left. A publisher released for its silence (the ghost of a
+killed peer, which stays in the graph for Fast DDS's 20 s lease) is no candidate until it sends
+again. Documented in docs/fault-tolerance.md.
 """
 from __future__ import annotations
 
@@ -33,6 +39,17 @@ HOLD_FOR: Final = 2.0
 """Longest time a message of a publisher whose node is not known yet is kept [s]."""
 MAX_HELD: Final = 100
 """Most such messages kept."""
+FAST_DDS_VENDOR: Final = b'\x01\x0f'
+"""The first bytes of a GUID made by Fast DDS (eProsima's vendor id); bytes 4-5 hold the low 16
+bits of the process id."""
+
+
+def describe_gid(gid: bytes) -> str:
+    """Return 'gid ...' for a log line, with the process id a Fast DDS GUID holds."""
+    text = f'gid {gid_text(gid)}'
+    if len(gid) >= 6 and gid[:2] == FAST_DDS_VENDOR:
+        text += f', pid {int.from_bytes(gid[4:6], "little")} (low 16 bits, from the GUID)'
+    return text
 
 
 def matches_name(wanted: str, name: str, namespace: str) -> bool:
@@ -57,11 +74,14 @@ class PeerBinding:
         peer_name: Node name of the peer (see `matches_name`).
         reject: reject(counter, reason), the node's Diagnostics.reject.
         counter: Counter for messages from other publishers, e.g. 'command_publisher'.
+        refuse_two: Bind nobody while two publishers of the peer's name are candidates (no
+            run key; with one, the tag tells the peer).
 
     """
 
     def __init__(self, node: Node, topic: str, peer_name: str,
-                 reject: Callable[[str, str], None], counter: str) -> None:
+                 reject: Callable[[str, str], None], counter: str,
+                 refuse_two: bool = False) -> None:
         self._node = node
         self._topic = topic
         self.peer_name = peer_name
@@ -73,11 +93,17 @@ class PeerBinding:
         self.bound_name = ''
         self.enabled = True
         self._held: list[tuple[bytes, bytes, float]] = []
+        self.refuse_two = refuse_two
+        self._candidates: set[bytes] = set()  # the peer's name's publishers (last lookup)
+        self._silent: set[bytes] = set()  # released for silence and not heard since
+        self.ambiguous: tuple[bytes, ...] = ()
+        """The candidates while two or more are seen and nothing is bound (else empty)."""
 
     def _lookup(self) -> set[bytes]:
         """Refresh the names of the topic's publishers; return their GIDs."""
         self._last_lookup = time.monotonic()
         gids = set()
+        candidates = set()
         for info in self._node.get_publishers_info_by_topic(self._topic):
             name, namespace = info.node_name, info.node_namespace
             gid = bytes(info.endpoint_gid[:16])
@@ -85,8 +111,13 @@ class PeerBinding:
             if name == UNKNOWN_NODE_NAME:
                 continue  # its node's name has not been discovered yet: ask again later
             full = namespace.rstrip('/') + '/' + name
-            self._names[gid] = full if matches_name(self.peer_name, name, namespace) else (
-                '!' + full)
+            if matches_name(self.peer_name, name, namespace):
+                self._names[gid] = full
+                candidates.add(gid)
+            else:
+                self._names[gid] = '!' + full
+        self._candidates = candidates
+        self._silent &= gids  # a ghost that left the graph for good
         return gids
 
     def name_of(self, gid: bytes) -> str | None:
@@ -107,6 +138,7 @@ class PeerBinding:
         """
         if not self.enabled or gid is None or gid == self.bound:
             return True
+        self._silent.discard(gid)  # it sends: no ghost
         name = self.name_of(gid)
         if self.bound is not None:
             self._reject(self._counter, f'from {(name or "unknown node").lstrip("!")} '
@@ -118,7 +150,41 @@ class PeerBinding:
         if name.startswith('!'):
             self._reject(self._counter, f'from {name[1:]}: not {self.peer_name}')
             return False
+        return not (self.refuse_two and self._two_candidates(gid))
+
+    def _two_candidates(self, gid: bytes) -> bool:
+        """Return True (and reject, and say so) while `gid` is not the only candidate."""
+        if time.monotonic() - self._last_lookup >= LOOKUP_PERIOD:
+            self._lookup()
+        candidates = tuple(sorted((self._candidates - self._silent) | {gid}))
+        if len(candidates) < 2:
+            self._end_ambiguity()
+            return False
+        if candidates != self.ambiguous:
+            self.ambiguous = candidates
+            self._node.get_logger().error(
+                f'{self._topic}: {len(candidates)} publishers of nodes named '
+                f'{self.peer_name or "(any)"}: '
+                + '; '.join(describe_gid(candidate) for candidate in candidates)
+                + '. Without a run key (key_file) nothing tells the peer from a stranger: '
+                'binding neither until only one is left')
+        self._reject(self._counter, f'from {describe_gid(gid)}: {len(candidates)} candidate '
+                     f'{self.peer_name or "publishers"}, binding neither')
         return True
+
+    def ambiguity(self) -> str:
+        """Return the status message while `ambiguous` ('' otherwise)."""
+        if not self.ambiguous:
+            return ''
+        return (f'{len(self.ambiguous)} publishers of {self._topic} named '
+                f'{self.peer_name or "(any)"} and no run key: binding neither (gids '
+                + ', '.join(gid_text(gid) for gid in self.ambiguous) + ')')
+
+    def _end_ambiguity(self) -> None:
+        if self.ambiguous:
+            self.ambiguous = ()
+            self._node.get_logger().info(
+                f'{self._topic}: one publisher of {self.peer_name or "(any)"} is left')
 
     def hold(self, data: bytes, gid: bytes) -> None:
         """Keep a message whose publisher's node is not known yet (see `admit`)."""
@@ -160,15 +226,24 @@ class PeerBinding:
             'any other publisher are rejected')
         return True
 
-    def release(self, why: str) -> None:
-        """Forget the bound publisher (a new one may be bound)."""
+    def release(self, why: str, silent: bool = True) -> None:
+        """Forget the bound publisher (a new one may be bound).
+
+        `silent`: it is released for its silence, so it is no candidate until it sends again.
+        """
         if self.bound is not None:
             self._node.get_logger().warning(
                 f'{self._topic}: released {self.bound_name} (gid {gid_text(self.bound)}): {why}')
+            if silent:
+                self._silent.add(self.bound)
         self.bound = None
         self.bound_name = ''
 
     def check_graph(self) -> None:
-        """Release the binding if the bound publisher has left the graph."""
+        """Release a bound publisher that has left the graph; end an ambiguity if one is left."""
         if self.bound is not None and self.bound not in self._lookup():
-            self.release('it left the graph')
+            self.release('it left the graph', silent=False)
+        elif self.ambiguous:
+            self._lookup()
+            if len(self._candidates - self._silent) < 2:
+                self._end_ambiguity()

@@ -14,6 +14,11 @@ Two interfaces (plant parameter `command_interface`):
 Either way, only the bound controller's commands count (dsmc_ros.nodes.binding), and a command
 is checked (lengths and names, finite, within the plant's `torque_limit`) before anything uses
 it; rejections are counted on /diagnostics by reason.
+
+With a run key (dsmc_ros.nodes.authentication) a command counts only if its tag is right
+(`command_auth` otherwise), checked right after deserialization, so only the run's controller
+can be bound. An effort command then carries the stamp of the state it answers in its tag's
+label (dsmc_ros.runkey), and is paired with that state as a stamped one is.
 """
 from __future__ import annotations
 
@@ -22,19 +27,22 @@ import math
 import time
 from typing import Any, Final
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from .authentication import COMMAND, EFFORT_COMMAND, NodeKey
 from .binding import PeerBinding
 from .glue import Diagnostics, INPUT_QOS, JointMatcher, sample_of
-from .publisher_take import PublisherTake
+from .publisher_take import gid_text, PublisherTake
 from .waitset import ManualCallbackGroup
 from ..interface import EFFORT_COMMANDS, JOINT_COMMANDS
+from ..runkey import effort_command_stamp
 
 COUNTERS: Final = ('command_length', 'command_names', 'command_non_finite', 'command_limit',
-                   'command_stamp', 'command_publisher', 'unexpected_commands')
+                   'command_stamp', 'command_publisher', 'command_auth', 'unexpected_commands')
 """The command input's rejection counters."""
 
 
@@ -60,12 +68,14 @@ class CommandInput:
         sample_time: Ts [s], to read stamps.
         diagnostics: The plant's counters.
         torque_limit: A callable giving the current limit [N m] (a live parameter).
+        key: The plant's run key (without one every tag check passes).
 
     """
 
     def __init__(self, node: Node, interface: str, joints: tuple[str, ...],
                  controller_name: str, sample_time: float, diagnostics: Diagnostics,
-                 torque_limit: Any) -> None:
+                 torque_limit: Any, key: NodeKey | None = None) -> None:
+        self._key = key or NodeKey(None)
         self.stamped = interface == 'joint_commands'
         self._message_type = JointState if self.stamped else Float64MultiArray
         topic = JOINT_COMMANDS.name if self.stamped else EFFORT_COMMANDS.name
@@ -73,8 +83,10 @@ class CommandInput:
             self._message_type, topic, lambda message: None, INPUT_QOS,
             callback_group=ManualCallbackGroup())
         self._take = PublisherTake.create(self.subscription)
+        self._prefix = COMMAND if self.stamped else EFFORT_COMMAND
         self.binding = PeerBinding(node, self.subscription.topic_name, controller_name,
-                                   diagnostics.reject, 'command_publisher')
+                                   diagnostics.reject, 'command_publisher',
+                                   refuse_two=not self._key.enabled)
         if self._take is None:
             self.binding.enabled = False
             node.get_logger().warning('publisher identities are not available here: commands '
@@ -118,6 +130,10 @@ class CommandInput:
                 if not admitted:
                     continue
                 message, gid = deserialize_message(raw[0], self._message_type), raw[1]
+            if not self._key.verify(self._prefix, message):
+                self._diagnostics.reject('command_auth', "command without the run key's tag "
+                                         f'(from gid {gid_text(gid)})')
+                continue
             answer = self._read(message, gid, published, last)
             if answer is not None:
                 answers.append(answer)
@@ -127,6 +143,7 @@ class CommandInput:
     def _read(self, message: Any, gid: bytes | None, published: int,
               answered: int) -> Answer | None:
         reject = self._diagnostics.reject
+        stamp = message.header.stamp if self.stamped else None
         if self.stamped:
             indices = self._matcher.indices(message.name)
             if isinstance(indices, str):
@@ -137,12 +154,6 @@ class CommandInput:
                        f'for {len(message.name)} names')
                 return None
             torque = (float(message.effort[indices[0]]), float(message.effort[indices[1]]))
-            sample = sample_of(message.header.stamp, self._sample_time)
-            if sample is None or sample > published or sample < 0:
-                reject('command_stamp', f'command stamped {message.header.stamp.sec}.'
-                       f'{message.header.stamp.nanosec:09d} s answers no published state '
-                       f'(last published sample {published})')
-                return None
         else:
             data = message.data
             if len(data) != len(self._joints):
@@ -151,6 +162,15 @@ class CommandInput:
                 return None
             torque = (float(data[0]), float(data[1]))
             sample = published
+            if self._key.enabled:  # its label names the state it answers (and is checked)
+                sec, nanosec = effort_command_stamp(message) or (0, 0)
+                stamp = Time(sec=sec, nanosec=nanosec)
+        if stamp is not None:
+            sample = sample_of(stamp, self._sample_time)
+            if sample is None or sample > published or sample < 0:
+                reject('command_stamp', f'command stamped {stamp.sec}.{stamp.nanosec:09d} s '
+                       f'answers no published state (last published sample {published})')
+                return None
         if not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
             reject('command_non_finite', f'non-finite effort {torque}')
             return None

@@ -14,7 +14,8 @@ stamped with state k's stamp:
 
 Which states it answers (docs/fault-tolerance.md):
 
-- Only those of one plant: the first publisher of a valid state whose node is `plant_name`;
+- Only those of one plant: the first publisher of a valid state whose node is `plant_name`
+  (with a run key, `key_file`: whose tag is right, else `joint_states_auth`; authentication.py);
   states from any other publisher are rejected (`joint_states_publisher`) before they are
   deserialized (dsmc_ros.nodes.binding).
 - Only plausible samples, k = round(stamp / Ts) on the Ts grid: the next one after the last
@@ -48,23 +49,27 @@ from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from .authentication import (
+    COMMAND, CONTROLLER_PARAMETERS as PARAMETERS_PREFIX, CONTROLLER_STATUS, EFFORT_COMMAND,
+    NodeKey, REFERENCE_OUT, SIGMA_OUT, STATE)
 from .binding import PeerBinding
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, INPUT_QOS, JointMatcher, plain_value,
     sample_of, stream_qos)
+from .parameter_record import ParameterRecord
 from .presence import Presence
 from .process import apply_realtime
-from .publisher_take import PublisherTake
+from .publisher_take import gid_text, PublisherTake
 from .runner import run_node
 from .waitset import ManualCallbackGroup, WaitSet
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
 from ..core.simulation import make_controller
 from ..interface import (
-    CONTROLLER_NODE, EFFORT_COMMANDS, format_controller_done_line, JOINT_COMMANDS, JOINT_STATES,
-    REFERENCE, SLIDING_SURFACE)
+    CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, EFFORT_COMMANDS, format_controller_done_line,
+    JOINT_COMMANDS, JOINT_STATES, REFERENCE, SLIDING_SURFACE)
 from ..params import (
     controller_config, controller_gains, CONTROLLER_PARAMETERS, nominal_from, reference_from)
 
@@ -75,7 +80,8 @@ _NOMINAL_NAMES: Final = {'nominal_m1', 'nominal_m2', 'nominal_l1', 'nominal_l2',
 COUNTERS: Final = (
     'joint_states_empty', 'joint_states_length', 'joint_states_names',
     'joint_states_non_finite', 'joint_states_stamp', 'joint_states_publisher',
-    'non_finite_output', 'state_timeouts', 'republished_states', 'sample_gaps')
+    'joint_states_auth', 'non_finite_output', 'state_timeouts', 'republished_states',
+    'sample_gaps')
 """Every counter of the controller's /diagnostics status, zeros included."""
 ACK_TIMEOUT: Final = 5.0
 """Longest wait at the end for subscribers to acknowledge the last answers [s]."""
@@ -86,6 +92,7 @@ class DsmcController(CountedParametersNode):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, COUNTERS, **node_options)
+        self.key = NodeKey.from_parameter(self._values['key_file'])
         config = controller_config(self._values)
         self.joints = config.joints
         self.sample_time = config.sample_time
@@ -116,7 +123,7 @@ class DsmcController(CountedParametersNode):
         self._take = PublisherTake.create(self._subscription)
         self._binding = PeerBinding(self, self._subscription.topic_name,
                                     self._values['plant_name'], self.diagnostics.reject,
-                                    'joint_states_publisher')
+                                    'joint_states_publisher', refuse_two=not self.key.enabled)
         if self._take is None:
             self._binding.enabled = False
             self.get_logger().warning('publisher identities are not available here: '
@@ -124,6 +131,8 @@ class DsmcController(CountedParametersNode):
         self._matcher = JointMatcher(self.joints)
         self._command = JointState(name=list(self.joints), effort=[0.0, 0.0])
         self._effort = Float64MultiArray()
+        if self.key.enabled:  # its first dimension's label carries the tag (dsmc_ros.runkey)
+            self._effort.layout.dim = [MultiArrayDimension(label='', size=2, stride=2)]
         self._reference_message = JointState(name=list(self.joints))
         self._sigma_message = JointState(name=list(self.joints))
         self._last_sample: int | None = None
@@ -139,6 +148,10 @@ class DsmcController(CountedParametersNode):
         self.presence = Presence(self)
         self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
         self.diagnostics.before_publish = self._update_status
+        self.diagnostics.sign = lambda array: self.key.sign(CONTROLLER_STATUS, array)
+        self.parameter_record = ParameterRecord(self, CONTROLLER_PARAMETER_CHANGES, self.key,
+                                                PARAMETERS_PREFIX, self.sample_time,
+                                                self._values)
         self.diagnostics.state['realtime'] = self.realtime.describe(
             self._values['realtime_priority'])
         self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'waiting for joint_states')
@@ -147,7 +160,8 @@ class DsmcController(CountedParametersNode):
         self.get_logger().info(
             f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
             f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}; '
-            f'{self.realtime.describe(self._values["realtime_priority"])}')
+            f'{self.realtime.describe(self._values["realtime_priority"])}; '
+            f'{self.key.describe()}')
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -246,6 +260,8 @@ class DsmcController(CountedParametersNode):
             self.controller.set_nominal(nominal_from(self._values))
         if 'state_timeout' in names:
             self.state_timeout = float(self._values['state_timeout'])
+        self.parameter_record.changed(
+            names, 0 if self._last_sample is None else self._last_sample + 1)
         changed = ', '.join(f'{p.name} = {plain_value(p.value)}' for p in parameters)
         self.get_logger().info(f'parameters changed: {changed} (from the next sample on)')
 
@@ -311,6 +327,10 @@ class DsmcController(CountedParametersNode):
         return 'gap', f'{sample - last - 1} sample(s) missing before sample {sample}'
 
     def _on_state(self, message: JointState, gid: bytes | None) -> None:
+        if not self.key.verify(STATE, message):  # first: a stranger's state never counts
+            self.diagnostics.reject('joint_states_auth', "joint_states without the run key's "
+                                    f'tag (from gid {gid_text(gid)})')
+            return
         if not self._outputs_matched and not self._outputs_ready():
             return  # unanswered: the lockstep plant re-publishes this state after its timeout
         state = self._read_state(message)
@@ -374,12 +394,15 @@ class DsmcController(CountedParametersNode):
         self._last_valid_wall = time.monotonic()
         self._matches_answered = self._command_matches
         stamp = message.header.stamp
+        key = self.key
         command = self._command
         command.header.stamp = stamp
         command.effort[0], command.effort[1] = tau1, tau2
+        key.sign(COMMAND, command)
         self._joint_command_publisher.publish(command)
         if self._effort_publisher.get_subscription_count():
             self._effort.data = [tau1, tau2]
+            key.sign(EFFORT_COMMAND, self._effort, (stamp.sec, stamp.nanosec))
             self._effort_publisher.publish(self._effort)
         # Nobody listening (no recorder, no plot): skip the serialisation of the two topics
         # analysis uses; a volatile late subscriber would not get old samples anyway.
@@ -389,11 +412,13 @@ class DsmcController(CountedParametersNode):
             reference.position = [qd1, qd2]
             reference.velocity = [dqd1, dqd2]
             reference.effort = [ddqd1, ddqd2]
+            key.sign(REFERENCE_OUT, reference)
             self._reference_publisher.publish(reference)
         if self._sigma_publisher.get_subscription_count():
             sigma = self._sigma_message
             sigma.header.stamp = stamp
             sigma.position = [sigma1, sigma2]
+            key.sign(SIGMA_OUT, sigma)
             self._sigma_publisher.publish(sigma)
         self.answered += 1
         error = max(abs(q[0] - qd1), abs(q[1] - qd2))
@@ -460,6 +485,8 @@ class DsmcController(CountedParametersNode):
                     f'sigma_warn_bound {sigma_bound:g} rad')
             elif self.answered:
                 self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
+        if self._binding.ambiguous:  # no key, two plants: neither is answered
+            self.diagnostics.set_status(Diagnostics.ERROR_LEVEL, self._binding.ambiguity())
         self._window_error = 0.0
         self._window_sigma = 0.0
 

@@ -237,6 +237,8 @@ class Diagnostics:
         self._logged: dict[str, float] = {}
         self.before_publish: Callable[[], None] | None = None
         """Called first by every `publish`: the node sets its level and state there."""
+        self.sign: Callable[[DiagnosticArray], None] | None = None
+        """Called last, with the array to publish: the node's run key tags it."""
 
     def reject(self, counter: str, reason: str) -> None:
         """Count a rejected input and log its reason, throttled per counter."""
@@ -265,6 +267,8 @@ class Diagnostics:
                                   hardware_id='dsmc_ros', values=values)
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
+        if self.sign is not None:
+            self.sign(array)
         self._publisher.publish(array)
 
 

@@ -16,6 +16,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from .authentication import MASS_EVENT, NodeKey
 from .glue import CountedParametersNode, EVENT_QOS, seconds_to_stamp
 from ..core.simulation import ArmPlant
 from ..interface import MASS_CHANGE, PLANT_NODE
@@ -28,12 +29,14 @@ class Payload:
         node: The plant node, whose parameters m1, m2 are the payload.
         plant: The simulated arm.
         values: The node's parameter values (kept up to date by the node).
+        key: The plant's run key: it signs the events.
 
     """
 
     def __init__(self, node: CountedParametersNode, plant: ArmPlant,
-                 values: Mapping[str, Any]) -> None:
+                 values: Mapping[str, Any], key: NodeKey | None = None) -> None:
         self._node = node
+        self._key = key or NodeKey(None)
         self._plant = plant
         self._values = values
         self._source = 'parameter'
@@ -84,4 +87,5 @@ class Payload:
                     KeyValue(key='sim_time', value=repr(self._plant.time))])
         event = DiagnosticArray(status=[status])
         event.header.stamp = seconds_to_stamp(self._plant.time)
+        self._key.sign(MASS_EVENT, event)
         self.publisher.publish(event)

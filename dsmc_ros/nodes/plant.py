@@ -48,11 +48,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from .authentication import NodeKey, PLANT_PARAMETERS as PARAMETERS_PREFIX, PLANT_STATUS, STATE
 from .backpressure import ACK_CHECK_PERIOD, Backpressure
 from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, plain_value, seconds_to_stamp,
     stream_qos)
+from .parameter_record import ParameterRecord
 from .payload import Payload
 from .plant_timing import PlantTiming
 from .presence import Presence
@@ -63,7 +65,7 @@ from ..core.delay import Applied, CommandPipeline
 from ..core.simulation import ArmPlant
 from ..interface import (
     APPLY_MASS_CHANGE_SERVICE, CLOCK, EXIT_DIVERGED, EXIT_OK, EXIT_START_TIMEOUT,
-    format_done_line, format_progress_line, JOINT_STATES, PLANT_NODE)
+    format_done_line, format_progress_line, JOINT_STATES, PLANT_NODE, PLANT_PARAMETER_CHANGES)
 from ..params import plant_config, PLANT_PARAMETERS
 
 DIVERGENCE_VELOCITY: Final = 1e4
@@ -83,6 +85,7 @@ class DsmcPlant(CountedParametersNode):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__(PLANT_NODE, PLANT_PARAMETERS, COUNTERS, **node_options)
+        self.key = NodeKey.from_parameter(self._values['key_file'])
         self.config = plant_config(self._values)
         self.plant = ArmPlant(self.config)
         self.pipeline = CommandPipeline(self.config.delay)
@@ -94,11 +97,15 @@ class DsmcPlant(CountedParametersNode):
         stream = stream_qos(self._values['publish_history'])
         self._clock_publisher = self.create_publisher(Clock, CLOCK.name, stream)
         self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name, stream)
-        self.payload = Payload(self, self.plant, self._values)
+        self.payload = Payload(self, self.plant, self._values, self.key)
         self.commands = CommandInput(
             self, self._values['command_interface'], self.config.joints,
             self._values['controller_name'], self.config.sample_time, self.diagnostics,
-            lambda: self._values['torque_limit'])
+            lambda: self._values['torque_limit'], self.key)
+        self.diagnostics.sign = lambda array: self.key.sign(PLANT_STATUS, array)
+        self.parameter_record = ParameterRecord(self, PLANT_PARAMETER_CHANGES, self.key,
+                                                PARAMETERS_PREFIX, self.config.sample_time,
+                                                self._values)
         self._service = self.create_service(Trigger, APPLY_MASS_CHANGE_SERVICE,
                                             self.payload.on_apply_mass_change)
 
@@ -135,7 +142,8 @@ class DsmcPlant(CountedParametersNode):
             f'{self.config.duration:g} s ({self.config.sample_count} samples), command delay '
             f'{self.config.delay.delay} samples, miss probability '
             f'{self.config.delay.miss_probability:g}; '
-            f'{self.realtime.describe(self._values["realtime_priority"])}; waiting for '
+            f'{self.realtime.describe(self._values["realtime_priority"])}; '
+            f'{self.key.describe()}; waiting for '
             f'{self.config.start_subscribers} joint_states subscriber(s) and a controller')
 
     # -- the loop ---------------------------------------------------------------------------
@@ -375,6 +383,7 @@ class DsmcPlant(CountedParametersNode):
         position, velocity = message.position, message.velocity
         position[0], position[1] = q1, q2
         velocity[0], velocity[1] = dq1, dq2
+        self.key.sign(STATE, message)
         now = time.monotonic()
         self._awaiting_since = now
         if self.timing.published(self.plant.sample, now):
@@ -438,6 +447,9 @@ class DsmcPlant(CountedParametersNode):
                     f'velocity_warn_bound {bound:g} rad/s')
             else:
                 self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
+        if self.commands.binding.ambiguous:  # no key, two controllers: neither is bound
+            self.diagnostics.set_status(Diagnostics.ERROR_LEVEL,
+                                        self.commands.binding.ambiguity())
 
     # -- parameters -------------------------------------------------------------------------
 
@@ -448,6 +460,7 @@ class DsmcPlant(CountedParametersNode):
         self._values.update({p.name: plain_value(p.value) for p in parameters
                              if p.name in self._specs})
         names = {p.name for p in parameters}
+        self.parameter_record.changed(names, self.plant.sample)
         if names & {'m1', 'm2'}:
             self.payload.changed()
 

@@ -59,6 +59,7 @@ from ..bag import BagError, BagWriteError, error_text
 from ..interface import (
     EXIT_CONFIG, EXIT_DUPLICATE_NODE, EXIT_FAILURE, format_error_line, format_ready_line)
 from ..params import ConfigError
+from ..runkey import KeyFileError
 
 #: Longest wait for messages [s]: bounds the reaction time to a stop signal.
 WAIT_TIMEOUT: Final = 0.02
@@ -156,6 +157,9 @@ def main(args: Sequence[str] | None = None) -> int:
             code = EXIT_DUPLICATE_NODE
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except KeyFileError as error:  # before a bag is made
+        print(format_error_line(NODE_NAME, str(error)), file=sys.stderr, flush=True)
+        code = EXIT_CONFIG
     except (BagError, ValueError) as error:
         cause = error_text(error) if isinstance(error, BagWriteError) else str(error)
         print(format_error_line(NODE_NAME, cause), file=sys.stderr, flush=True)

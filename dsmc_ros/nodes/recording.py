@@ -18,6 +18,11 @@ and it reads the nodes' final status on /diagnostics: the plant says how many st
 published, the controller how many it answered (`Recorder.shortfall`). When it closes the bag
 it prints one line per topic, ``dsmc_recorder: recorded <topic> messages=<n>
 stamps=<distinct>``, and dsmc_bringup compares them with the nodes' own counts.
+
+With a run key (`key_file`) the recorder still writes everything (strangers' messages are
+evidence), but it counts only the messages whose tag is right (dsmc_ros.nodes.authentication:
+read from their CDR, not deserialized): the distinct stamps, and the final counts it reads from
+/diagnostics; each line then ends in ``unauthenticated=<n>`` for a topic that carries tags.
 """
 from __future__ import annotations
 
@@ -36,6 +41,7 @@ from rclpy.subscription import Subscription
 from rosbags.interfaces import (
     Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
 
+from .authentication import RecordedTags
 from .glue import declare_parameters
 from .presence import Presence
 from .waitset import ManualCallbackGroup
@@ -43,8 +49,9 @@ from ..bag import BagError, BagWriter, STORAGE_PLUGINS
 from ..interface import (
     CONTROLLER_NODE, CONTROLLER_SAMPLE_TOPICS, DIAGNOSTICS, format_matched_line,
     format_recorded_line, PARAMETER_EVENTS, PLANT_NODE, PLANT_SAMPLE_TOPICS, RECORDER_NODE,
-    STAMPED_TOPICS, TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS)
+    ROLE_CONTROLLER, ROLE_PLANT, STAMPED_TOPICS, TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS)
 from ..params import RECORDER_PARAMETERS
+from ..runkey import read_key_file, Tagger
 
 NODE_NAME: Final = RECORDER_NODE
 #: Message type of every topic the dsmc nodes use (dsmc_ros.interface). Relative names are
@@ -130,6 +137,11 @@ class Recorder(Node):
         self._queue_depth = values['queue_depth']
         self._flush_period = values['flush_period']
         self._reliable = values['reliable']
+        key = read_key_file(values['key_file']) if values['key_file'] else None
+        self._tags = None if key is None else RecordedTags(Tagger(key))
+        # with a key: the tag check of each topic that carries tags, and its failures
+        self._checks: dict[str, Any] = {}
+        self.unauthenticated: dict[str, int] = {}
         if storage not in STORAGE_PLUGINS:
             raise ValueError(
                 f'storage must be one of {sorted(STORAGE_PLUGINS)}, got {storage!r}.')
@@ -188,11 +200,14 @@ class Recorder(Node):
         for handle, message_class, connection, topic in self._hot:
             take = handle.take_message
             counts = self._stamps.get(topic)
+            check = self._checks.get(topic)
             while (taken := take(message_class, True)) is not None:
                 data = taken[0]
                 write(connection, now_ns(), data)
                 taken_count += 1
-                if counts is not None:
+                if check is not None and not check(data):
+                    self.unauthenticated[topic] += 1  # recorded as evidence, never counted
+                elif counts is not None:
                     counts[0] += 1
                     if len(data) >= 12:
                         stamp = _STAMP[data[1] & 1].unpack_from(data, 4)
@@ -210,9 +225,17 @@ class Recorder(Node):
             message = deserialize_message(data, DiagnosticArray)
         except Exception:  # noqa: B902 - a foreign /diagnostics message we cannot read
             return
+        role = None
+        if self._tags is not None:
+            role = self._tags.status_role(message)
+            if role is None:
+                self.unauthenticated[self._diagnostics_topic] += 1
+                return
         for status in message.status:
             values = {kv.key: kv.value for kv in status.values}
             node = status.name.rsplit('/', 1)[-1]
+            if role is not None:  # signed: the signer's role tells, whatever its name
+                node = {ROLE_PLANT: PLANT_NODE, ROLE_CONTROLLER: CONTROLLER_NODE}[role]
             if node == PLANT_NODE and 'states' in values:
                 topics, count = PLANT_SAMPLE_TOPICS, values['states']
             elif node == CONTROLLER_NODE and 'answered' in values:
@@ -268,8 +291,13 @@ class Recorder(Node):
             f'Closed {self._bag.path} with {sum(counts.values())} messages:\n{lines}')
         for topic, count in counts.items():
             stamps = self._stamps.get(topic)
-            print(format_recorded_line(topic, count, None if stamps is None else stamps[1]),
-                  flush=True)
+            unauthenticated = self.unauthenticated.get(topic)
+            print(format_recorded_line(topic, count, None if stamps is None else stamps[1],
+                                       unauthenticated), flush=True)
+            if unauthenticated:
+                self.get_logger().warning(
+                    f'{topic}: {unauthenticated} message(s) without the tag of the run key '
+                    "(not from the run's nodes): recorded, not counted")
         for topic, missing in self.shortfall().items():
             self.get_logger().error(
                 f'{topic}: {missing} of the {self.final_counts[topic]} samples its publisher '
@@ -374,5 +402,12 @@ class Recorder(Node):
         self._subscriptions_by_topic[resolved] = subscription
         self._qos_by_topic[resolved] = qos
         self._hot.append((subscription.handle, message_class, connection, resolved))
+        known = self._known_type(topic)
+        if self._tags is not None and known is not None:
+            check = self._tags.checker(known[0])
+            if check is not None:
+                self._checks[resolved] = check
+            if check is not None or known[0] == DIAGNOSTICS.name:
+                self.unauthenticated[resolved] = 0
         if any(self.resolve_topic_name(name) == resolved for name in STAMPED_TOPICS):
             self._stamps[resolved] = [0, 0, -1]

@@ -26,6 +26,13 @@ PAPER_INITIAL_VELOCITY = (0.2 * math.pi, 0.0)
 _MASS = {'minimum': 0.001, 'maximum': 1000.0}
 _LENGTH = {'minimum': 0.001, 'maximum': 100.0}
 
+KEY_FILE = ParameterSpec(
+    'key_file', '', 'Run key file (64 hex digits, mode 0600; python -m dsmc_ros.runkey PATH '
+    'makes one; dsmc_bringup passes the key of its run): every loop message is signed, and only '
+    'messages signed with this key are used; empty: no key, the first peer of the configured '
+    'name is bound', read_only=True)
+"""The run key of the loop's nodes and the recorder (docs/fault-tolerance.md)."""
+
 LOOP_PROCESS_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('realtime_priority', 0, 'SCHED_FIFO priority of the process (0: normal '
                   'scheduling); the log says whether the OS granted it', minimum=0, maximum=99,
@@ -42,6 +49,7 @@ LOOP_PROCESS_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'lockstep, shallow in realtime, where a paused subscriber catching up would '
                   'cost the loop that many resends per topic [samples]', minimum=1,
                   maximum=100000, read_only=True),
+    KEY_FILE,
 )
 """The process settings of the loop's nodes (plant and controller): scheduling, memory,
 transport, resend history (docs/realtime.md)."""
@@ -183,6 +191,7 @@ RECORDER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'the loopback only (false): a frozen or starved recorder holding the lock of a '
                   'shared-memory port stalls its publishers, and Fast DDS may not resume sending '
                   'to a port it found frozen', read_only=True),
+    KEY_FILE,
 )
 """The recorder's parameters (docs/ros-interface.md documents them by hand)."""
 

@@ -10,6 +10,7 @@ import types
 
 from dsmc_ros import interface
 from dsmc_ros.cli import bringup
+from dsmc_ros.runkey import read_key_file
 from harness.dummy_children import DUMMY
 from harness.paths import PAPER, REALTIME
 import pytest
@@ -82,15 +83,17 @@ def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> N
     specs, _ = bringup.build_child_specs(plan)
     assert [spec.name for spec in specs] == ['recorder', 'controller', 'plant']
     recorder, controller, plant = (list(spec.command) for spec in specs)
-    params = ['--ros-args', '--params-file', str(plan.params_file)]
-    assert recorder[-7:] == params + [
+    # every child gets the run's key (bringup writes it into the run folder before they start)
+    params = ['--ros-args', '--params-file', str(plan.params_file),
+              '-p', f"key_file:='{tmp_path / 'r' / 'run.key'}'"]
+    assert recorder[-9:] == params + [
         '-p', f"bag_path:='{tmp_path / 'r' / 'bag'}'", '-p', 'storage:=sqlite3']
     # Each node's command line passes the check that node makes of it.
     bringup.check_inputs(plan, specs)
     assert specs[0].ready_line == interface.RECORDER_READY_PREFIX
     # Overrides after the params file, where rcl lets them win; both wait for the recorder.
-    assert controller[-5:] == params + ['-p', 'start_subscribers:=2']
-    assert plant[-7:] == params + ['-p', 'start_subscribers:=2', '-p', 'duration:=2.0']
+    assert controller[-7:] == params + ['-p', 'start_subscribers:=2']
+    assert plant[-9:] == params + ['-p', 'start_subscribers:=2', '-p', 'duration:=2.0']
 
     plan = bringup.plan_from_arguments(
         parse(['--output', str(tmp_path / 's'), '--no-record']), {})
@@ -189,7 +192,10 @@ def test_main_runs_the_nodes_then_the_analysis(
     assert code == 0, out + err
     assert analysis.calls == [[str(run_directory / 'bag'), '--output',
                                str(run_directory / 'analysis'), '--params',
-                               str(PAPER)]]
+                               str(PAPER), '--key-file', str(run_directory / 'run.key')]]
+    # the run's key: made before the children started, readable by its user only
+    assert (run_directory / 'run.key').stat().st_mode & 0o777 == 0o600
+    assert len(read_key_file(run_directory / 'run.key')) == 32
     for name in ('recorder', 'controller', 'plant'):
         assert f'[{name}] env ROS_DOMAIN_ID=53 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in out
     assert '[bringup] summary:' in out

@@ -1,0 +1,136 @@
+"""Impostors and strangers as processes of their own: `python test/harness/impostors.py MODE`.
+
+Modes (each runs until SIGINT or SIGTERM, prints ``impostor: ready`` once its node exists and
+``impostor: sent <n>`` when it stops):
+
+- `zero_controller`: a node named `dsmc_controller` that answers every state with zero torque,
+  on joint_commands (the state's stamp, its frame_id copied: a tag it cannot make) and on
+  effort_controller/commands;
+- `mirror_plant`: a node named `dsmc_plant` that republishes every state it hears with
+  q1 + 0.3 rad (header copied, tag and all), once per stamp;
+- `strangers`: a node `stranger` that, twice a second, publishes on the recorded topics what
+  no dsmc node sent: 200 joint_states at q = (0, 0) stamped for samples 1000 to 1199, a
+  mass_change event m1 = 50 kg (transient local), /parameter_events declaring the
+  controller's epsilon 3.0 and the plant's sample_time 2e-4, and a plant status on
+  /diagnostics claiming a realtime run with no deadline miss.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import (
+    DurabilityPolicy, HistoryPolicy, qos_profile_parameter_events, QoSProfile, ReliabilityPolicy)
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TS_NS = 100_000
+"""The paper's sample time [ns]."""
+FORGED_SAMPLES = range(1000, 1200)
+
+
+def zero_controller(node, counter) -> None:
+    commands = node.create_publisher(JointState, 'joint_commands', RELIABLE)
+    efforts = node.create_publisher(Float64MultiArray, 'effort_controller/commands', RELIABLE)
+
+    def answer(state: JointState) -> None:
+        command = JointState(name=list(state.name), effort=[0.0] * len(state.name))
+        command.header = state.header
+        commands.publish(command)
+        efforts.publish(Float64MultiArray(data=[0.0, 0.0]))
+        counter[0] += 1
+    node.create_subscription(JointState, 'joint_states', answer, RELIABLE)
+
+
+def mirror_plant(node, counter) -> None:
+    publisher = node.create_publisher(JointState, 'joint_states', RELIABLE)
+    mirrored: set[tuple[int, int]] = set()
+
+    def mirror(state: JointState) -> None:
+        stamp = (state.header.stamp.sec, state.header.stamp.nanosec)
+        if stamp in mirrored or not state.position:
+            return  # its own message, or one already mirrored
+        mirrored.add(stamp)
+        state.position[0] += 0.3
+        publisher.publish(state)
+        counter[0] += 1
+    node.create_subscription(JointState, 'joint_states', mirror, RELIABLE)
+
+
+def _double(name: str, value: float) -> Parameter:
+    return Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                     double_value=value))
+
+
+def strangers(node, counter) -> None:
+    states = node.create_publisher(JointState, 'joint_states', RELIABLE)
+    mass = node.create_publisher(DiagnosticArray, 'dsmc_plant/mass_change', LATCHED)
+    events = node.create_publisher(ParameterEvent, '/parameter_events',
+                                   qos_profile_parameter_events)
+    diagnostics = node.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE)
+    event = DiagnosticArray(status=[DiagnosticStatus(
+        name='dsmc_plant/payload', message='mass change (service)', hardware_id='dsmc_ros',
+        values=[KeyValue(key='m1', value='50.0'), KeyValue(key='m2', value='1.0'),
+                KeyValue(key='source', value='service'), KeyValue(key='sample', value='1000'),
+                KeyValue(key='sim_time', value='0.1')])])
+    event.header.stamp = Time(sec=0, nanosec=1000 * TS_NS)
+    mass.publish(event)
+    counter[0] += 1
+
+    def publish() -> None:
+        for k in FORGED_SAMPLES:
+            state = JointState(name=['joint1', 'joint2'], position=[0.0, 0.0],
+                               velocity=[0.0, 0.0], effort=[0.0, 0.0])
+            state.header.stamp = Time(sec=k * TS_NS // 10**9, nanosec=k * TS_NS % 10**9)
+            states.publish(state)
+        events.publish(ParameterEvent(node='/dsmc_controller',
+                                      new_parameters=[_double('epsilon', 3.0)]))
+        events.publish(ParameterEvent(node='/dsmc_plant',
+                                      new_parameters=[_double('sample_time', 2e-4)]))
+        status = DiagnosticArray(status=[DiagnosticStatus(
+            name='dsmc_plant', message='running', hardware_id='dsmc_ros',
+            values=[KeyValue(key=key, value=value) for key, value in (
+                ('mode', 'realtime'), ('states', '999999'), ('deadline_misses', '0'),
+                ('latency_p50_us', '1.0'), ('latency_p99_us', '1.0'),
+                ('latency_max_us', '1.0'), ('jitter_p50_us', '1.0'), ('sample', '999999'))])])
+        diagnostics.publish(status)
+        counter[0] += len(FORGED_SAMPLES) + 3
+    node.create_timer(0.5, publish)
+
+
+MODES = {'zero_controller': ('dsmc_controller', zero_controller),
+         'mirror_plant': ('dsmc_plant', mirror_plant),
+         'strangers': ('stranger', strangers)}
+
+
+def main() -> None:
+    """Run the impostor of sys.argv[1] until SIGINT or SIGTERM."""
+    name, build = MODES[sys.argv[1]]
+    rclpy.init()
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    node = rclpy.create_node(name)
+    counter = [0]
+    build(node, counter)
+    print('impostor: ready', flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        print(f'impostor: sent {counter[0]}', flush=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
