@@ -239,7 +239,7 @@ def check_against_params(run: Any, file_values: Mapping[str, Mapping[str, Any]],
         if any(record != initials[0] for record in initials[1:]):
             provenance.conflict(topics[stream], 'two different initial records')
     _check_mass_events(run, values.get(PLANT_NODE, {}), topics['mass_change'])
-    mode = file_values.get(PLANT_NODE, {}).get('mode')
+    mode = values.get(PLANT_NODE, {}).get('mode')
     for status in run.plant_statuses:
         if mode is not None and status.get('mode', mode) != mode:
             provenance.conflict(topics['diagnostics'], f'a plant status in {status["mode"]} '

@@ -83,7 +83,8 @@ def loop_section(run: BagRun, trajectory: Trajectory, params: Path | None,
         'gaps': gaps,
         'replay_max_deviation': deviation,
         'replay_tolerance': REPLAY_TOLERANCE,
-        'replay_within_tolerance': None if deviation is None else deviation <= REPLAY_TOLERANCE,
+        'replay_within_tolerance': (None if deviation is None
+                                    else bool(deviation <= REPLAY_TOLERANCE)),
         'units': {'replay_max_deviation': 'rad, rad/s', 'timing': 'us where the key says _us'},
     }
     if histograms:

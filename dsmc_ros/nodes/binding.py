@@ -95,7 +95,9 @@ class PeerBinding:
         self._held: list[tuple[bytes, bytes, float]] = []
         self.refuse_two = refuse_two
         self._candidates: set[bytes] = set()  # the peer's name's publishers (last lookup)
+        self._unnamed: set[bytes] = set()  # publishers whose node is not known yet (ditto)
         self._silent: set[bytes] = set()  # released for silence and not heard since
+        self._waiting: dict[bytes, float] = {}  # gid -> since when it waits for the names
         self.ambiguous: tuple[bytes, ...] = ()
         """The candidates while two or more are seen and nothing is bound (else empty)."""
 
@@ -104,11 +106,13 @@ class PeerBinding:
         self._last_lookup = time.monotonic()
         gids = set()
         candidates = set()
+        unnamed = set()
         for info in self._node.get_publishers_info_by_topic(self._topic):
             name, namespace = info.node_name, info.node_namespace
             gid = bytes(info.endpoint_gid[:16])
             gids.add(gid)
             if name == UNKNOWN_NODE_NAME:
+                unnamed.add(gid)
                 continue  # its node's name has not been discovered yet: ask again later
             full = namespace.rstrip('/') + '/' + name
             if matches_name(self.peer_name, name, namespace):
@@ -117,6 +121,7 @@ class PeerBinding:
             else:
                 self._names[gid] = '!' + full
         self._candidates = candidates
+        self._unnamed = unnamed
         self._silent &= gids  # a ghost that left the graph for good
         return gids
 
@@ -133,8 +138,9 @@ class PeerBinding:
 
         None: nothing is bound and the graph does not name the publisher's node yet (its node
         information travels separately from its endpoints, so a peer's first message can come
-        first); `hold` the message and try again. It does not bind: call `confirm` once the
-        message turned out valid.
+        first), or (`refuse_two`) it does not name another publisher's node yet, which may be a
+        second candidate; `hold` the message and try again. It does not bind: call `confirm`
+        once the message turned out valid.
         """
         if not self.enabled or gid is None or gid == self.bound:
             return True
@@ -150,16 +156,28 @@ class PeerBinding:
         if name.startswith('!'):
             self._reject(self._counter, f'from {name[1:]}: not {self.peer_name}')
             return False
-        return not (self.refuse_two and self._two_candidates(gid))
+        if not self.refuse_two:
+            return True
+        return self._sole_candidate(gid)
 
-    def _two_candidates(self, gid: bytes) -> bool:
-        """Return True (and reject, and say so) while `gid` is not the only candidate."""
-        if time.monotonic() - self._last_lookup >= LOOKUP_PERIOD:
+    def _sole_candidate(self, gid: bytes) -> bool | None:
+        """Return True if `gid` is the only candidate, None to wait, False (and say so) if not.
+
+        The graph is asked afresh before a message may bind its publisher (while two are
+        seen, at most every `LOOKUP_PERIOD`). A publisher whose node is not named yet may be a
+        second candidate: for up to `HOLD_FOR` the message waits for the names.
+        """
+        now = time.monotonic()
+        if not self.ambiguous or now - self._last_lookup >= LOOKUP_PERIOD:
             self._lookup()
         candidates = tuple(sorted((self._candidates - self._silent) | {gid}))
         if len(candidates) < 2:
+            if self._unnamed - self._silent - {gid} and (
+                    now - self._waiting.setdefault(gid, now) < HOLD_FOR):
+                return None
+            self._waiting.pop(gid, None)
             self._end_ambiguity()
-            return False
+            return True
         if candidates != self.ambiguous:
             self.ambiguous = candidates
             self._node.get_logger().error(
@@ -170,7 +188,7 @@ class PeerBinding:
                 'binding neither until only one is left')
         self._reject(self._counter, f'from {describe_gid(gid)}: {len(candidates)} candidate '
                      f'{self.peer_name or "publishers"}, binding neither')
-        return True
+        return False
 
     def ambiguity(self) -> str:
         """Return the status message while `ambiguous` ('' otherwise)."""

@@ -5,9 +5,14 @@ Modes (each runs until SIGINT or SIGTERM, prints ``impostor: ready`` once its no
 
 - `zero_controller`: a node named `dsmc_controller` that answers every state with zero torque,
   on joint_commands (the state's stamp, its frame_id copied: a tag it cannot make) and on
-  effort_controller/commands;
+  effort_controller/commands; until it hears a state, it sends the zero answer to sample 0
+  every 0.1 s (to be the first controller a plant hears); it subscribes /clock and
+  mass_change as a recorder does, so a
+  plant told to wait for 2 subscribers (`start_subscribers`) starts once it knows both
+  controllers;
 - `mirror_plant`: a node named `dsmc_plant` that republishes every state it hears with
-  q1 + 0.3 rad (header copied, tag and all), once per stamp;
+  q1 + 0.3 rad (header copied, tag and all), once per stamp; and all along, the paper's
+  state 0 with q1 + 0.3 rad every 20 ms, so it is the first plant a controller sees;
 - `strangers`: a node `stranger` that, twice a second, publishes on the recorded topics what
   no dsmc node sent: 200 joint_states at q = (0, 0) stamped for samples 1000 to 1199, a
   mass_change event m1 = 50 kg (transient local), /parameter_events declaring the
@@ -26,6 +31,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import (
     DurabilityPolicy, HistoryPolicy, qos_profile_parameter_events, QoSProfile, ReliabilityPolicy)
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -42,23 +48,42 @@ FORGED_SAMPLES = range(1000, 1200)
 def zero_controller(node, counter) -> None:
     commands = node.create_publisher(JointState, 'joint_commands', RELIABLE)
     efforts = node.create_publisher(Float64MultiArray, 'effort_controller/commands', RELIABLE)
+    heard = []
+
+    def lead() -> None:
+        if not heard:
+            commands.publish(JointState(name=['joint1', 'joint2'], effort=[0.0, 0.0]))
+            counter[0] += 1
+    node.create_timer(0.1, lead)
 
     def answer(state: JointState) -> None:
+        heard.append(True)
         command = JointState(name=list(state.name), effort=[0.0] * len(state.name))
         command.header = state.header
         commands.publish(command)
         efforts.publish(Float64MultiArray(data=[0.0, 0.0]))
         counter[0] += 1
     node.create_subscription(JointState, 'joint_states', answer, RELIABLE)
+    node.create_subscription(Clock, '/clock', lambda message: None, RELIABLE)
+    node.create_subscription(DiagnosticArray, 'dsmc_plant/mass_change', lambda message: None,
+                             LATCHED)
 
 
 def mirror_plant(node, counter) -> None:
     publisher = node.create_publisher(JointState, 'joint_states', RELIABLE)
     mirrored: set[tuple[int, int]] = set()
+    first = JointState(name=['joint1', 'joint2'], position=[1.3, 0.8],
+                       velocity=[0.6283185307179586, 0.0], effort=[0.0, 0.0])
+
+    def lead() -> None:
+        publisher.publish(first)
+        counter[0] += 1
+    node.create_timer(0.02, lead)
 
     def mirror(state: JointState) -> None:
         stamp = (state.header.stamp.sec, state.header.stamp.nanosec)
-        if stamp in mirrored or not state.position:
+        if (stamp in mirrored or len(state.position) != 2
+                or list(state.position) == list(first.position)):
             return  # its own message, or one already mirrored
         mirrored.add(stamp)
         state.position[0] += 0.3

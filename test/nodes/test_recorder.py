@@ -7,9 +7,13 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from dsmc_ros import bag
+from dsmc_ros.interface import parse_recorded_line, RecordedTopic
 from dsmc_ros.nodes import recorder as recorder_node
+from dsmc_ros.nodes.authentication import PLANT_STATUS, STATE
 from dsmc_ros.nodes.recorder import Recorder
+from dsmc_ros.runkey import Tagger, write_key_file
 from harness.ros import joint_state, PUBLISHER_QOS, ros_context
+import pytest
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -96,6 +100,51 @@ def test_late_recorder_gets_the_transient_local_mass_change(
     info = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
     (topic,) = info['rosbag2_bagfile_information']['topics_with_message_count']
     assert topic['topic_metadata']['offered_qos_profiles'][0]['durability'] == 'transient_local'
+
+
+def test_with_a_key_the_recorder_writes_everything_and_counts_only_signed_messages(
+        tmp_path: Path, fresh_domain_id: int, capsys: pytest.CaptureFixture[str]) -> None:
+    key_file = tmp_path / 'run.key'
+    tagger = Tagger(write_key_file(key_file))
+    with ros_context(fresh_domain_id) as context:
+        recorder = make_recorder(context, bag_path=str(tmp_path / 'bag'),
+                                 topics=['joint_states', '/diagnostics', '/clock'],
+                                 key_file=str(key_file))
+        plant = Node('dsmc_plant', context=context)
+        try:
+            states = plant.create_publisher(JointState, 'joint_states', PUBLISHER_QOS)
+            statuses = plant.create_publisher(DiagnosticArray, '/diagnostics', PUBLISHER_QOS)
+            assert record_until(recorder, lambda: states.get_subscription_count() >= 1
+                                and statuses.get_subscription_count() >= 1)
+            for k in range(30):
+                message = joint_state(k)
+                tagger.sign(STATE, message)
+                states.publish(message)
+                if k % 3 == 0:  # a stranger's state, with a tag it could copy
+                    forged = joint_state(k + 1000)
+                    forged.header.frame_id = message.header.frame_id
+                    states.publish(forged)
+            final = DiagnosticArray(status=[DiagnosticStatus(
+                name='dsmc_plant', values=[KeyValue(key='states', value='30')])])
+            tagger.sign(PLANT_STATUS, final)
+            forged = DiagnosticArray(status=[DiagnosticStatus(
+                name='dsmc_plant', values=[KeyValue(key='states', value='999999')])])
+            statuses.publish(forged)  # would hold the drain and fail the bag check
+            statuses.publish(final)
+            assert record_until(recorder, lambda: recorder.message_counts['/joint_states'] == 40
+                                and recorder.message_counts['/diagnostics'] == 2)
+            assert recorder.final_counts['/joint_states'] == 30
+            assert recorder.shortfall() == {'/clock': 30}  # (none published here)
+        finally:
+            recorder.close()
+            recorder.destroy_node()
+            plant.destroy_node()
+    lines = {line.topic: line for line in map(parse_recorded_line,
+                                              capsys.readouterr().out.splitlines()) if line}
+    assert lines['/joint_states'] == RecordedTopic('/joint_states', 40, 30, 10)
+    assert lines['/diagnostics'] == RecordedTopic('/diagnostics', 2, None, 1)
+    assert lines['/clock'].unauthenticated is None  # it cannot carry a tag
+    assert len(bag.read_raw(tmp_path / 'bag')['/joint_states']) == 40  # all kept
 
 
 def test_parameters_are_declared_read_only_with_descriptions(

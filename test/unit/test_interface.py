@@ -19,3 +19,22 @@ def test_parse_done_line_of_the_plant() -> None:
         'dsmc_plant: done exit=0 samples=2000 wall_s=0.812 overruns=0') == \
         interface.PlantDone(0, 2000, 0.812)
     assert interface.parse_done_line('dsmc_plant: progress t=1/2 s samples_per_s=3') is None
+
+
+def test_the_recorded_line_carries_the_unauthenticated_count_and_old_lines_still_parse() -> None:
+    line = interface.format_recorded_line('/joint_states', 3201, 3001, 200)
+    assert line == ('dsmc_recorder: recorded /joint_states messages=3201 stamps=3001 '
+                    'unauthenticated=200')
+    assert interface.parse_recorded_line(line) == interface.RecordedTopic(
+        '/joint_states', 3201, 3001, 200)
+    line = interface.format_recorded_line('/diagnostics', 12, None, 1)
+    assert line == 'dsmc_recorder: recorded /diagnostics messages=12 unauthenticated=1'
+    assert interface.parse_recorded_line(line) == interface.RecordedTopic(
+        '/diagnostics', 12, None, 1)
+    # without a key (and from an older recorder) the field is absent
+    for line, stamps in (('dsmc_recorder: recorded /clock messages=5 stamps=5', 5),
+                         ('dsmc_recorder: recorded /parameter_events messages=9', None)):
+        assert interface.format_recorded_line(*line.split()[2:3], int(
+            line.split('messages=')[1].split()[0]), stamps) == line
+        parsed = interface.parse_recorded_line(line)
+        assert parsed.stamps == stamps and parsed.unauthenticated is None
