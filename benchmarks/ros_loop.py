@@ -2,6 +2,7 @@
 """Lockstep loop through ROS: samples/s of plant_node + controller_node, beside a bare ping-pong.
 
     python benchmarks/ros_loop.py [--samples 20000] [--record] [--full]
+    python benchmarks/ros_loop.py --key [--pairs 3] [--samples 20000]
 
 1. The bare two-process rclpy ping-pong of benchmarks/pingpong.py (JointState out,
    Float64MultiArray back, the same message types as our loop) for --samples round trips, in
@@ -11,6 +12,9 @@
    plant's own figure: samples / wall time from the first to the last sample.
 3. --full: the whole paper scenario (120,000 samples) through dsmc_bringup with recording, then
    the bag's analysis is compared with dsmc_sim sample by sample (q and tau within 1e-9).
+4. --key (alone): the cost of the run key (dsmc_ros.runkey): part 2 without and with
+   `key_file` (every state and command signed and checked), --pairs times in turn, and the
+   difference per sample of each pair.
 
 Each part runs on its own ROS_DOMAIN_ID with localhost discovery; every process is stopped.
 """
@@ -49,10 +53,12 @@ def run_pingpong(samples: int, domain: int) -> str:
     return completed.stdout.strip() or completed.stderr.strip()[-2000:]
 
 
-def run_loop(samples: int, domain: int) -> tuple[int, float]:
+def run_loop(samples: int, domain: int, key_file: Path | None = None) -> tuple[int, float]:
     """plant_node + controller_node for `samples` samples; return (samples, wall s)."""
     env = environment(domain)
     params = ['--ros-args', '--params-file', str(PAPER)]
+    if key_file is not None:
+        params += ['-p', f'key_file:={key_file}']
     controller = subprocess.Popen([sys.executable, '-m', 'dsmc_ros.nodes.controller'] + params,
                                   env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -104,6 +110,30 @@ def compare_with_simulator(analysis: Path, duration: float) -> float:
     return float(np.abs(recorded[:, columns] - expected[:, columns]).max())
 
 
+def compare_key(samples: int, pairs: int, domain: int) -> int:
+    """Print the lockstep loop's speed without and with a run key, `pairs` times in turn."""
+    from dsmc_ros.runkey import write_key_file
+    differences = []
+    with tempfile.TemporaryDirectory() as scratch:
+        key_file = Path(scratch) / 'run.key'
+        write_key_file(key_file)
+        for pair in range(pairs):  # in turn, the first of each pair alternating: drift cancels
+            runs = {}
+            for keyed in ((False, True) if pair % 2 == 0 else (True, False)):
+                runs[keyed] = run_loop(samples, domain + 1 + 2 * pair + keyed,
+                                       key_file if keyed else None)
+            plain, keyed = runs[False], runs[True]
+            per_sample = [1e6 * wall / count for count, wall in (plain, keyed)]
+            differences.append(per_sample[1] - per_sample[0])
+            print(f'pair {pair + 1}: without a key {plain[0] / plain[1]:.0f} samples/s '
+                  f'({per_sample[0]:.0f} us/sample), with a key {keyed[0] / keyed[1]:.0f} '
+                  f'samples/s ({per_sample[1]:.0f} us/sample): {differences[-1]:+.0f} us/sample')
+    ordered = sorted(differences)
+    print(f'run key cost per sample (lockstep loop, {samples} samples): median '
+          f'{ordered[len(ordered) // 2]:+.0f} us, min {ordered[0]:+.0f}, max {ordered[-1]:+.0f}')
+    return 0
+
+
 def main() -> int:
     """Run the benchmark and print its figures."""
     parser = argparse.ArgumentParser(description=__doc__,
@@ -112,8 +142,13 @@ def main() -> int:
     parser.add_argument('--record', action='store_true', help='also run with the recorder')
     parser.add_argument('--full', action='store_true',
                         help='also the full paper scenario, compared with dsmc_sim')
+    parser.add_argument('--key', action='store_true',
+                        help='only: the loop without and with a run key, in turn')
+    parser.add_argument('--pairs', type=int, default=3, help='runs of each for --key')
     parser.add_argument('--domain', type=int, default=70 + os.getpid() % 20)
     args = parser.parse_args()
+    if args.key:
+        return compare_key(args.samples, args.pairs, args.domain)
 
     print(f'bare ping-pong, {args.samples} round trips:')
     print('  ' + run_pingpong(args.samples, args.domain).replace('\n', '\n  '))

@@ -37,6 +37,8 @@ def _default_text(spec: ParameterSpec) -> str:
                                for v in spec.default) + ']'
     if isinstance(spec.default, float):
         return repr(spec.default)
+    if spec.default == '':
+        return "''"  # an empty code span would not show
     return str(spec.default)
 
 
