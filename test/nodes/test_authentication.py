@@ -17,11 +17,12 @@ from dsmc_ros.core.simulation import simulate
 from dsmc_ros.nodes import authentication
 from dsmc_ros.nodes.controller import DsmcController
 from dsmc_ros.nodes.glue import seconds_to_stamp, STATE_QOS
+from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.params import load_scenario
 from harness.cdr import TYPESTORE
 from harness.paths import PAPER
 from harness.ros import (
-    overrides, params_file_args, ros_context, ros_harness, start_loop, unique_states)
+    overrides, params_file_args, ros_context, ros_harness, start_loop, Tap, unique_states)
 import numpy as np
 import pytest
 import rclpy
@@ -149,10 +150,18 @@ def test_with_a_key_impostors_racing_from_the_start_are_never_bound(key_file: Pa
         thread = threading.Thread(target=impostors, daemon=True)
         thread.start()
         try:
-            harness.spin_for(1.0)  # they publish before the loop exists
-            plant, controller, tap = start_loop(harness, DURATION,
-                                                plant_extra={'key_file': str(key_file)},
-                                                controller_extra={'key_file': str(key_file)})
+            # the controller first: the fake plant's states reach it before any real one (a
+            # controller without a key would bind it), and fail their tag
+            controller = harness.add(DsmcController(
+                context=harness.context, cli_args=params_file_args(),
+                parameter_overrides=overrides(key_file=str(key_file))))
+            assert harness.spin_until(
+                lambda: controller.diagnostics.counts['joint_states_auth'] > 0, timeout=TIMEOUT)
+            Tap(harness)
+            plant = harness.add(DsmcPlant(
+                context=harness.context, cli_args=params_file_args(),
+                parameter_overrides=overrides(duration=DURATION, start_subscribers=2,
+                                              key_file=str(key_file))))
             assert harness.spin_until(lambda: plant.finished, timeout=TIMEOUT)
         finally:
             stop.set()
@@ -164,7 +173,9 @@ def test_with_a_key_impostors_racing_from_the_start_are_never_bound(key_file: Pa
                                          duration=DURATION).final_state
     plant_counts, controller_counts = plant.diagnostics.counts, controller.diagnostics.counts
     assert controller_counts['joint_states_auth'] > 0
-    assert plant_counts['command_auth'] > 0
+    # the fake controller's answers (the real tags copied) fail their tag or, once the real
+    # controller is bound, their publisher
+    assert plant_counts['command_auth'] + plant_counts['command_publisher'] > 0
     assert controller.diagnostics.state['bound_plant'] == '/dsmc_plant'
     assert plant.commands.binding.bound_name == '/dsmc_controller'
 
