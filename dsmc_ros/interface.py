@@ -121,8 +121,6 @@ SIGNED_BY: Final = {
 """With a run key (dsmc_ros.runkey): the topics whose messages carry a tag, and the role of the
 node that signs them. /diagnostics carries tags too, of either role (each node signs its own
 status); /clock and /parameter_events cannot carry one."""
-NODE_ROLES: Final = {PLANT_NODE: ROLE_PLANT, CONTROLLER_NODE: ROLE_CONTROLLER}
-"""The role of each loop node (a renamed node keeps its role)."""
 
 APPLY_MASS_CHANGE_SERVICE: Final = '~/apply_mass_change'
 """Plant service (std_srvs/srv/Trigger): apply mass_change_m1, mass_change_m2 now."""
