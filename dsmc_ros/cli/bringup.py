@@ -12,7 +12,10 @@ analysis/ of the earlier run in it are deleted first, and only those); an output
 cannot be written (read-only, full).
 
 Starts the same executables `ros2 run dsmc_ros ...` starts, each with
-``--ros-args --params-file FILE``: the recorder first (and waits for its ``dsmc_recorder: ready``
+``--ros-args --params-file FILE -p key_file:=DIR/run.key``: a run key made for this run
+(dsmc_ros.runkey, mode 0600, before any child starts), so the loop accepts only the processes
+bringup started, the recorder counts only their messages and the analysis uses only those.
+The recorder first (and waits for its ``dsmc_recorder: ready``
 line), then the controller, then the plant. Their output is forwarded with a ``[name]`` prefix;
 the plant's progress lines become one progress display. When the plant exits (it does at the
 end of the simulated duration), the controller and then the recorder are stopped: SIGINT,
@@ -64,6 +67,7 @@ from ..interface import (
     CONTROLLER_EXECUTABLE, CONTROLLER_NODE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE,
     RECORDER_EXECUTABLE, RECORDER_NODE, RECORDER_READY_PREFIX)
 from ..params import check_node_arguments, ConfigError, load_params_file, load_scenario
+from ..runkey import KeyFileError, write_key_file
 
 PACKAGE_NAME: Final = PACKAGE
 #: The node each child runs.
@@ -162,7 +166,8 @@ def realtime_overrides(nodes: Mapping[str, Mapping[str, Any]], node: str,
 
 def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     """Return the children in start order and whether any needs the package on PYTHONPATH."""
-    params = ['--ros-args', '--params-file', str(plan.params_file)]
+    params = ['--ros-args', '--params-file', str(plan.params_file),
+              '-p', f'key_file:={ros_string_argument(str(plan.key_file))}']
     try:
         file_values = load_params_file(plan.params_file)
     except ConfigError:  # check_inputs reports it before anything starts
@@ -233,18 +238,27 @@ def prepare_output(plan: RunPlan) -> None:
     writable_folder(plan.run_directory)
     if plan.bag is not None:
         writable_folder(plan.bag.parent)
+    try:
+        if plan.overwrite:  # the key of the earlier run: this run gets a new one
+            plan.key_file.unlink(missing_ok=True)
+        write_key_file(plan.key_file)
+    except (KeyFileError, OSError) as error:
+        raise OutputError(str(error)) from None
 
 
-def run_analysis(bag: Path, output: Path, params: Path | None = None) -> tuple[int, str]:
-    """Call dsmc_ros.analyze.main([bag, '--output', output, '--params', params]).
+def run_analysis(bag: Path, output: Path, params: Path | None = None,
+                 key_file: Path | None = None) -> tuple[int, str]:
+    """Run dsmc_analyze on `bag` into `output`, with the params file and the run key.
 
     Returns (exit code, note). The params file fills in what the bag may lack (the nodes'
-    parameter declarations happen before the recorder has discovered them).
+    parameter declarations happen before the recorder has discovered them); with the run's
+    key the analysis uses only the messages of the run's nodes.
     """
     analyze = importlib.import_module(f'{PACKAGE_NAME}.cli.analyze')  # lazily: matplotlib
     try:
         code = analyze.main([str(bag), '--output', str(output)]
-                            + (['--params', str(params)] if params is not None else []))
+                            + (['--params', str(params)] if params is not None else [])
+                            + (['--key-file', str(key_file)] if key_file is not None else []))
     except SystemExit as exit_request:
         code = exit_request.code
     if code is None:
@@ -292,7 +306,9 @@ def _run(plan: RunPlan, sink: OutputSink, stops: StopSignals) -> int:
         if code == 0 and stops.first is None:
             sink.info(f'analyzing {plan.bag}')
             outcome = analyze_unless_stopped(
-                run_analysis, plan.bag, plan.run_directory / 'analysis', plan.params_file, stops)
+                lambda bag, output, params: run_analysis(bag, output, params, plan.key_file),
+                plan.bag, plan.run_directory / 'analysis', plan.params_file, stops,
+                plan.key_file)
             analysis_note = outcome.note
             if outcome.removed:
                 stop_phase, analysis_state = 'during the analysis', 'removed'
@@ -303,7 +319,7 @@ def _run(plan: RunPlan, sink: OutputSink, stops: StopSignals) -> int:
         else:
             why = (f'stopped by {signal_name(stops.first)}' if stops.first is not None
                    else 'run did not complete')
-            later = later_analysis(plan.bag, plan.run_directory / 'analysis')
+            later = later_analysis(plan.bag, plan.run_directory / 'analysis', plan.key_file)
             analysis_note = f'skipped ({why}); later: {later}'
     failed = [status for status in result.statuses if status.failed]
     loop_failure = ([] if result.failed or result.interrupted_by is not None
@@ -332,7 +348,8 @@ def _run(plan: RunPlan, sink: OutputSink, stops: StopSignals) -> int:
     if stops.first is not None:
         code = 128 + stops.first if code == EXIT_OK else code  # a failure stays a failure
         sink.line(stop_line(PROG, stops.first, stop_phase or 'while the nodes ran', plan.bag,
-                            plan.run_directory / 'analysis', analysis_state), error=True)
+                            plan.run_directory / 'analysis', analysis_state, plan.key_file),
+                  error=True)
     return code
 
 

@@ -25,6 +25,7 @@ from .child_process import DEFAULT_READY_TIMEOUT, DEFAULT_STOP_TIMEOUT
 from .common import output_path_problem
 from ..interface import escape_text, not_a_regular_file, PACKAGE, PLANT_NODE
 from ..params import SPECS
+from ..runkey import KEY_FILE_NAME
 
 PROG: Final = 'dsmc_bringup'
 DEFAULT_DOMAIN_ID: Final = 0
@@ -50,6 +51,11 @@ class RunPlan:
     stop_timeout: float
     ready_timeout: float
     overwrite: bool = False
+
+    @property
+    def key_file(self) -> Path:
+        """The run key the children are given (dsmc_ros.runkey), made before they start."""
+        return self.run_directory / KEY_FILE_NAME
 
 
 def _ament_share_directory() -> Path | None:

@@ -42,7 +42,7 @@ class AnalysisOutcome:
 
 
 def analyze_unless_stopped(analyze: Analysis, bag: Path, output: Path, params: Path | None,
-                           stops: StopSignals) -> AnalysisOutcome:
+                           stops: StopSignals, key_file: Path | None = None) -> AnalysisOutcome:
     """Run `analyze` unless a stop signal comes first; one during it stops it cleanly.
 
     A stopped analysis leaves nothing behind: the folder it was writing is removed (bringup
@@ -59,20 +59,22 @@ def analyze_unless_stopped(analyze: Analysis, bag: Path, output: Path, params: P
         shutil.rmtree(output, ignore_errors=True)
         return AnalysisOutcome(
             1, f'stopped by {signal_name(stop.signal_number)}; the partial analysis was '
-            f'removed; later: {later_analysis(bag, output)}', removed=True)
+            f'removed; later: {later_analysis(bag, output, key_file)}', removed=True)
     return AnalysisOutcome(finished[0], finished[1])
 
 
-def later_analysis(bag: Path, output: Path) -> str:
+def later_analysis(bag: Path, output: Path, key_file: Path | None = None) -> str:
     """Return the command(s) that analyze `bag` into `output` later (repair first if needed)."""
     later = f'dsmc_analyze {bag} --output {output}'
+    if key_file is not None:
+        later += f' --key-file {key_file}'
     if bag.is_dir() and not (bag / METADATA_FILE).exists():
         later = f'dsmc_repair {bag}, then {later}'
     return later
 
 
 def stop_line(prog: str, signal_number: int, phase: str, bag: Path | None, analysis: Path,
-              analysis_state: str) -> str:
+              analysis_state: str, key_file: Path | None = None) -> str:
     """Return the line that ends a stopped run: the signal, when, and what was left.
 
     Args:
@@ -82,6 +84,7 @@ def stop_line(prog: str, signal_number: int, phase: str, bag: Path | None, analy
         bag: The run's bag folder (None: not recorded).
         analysis: The run's analysis folder.
         analysis_state: 'written', 'removed' (stopped), 'not run', 'off' (--no-analyze).
+        key_file: The run key, for the later analysis.
     """
     parts = []
     if bag is None:
@@ -96,7 +99,8 @@ def stop_line(prog: str, signal_number: int, phase: str, bag: Path | None, analy
         parts.append(f'the analysis {analysis} is complete')
     elif bag is not None and analysis_state == 'removed':
         parts.append(f'the partial analysis {analysis} was removed; later: '
-                     f'{later_analysis(bag, analysis)}')
+                     f'{later_analysis(bag, analysis, key_file)}')
     elif bag is not None and bag.exists() and analysis_state == 'not run':
-        parts.append(f'the analysis was not run; later: {later_analysis(bag, analysis)}')
+        parts.append(f'the analysis was not run; later: '
+                     f'{later_analysis(bag, analysis, key_file)}')
     return f'{prog}: stopped by {signal_name(signal_number)} {phase}: ' + '; '.join(parts)

@@ -32,14 +32,19 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from .authentication import (
+    COMMAND, CONTROLLER_PARAMETERS as PARAMETERS_PREFIX, CONTROLLER_STATUS, EFFORT_COMMAND,
+    NodeKey, REFERENCE_OUT, SIGMA_OUT, STATE)
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, plain_value, sample_of, stream_qos,
     wait_for_acknowledgements)
 from .handshake import Handshake, LoopSettings
+from .parameter_record import ParameterRecord
 from .presence import Presence
 from .process import apply_realtime
+from .publisher_take import gid_text
 from .runner import run_node
 from .state_input import StateInput
 from .waitset import WaitSet
@@ -47,8 +52,9 @@ from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
 from ..core.simulation import make_controller
 from ..interface import (
-    CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, EFFORT_COMMANDS, EXIT_OK, EXIT_PEER_MISMATCH,
-    format_controller_done_line, JOINT_COMMANDS, PLANT_LOOP_CONFIG, REFERENCE, SLIDING_SURFACE)
+    CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, EFFORT_COMMANDS,
+    EXIT_OK, EXIT_PEER_MISMATCH, format_controller_done_line, JOINT_COMMANDS, PLANT_LOOP_CONFIG,
+    REFERENCE, SLIDING_SURFACE)
 from ..params import (
     controller_config, controller_gains, CONTROLLER_PARAMETERS, nominal_from, reference_from)
 
@@ -59,8 +65,8 @@ _NOMINAL_NAMES: Final = {'nominal_m1', 'nominal_m2', 'nominal_l1', 'nominal_l2',
 COUNTERS: Final = (
     'joint_states_empty', 'joint_states_length', 'joint_states_names',
     'joint_states_non_finite', 'joint_states_stamp', 'joint_states_publisher',
-    'non_finite_output', 'state_timeouts', 'republished_states', 'sample_gaps', 'resyncs',
-    'skipped_states')
+    'joint_states_auth', 'non_finite_output', 'state_timeouts', 'republished_states',
+    'sample_gaps', 'resyncs', 'skipped_states')
 """Every counter of the controller's /diagnostics status, zeros included."""
 ACK_TIMEOUT: Final = 5.0
 """Longest wait at the end for subscribers to acknowledge the last answers [s]."""
@@ -71,6 +77,7 @@ class DsmcController(CountedParametersNode):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, COUNTERS, **node_options)
+        self.key = NodeKey.from_parameter(self._values['key_file'])
         config = controller_config(self._values)
         self.joints = config.joints
         self.sample_time = config.sample_time
@@ -97,11 +104,14 @@ class DsmcController(CountedParametersNode):
             JointState, SLIDING_SURFACE.published_as, stream)
         self.states = StateInput(self, self.joints, self.sample_time, self._values['plant_name'],
                                  self.diagnostics, lambda: self._values['max_sample_gap'],
-                                 lambda: self.realtime_plant)
+                                 lambda: self.realtime_plant, self._authentic,
+                                 refuse_two=not self.key.enabled)
         self._subscription = self.states.subscription
         self._binding = self.states.binding
         self._command = JointState(name=list(self.joints), effort=[0.0, 0.0])
         self._effort = Float64MultiArray()
+        if self.key.enabled:  # its first dimension's label carries the tag (dsmc_ros.runkey)
+            self._effort.layout.dim = [MultiArrayDimension(label='', size=2, stride=2)]
         self._reference_message = JointState(name=list(self.joints))
         self._sigma_message = JointState(name=list(self.joints))
         self._last_sample: int | None = None
@@ -121,6 +131,10 @@ class DsmcController(CountedParametersNode):
         self.presence = Presence(self)
         self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
         self.diagnostics.before_publish = self._update_status
+        self.diagnostics.sign = lambda array: self.key.sign(CONTROLLER_STATUS, array)
+        self.parameter_record = ParameterRecord(self, CONTROLLER_PARAMETER_CHANGES, self.key,
+                                                PARAMETERS_PREFIX, self.sample_time,
+                                                self._values)
         self.diagnostics.state['realtime'] = self.realtime.describe(
             self._values['realtime_priority'])
         self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'waiting for joint_states')
@@ -129,7 +143,8 @@ class DsmcController(CountedParametersNode):
         self.get_logger().info(
             f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
             f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}; '
-            f'{self.realtime.describe(self._values["realtime_priority"])}')
+            f'{self.realtime.describe(self._values["realtime_priority"])}; '
+            f'{self.key.describe()}')
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -237,6 +252,8 @@ class DsmcController(CountedParametersNode):
             self.state_timeout = float(self._values['state_timeout'])
         if 'torque_limit' in names:
             self.handshake.publish(self._loop_settings())
+        self.parameter_record.changed(
+            names, 0 if self._last_sample is None else self._last_sample + 1)
         changed = ', '.join(f'{p.name} = {plain_value(p.value)}' for p in parameters)
         self.get_logger().info(f'parameters changed: {changed} (from the next sample on)')
 
@@ -255,6 +272,14 @@ class DsmcController(CountedParametersNode):
                 f'waiting for {wanted} subscriber(s) of the command topics before answering',
                 throttle_duration_sec=2.0)
         return self._outputs_matched
+
+    def _authentic(self, message: JointState, gid: bytes | None) -> bool:
+        """Return True if the state has the run key's tag (or there is no key); count if not."""
+        if self.key.verify(STATE, message):
+            return True
+        self.diagnostics.reject('joint_states_auth', "joint_states without the run key's tag "
+                                f'(from gid {gid_text(gid)})')
+        return False
 
     def _on_state(self, message: JointState, gid: bytes | None) -> None:
         if not self._outputs_matched and not self._outputs_ready():
@@ -325,12 +350,15 @@ class DsmcController(CountedParametersNode):
         self._last_valid_wall = time.monotonic()
         self._matches_answered = self._command_matches
         stamp = message.header.stamp
+        key = self.key
         command = self._command
         command.header.stamp = stamp
         command.effort[0], command.effort[1] = tau1, tau2
+        key.sign(COMMAND, command)
         self._joint_command_publisher.publish(command)
         if self._effort_publisher.get_subscription_count():
             self._effort.data = [tau1, tau2]
+            key.sign(EFFORT_COMMAND, self._effort, (stamp.sec, stamp.nanosec))
             self._effort_publisher.publish(self._effort)
         # Nobody listening (no recorder, no plot): skip the serialisation of the two topics
         # analysis uses; a volatile late subscriber would not get old samples anyway.
@@ -340,11 +368,13 @@ class DsmcController(CountedParametersNode):
             reference.position = [qd1, qd2]
             reference.velocity = [dqd1, dqd2]
             reference.effort = [ddqd1, ddqd2]
+            key.sign(REFERENCE_OUT, reference)
             self._reference_publisher.publish(reference)
         if self._sigma_publisher.get_subscription_count():
             sigma = self._sigma_message
             sigma.header.stamp = stamp
             sigma.position = [sigma1, sigma2]
+            key.sign(SIGMA_OUT, sigma)
             self._sigma_publisher.publish(sigma)
         self.answered += 1
         error = max(abs(q[0] - qd1), abs(q[1] - qd2))
@@ -418,6 +448,8 @@ class DsmcController(CountedParametersNode):
                     f'sigma_warn_bound {sigma_bound:g} rad')
             elif self.answered:
                 self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
+        if self._binding.ambiguous:  # no key, two plants: neither is answered
+            self.diagnostics.set_status(Diagnostics.ERROR_LEVEL, self._binding.ambiguity())
         self._window_error = 0.0
         self._window_sigma = 0.0
 

@@ -46,14 +46,17 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from .authentication import NodeKey, PLANT_PARAMETERS as PARAMETERS_PREFIX, PLANT_STATUS, STATE
 from .backpressure import ACK_CHECK_PERIOD, Backpressure
 from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
 from .glue import (
     check_parameters, CountedParametersNode, Diagnostics, plain_value, seconds_to_stamp,
     stream_qos, wait_for_acknowledgements)
 from .handshake import Handshake, LoopSettings
+from .parameter_record import ParameterRecord
 from .payload import Payload
 from .plant_timing import FallbackRecord, PlantTiming
+from .plant_watchdog import PlantWatchdog
 from .presence import Presence
 from .process import apply_realtime
 from .runner import run_node
@@ -63,7 +66,7 @@ from ..core.simulation import ArmPlant
 from ..interface import (
     APPLY_MASS_CHANGE_SERVICE, CLOCK, CONTROLLER_LOOP_CONFIG, EXIT_DIVERGED, EXIT_OK,
     EXIT_PEER_MISMATCH, EXIT_START_TIMEOUT, format_done_line, format_progress_line,
-    JOINT_STATES, PLANT_LOOP_CONFIG, PLANT_NODE)
+    JOINT_STATES, PLANT_LOOP_CONFIG, PLANT_NODE, PLANT_PARAMETER_CHANGES)
 from ..params import plant_config, PLANT_PARAMETERS
 
 DIVERGENCE_VELOCITY: Final = 1e4
@@ -83,6 +86,7 @@ class DsmcPlant(CountedParametersNode):
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__(PLANT_NODE, PLANT_PARAMETERS, COUNTERS, **node_options)
+        self.key = NodeKey.from_parameter(self._values['key_file'])
         self.config = plant_config(self._values)
         self.plant = ArmPlant(self.config)
         self.pipeline = CommandPipeline(self.config.delay)
@@ -94,11 +98,17 @@ class DsmcPlant(CountedParametersNode):
         stream = stream_qos(self._values['publish_history'])
         self._clock_publisher = self.create_publisher(Clock, CLOCK.name, stream)
         self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name, stream)
-        self.payload = Payload(self, self.plant, self._values)
+        self.payload = Payload(self, self.plant, self._values, self.key)
         self.commands = CommandInput(
             self, self._values['command_interface'], self.config.joints,
             self._values['controller_name'], self.config.sample_time, self.diagnostics,
-            lambda: self._values['torque_limit'])
+            lambda: self._values['torque_limit'], self.key)
+        self.diagnostics.sign = lambda array: self.key.sign(PLANT_STATUS, array)
+        self.parameter_record = ParameterRecord(self, PLANT_PARAMETER_CHANGES, self.key,
+                                                PARAMETERS_PREFIX, self.config.sample_time,
+                                                self._values)
+        self.watchdog = PlantWatchdog(self, self.diagnostics, self.commands.binding,
+                                      lambda: self._values['command_timeout'])
         self._service = self.create_service(Trigger, APPLY_MASS_CHANGE_SERVICE,
                                             self.payload.on_apply_mass_change)
 
@@ -111,13 +121,11 @@ class DsmcPlant(CountedParametersNode):
         self._answered = -1  # the last sample an answer was received for
         self._awaiting_since = 0.0  # wall time state k was last (re)published
         self._last_answer_wall = 0.0
-        self._watchdog_tripped = False
         self.backpressure = Backpressure((self._state_publisher, self._clock_publisher),
                                          self.get_logger(), self._values['publish_history'])
         self._start_wall = self._progress_wall = time.monotonic()
         self._progress_sample = 0
         self._start_deadline = math.inf
-        self._foreign_reported = 0
         self.states_published = 0
         self.answers = 0  # distinct states the bound controller answered
         self.timing = PlantTiming(self.config.sample_time, ACK_CHECK_PERIOD)
@@ -139,7 +147,8 @@ class DsmcPlant(CountedParametersNode):
             f'{self.config.duration:g} s ({self.config.sample_count} samples), command delay '
             f'{self.config.delay.delay} samples, miss probability '
             f'{self.config.delay.miss_probability:g}; '
-            f'{self.realtime.describe(self._values["realtime_priority"])}; waiting for '
+            f'{self.realtime.describe(self._values["realtime_priority"])}; '
+            f'{self.key.describe()}; waiting for '
             f'{self.config.start_subscribers} joint_states subscriber(s) and a controller')
 
     # -- the loop ---------------------------------------------------------------------------
@@ -221,10 +230,7 @@ class DsmcPlant(CountedParametersNode):
         self._last_answer_wall = answer.received
         if self._phase == 'running' or self.lockstep:  # not sample 0's wait at the start
             self.timing.answered(answer.sample, answer.received)
-        if self._watchdog_tripped:
-            self._watchdog_tripped = False
-            self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
-            self.get_logger().info('answers are back: resuming')
+        self.watchdog.answered()
         if not self.pipeline.offer(answer.sample, answer.torque):
             self.diagnostics.counts['late_answers'] += 1
             return
@@ -265,23 +271,11 @@ class DsmcPlant(CountedParametersNode):
         zero_torque = silent > self._values['command_timeout']
         if zero_torque:
             torque = (0.0, 0.0)
-            if not self._watchdog_tripped:
-                self._trip_zero_torque(silent)
+            self.watchdog.zero_torque(silent)
         self.fallback.applied(missed or zero_torque, zero_torque, now)
         if self._advance(torque):
             self.timing.ticked(time.monotonic())
             self._publish_state()
-
-    def _trip_zero_torque(self, silent: float) -> None:
-        """realtime: no valid command for command_timeout: zero torque, status ERROR at once."""
-        self._watchdog_tripped = True
-        self.diagnostics.counts['command_timeouts'] += 1
-        message = (f'no valid command for {silent:.2f} s (command_timeout '
-                   f'{self._values["command_timeout"]:g} s): zero torque')
-        self.diagnostics.set_status(Diagnostics.ERROR_LEVEL, message)
-        self.diagnostics.publish()  # now, not at the next 1 Hz status: it may be short
-        self.commands.binding.release('no valid command within command_timeout')
-        self.get_logger().error(f'{message} until answers return')
 
     def _advance(self, torque: tuple[float, float]) -> bool:
         """Integrate one sample with `torque`; False (and finished) once the run has ended."""
@@ -401,6 +395,7 @@ class DsmcPlant(CountedParametersNode):
         position, velocity = message.position, message.velocity
         position[0], position[1] = q1, q2
         velocity[0], velocity[1] = dq1, dq2
+        self.key.sign(STATE, message)
         now = time.monotonic()
         self._awaiting_since = now
         if self.timing.published(self.plant.sample, now):
@@ -431,15 +426,7 @@ class DsmcPlant(CountedParametersNode):
         silent = now - self._awaiting_since
         if silent < self._values['command_timeout']:
             return
-        self.diagnostics.counts['command_timeouts'] += 1
-        self.diagnostics.counts['republished_states'] += 1
-        if not self._watchdog_tripped:
-            self._watchdog_tripped = True
-            self.diagnostics.set_status(Diagnostics.WARN_LEVEL, 'no command: time held')
-            self.commands.binding.release('no valid command within command_timeout')
-        self.get_logger().warning(
-            f'no valid command for {silent:.2f} s at sample {self.plant.sample}: holding '
-            'simulation time and re-publishing the state', throttle_duration_sec=2.0)
+        self.watchdog.time_held(silent, self.plant.sample)
         self._publish_state()
 
     def _update_status(self) -> None:
@@ -454,20 +441,8 @@ class DsmcPlant(CountedParametersNode):
         state['jitter_histogram'] = self.timing.jitter.to_text()
         state['sample'] = str(self.plant.sample)
         speed = max(abs(self.plant.state[2]), abs(self.plant.state[3]))
-        bound = self._values['velocity_warn_bound']
-        foreign = self.diagnostics.counts['command_publisher'] - self._foreign_reported
-        self._foreign_reported += foreign
-        if self._phase == 'running' and not self._watchdog_tripped:
-            if foreign:
-                self.diagnostics.set_status(
-                    Diagnostics.WARN_LEVEL, f'rejected {foreign} command(s) from other '
-                    f'publishers (bound to {self.commands.binding.bound_name or "none yet"})')
-            elif speed > bound:
-                self.diagnostics.set_status(
-                    Diagnostics.WARN_LEVEL, f'joint speed {speed:.3g} rad/s beyond '
-                    f'velocity_warn_bound {bound:g} rad/s')
-            else:
-                self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'running')
+        self.watchdog.update_status(self._phase == 'running', speed,
+                                    self._values['velocity_warn_bound'])
 
     # -- parameters -------------------------------------------------------------------------
 
@@ -484,6 +459,7 @@ class DsmcPlant(CountedParametersNode):
         self._values.update({p.name: plain_value(p.value) for p in parameters
                              if p.name in self._specs})
         names = {p.name for p in parameters}
+        self.parameter_record.changed(names, self.plant.sample)
         if names & {'m1', 'm2'}:
             self.payload.changed()
         if 'torque_limit' in names:

@@ -2,9 +2,10 @@
 
 Which states the controller answers (docs/fault-tolerance.md):
 
-- Only those of one plant: the first publisher of a valid state whose node is `plant_name`;
-  states from any other publisher are rejected (`joint_states_publisher`) before they are
-  deserialized (dsmc_ros.nodes.binding).
+- Only those of one plant: the first publisher of a valid state whose node is `plant_name`
+  (with a run key, `key_file`: whose tag is right, else `joint_states_auth`;
+  dsmc_ros.nodes.authentication); states from any other publisher are rejected
+  (`joint_states_publisher`) before they are deserialized (dsmc_ros.nodes.binding).
 - Only plausible samples, k = round(stamp / Ts) on the Ts grid: the next one after the last
   answered sample, or one at most `max_sample_gap` ahead (a realtime loop may drop a state;
   the law's history is then taken from the measured state, as at a start). The last answered
@@ -56,18 +57,24 @@ class StateInput:
         diagnostics: The controller's counters.
         max_sample_gap: Returns the live `max_sample_gap` [samples].
         realtime_plant: Returns True once the plant's settings say it runs on the wall clock.
+        authentic: authentic(state, gid) -> False for a state without the run key's tag
+            (counted by the caller); checked right after deserialization, before anything else.
+        refuse_two: Bind nobody while two plants are candidates (no run key: PeerBinding).
 
     """
 
     def __init__(self, node: Node, joints: Sequence[str], sample_time: float, plant_name: str,
                  diagnostics: Diagnostics, max_sample_gap: Callable[[], int],
-                 realtime_plant: Callable[[], bool]) -> None:
+                 realtime_plant: Callable[[], bool],
+                 authentic: Callable[[JointState, bytes | None], bool],
+                 refuse_two: bool = False) -> None:
         self.subscription = node.create_subscription(
             JointState, JOINT_STATES.name, lambda message: None, INPUT_QOS,
             callback_group=ManualCallbackGroup())
         self._take = PublisherTake.create(self.subscription)
         self.binding = PeerBinding(node, self.subscription.topic_name, plant_name,
-                                   diagnostics.reject, 'joint_states_publisher')
+                                   diagnostics.reject, 'joint_states_publisher',
+                                   refuse_two=refuse_two)
         if self._take is None:
             self.binding.enabled = False
             node.get_logger().warning('publisher identities are not available here: '
@@ -77,6 +84,7 @@ class StateInput:
         self._diagnostics = diagnostics
         self._max_sample_gap = max_sample_gap
         self._realtime_plant = realtime_plant
+        self._authentic = authentic
 
     @property
     def handle(self) -> Any:
@@ -93,8 +101,9 @@ class StateInput:
         take = self._take
         if take is None:
             while (taken := self.subscription.handle.take_message(JointState, False)):
-                states.append((taken[0], None))
                 count += 1
+                if self._authentic(taken[0], None):
+                    states.append((taken[0], None))
             return count, states
         held = self.binding.held()
         while (raw := (held.pop(0) if held else take.take())) is not None:
@@ -105,7 +114,9 @@ class StateInput:
             if admitted is None:
                 self.binding.hold(data, gid)
             elif admitted:
-                states.append((deserialize_message(data, JointState), gid))
+                message = deserialize_message(data, JointState)
+                if self._authentic(message, gid):  # a stranger's state never counts
+                    states.append((message, gid))
         keep = self._max_sample_gap() + 1
         if len(states) > keep and self._realtime_plant():
             # Fallen behind a realtime plant (paused, starved): the older states' answers are

@@ -46,3 +46,22 @@ def test_not_a_regular_file_names_what_a_path_is(tmp_path) -> None:
         'it is a character device, not a regular file')
     assert interface.not_a_regular_file(tmp_path) == 'it is a directory, not a regular file'
     assert interface.not_a_regular_file(tmp_path / 'none') == 'it does not exist'
+
+
+def test_the_recorded_line_carries_the_unauthenticated_count_and_old_lines_still_parse() -> None:
+    line = interface.format_recorded_line('/joint_states', 3201, 3001, 200)
+    assert line == ('dsmc_recorder: recorded /joint_states messages=3201 stamps=3001 '
+                    'unauthenticated=200')
+    assert interface.parse_recorded_line(line) == interface.RecordedTopic(
+        '/joint_states', 3201, 3001, 200)
+    line = interface.format_recorded_line('/diagnostics', 12, None, 1)
+    assert line == 'dsmc_recorder: recorded /diagnostics messages=12 unauthenticated=1'
+    assert interface.parse_recorded_line(line) == interface.RecordedTopic(
+        '/diagnostics', 12, None, 1)
+    # without a key (and from an older recorder) the field is absent
+    for line, stamps in (('dsmc_recorder: recorded /clock messages=5 stamps=5', 5),
+                         ('dsmc_recorder: recorded /parameter_events messages=9', None)):
+        assert interface.format_recorded_line(*line.split()[2:3], int(
+            line.split('messages=')[1].split()[0]), stamps) == line
+        parsed = interface.parse_recorded_line(line)
+        assert parsed.stamps == stamps and parsed.unauthenticated is None

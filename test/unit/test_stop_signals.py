@@ -152,7 +152,7 @@ def test_sigterm_during_the_analysis_removes_it_and_exits_143(
     assert last_line(err) == (
         f'dsmc_bringup: stopped by SIGTERM during the analysis: the bag {run / "bag"} is '
         f'closed; the partial analysis {run / "analysis"} was removed; later: dsmc_analyze '
-        f'{run / "bag"} --output {run / "analysis"}')
+        f'{run / "bag"} --output {run / "analysis"} --key-file {run / "run.key"}')
     assert not (run / 'analysis').exists()
     assert 'Traceback' not in err and 'error:' not in err
     assert '[bringup]   stopped by  SIGTERM' in out
