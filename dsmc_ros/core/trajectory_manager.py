@@ -82,7 +82,7 @@ class TrajectoryManager:
         interpolation: JTC's interpolation_method, 'splines' or 'none'.
         keep_history: Keep every piece (offline: evaluate a whole run after the last
             submission). Otherwise pieces no sample >= (last arrival - 1) uses are freed, so a
-            flood of trajectories keeps at most three in memory.
+            flood of trajectories keeps two in memory.
 
     """
 
@@ -100,7 +100,7 @@ class TrajectoryManager:
         self.version = 0
         """Counts changes of the pieces: a cached block of an older version is stale."""
         # The initial piece also answers before t = 0 (the controller asks for qd(-1)).
-        self._pieces = [_Piece(0, -math.inf, initial, None)]
+        self._pieces = [_Piece(-MAX_SAMPLE, -math.inf, initial, None)]
         self._starts = [-math.inf]
         self._last_arrival = 0
         self._next_id = 1
@@ -168,11 +168,13 @@ class TrajectoryManager:
             raise ValueError(f'arrival sample {arrival_sample} is before the previous one '
                              f'({self._last_arrival}): arrivals come in order')
         start_sample = self.start_sample_of(valid.start_time, arrival_sample)
-        events = self._arrive(arrival_sample)
         activation_time = start_sample * self.sample_time
-        state = ReferenceState.of(self.sample(activation_time))
+        # In force at s0 once the pieces that have not started are dropped: the last before.
+        base = [piece for piece in self._pieces if piece.start_sample < arrival_sample][-1]
+        state = ReferenceState.of(base.reference.sample(activation_time))
         valid = fill_held_joints(valid, state.position)
         reference, dropped = build_reference(valid, state, activation_time, self.interpolation)
+        events = self._arrive(arrival_sample)  # nothing changes before this line
         active = ActiveTrajectory(self._next_id, start_sample, reference.end_time)
         self._next_id += 1
         self._append(start_sample, reference, active)

@@ -34,10 +34,14 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .trajectory_points import ValidTrajectory
+from .trajectory_points import TrajectoryError, ValidTrajectory
 
 INTERPOLATION_METHODS = ('splines', 'none')
 """JTC's interpolation_method values."""
+MIN_LEAD = 1e-9
+"""A first point closer than this after t_s0 [s] is at t_s0 (JTC's times are nanoseconds)."""
+MAX_MAGNITUDE = 1e300
+"""Bound on a segment's Horner partial sums (far below the largest float, 1.8e308)."""
 
 Floats = NDArray[np.float64]
 Sampled = tuple[list[float], list[float], list[float]]
@@ -241,6 +245,24 @@ class StepReference:
         return states[:, 0], states[:, 1], states[:, 2]
 
 
+def _check_magnitudes(coefficients: Floats, durations: Floats, first: int,
+                      lead: bool) -> None:
+    """Refuse segments whose polynomial could overflow in Horner's scheme within them.
+
+    Each partial sum of p, 5 p' and 20 p'' over tau in [0, T] is at most
+    20 max(1, T)^5 sum |c_i|: it must stay far below the largest float.
+    """
+    bound = 20.0 * np.abs(coefficients).sum(axis=1) * np.maximum(1.0, durations)[:, None]**5
+    bad = np.flatnonzero(~(bound < MAX_MAGNITUDE).all(axis=1))
+    if len(bad):
+        segment = int(bad[0])
+        point = first + segment - (1 if lead else 0)
+        where = 'the current state' if lead and segment == 0 else f'point {point}'
+        raise TrajectoryError('degenerate_segment', f'the segment from {where} to point '
+                              f'{point + 1} is too short for its values (it would overflow)',
+                              point=point + 1)
+
+
 def point_states(trajectory: ValidTrajectory) -> tuple[Floats, Floats, Floats]:
     """Position, velocity, acceleration of every point, (N, n) each (0 where absent)."""
     zeros = np.zeros_like(trajectory.positions)
@@ -282,7 +304,8 @@ def build_reference(trajectory: ValidTrajectory, start: ReferenceState, activati
     has_accelerations = trajectory.has_accelerations[first:]
     end_time = float(times[-1])
     start_state = np.array([start.position, start.velocity, start.acceleration])
-    lead = bool(times[0] > activation_time)  # a segment from the current state
+    # A segment from the current state, unless the first point is (within 1 ns) at t_s0.
+    lead = bool(times[0] - activation_time >= MIN_LEAD)
     if interpolation == 'none':
         knots = np.concatenate(([activation_time] if lead else [], times))
         states = np.stack((positions, velocities, accelerations), axis=1)
@@ -302,6 +325,8 @@ def build_reference(trajectory: ValidTrajectory, start: ReferenceState, activati
                                         has_accelerations[:-1])).astype(bool)
     with_acceleration &= has_accelerations[skip:]
     degree = np.where(with_velocity & with_acceleration, 5, np.where(with_velocity, 3, 1))
-    coefficients = _coefficients(durations, state_from, state_to, degree)
+    with np.errstate(all='ignore'):  # a degenerate segment is refused just below
+        coefficients = _coefficients(durations, state_from, state_to, degree)
+    _check_magnitudes(coefficients, durations, first, lead)
     final = np.stack((positions[-1], velocities[-1], accelerations[-1]))
     return SplineReference(knots, coefficients, end_time, final), first

@@ -2,7 +2,7 @@
 from dsmc_ros.core.trajectory_manager import TrajectoryManager, TrajectoryReferenceTable
 from dsmc_ros.core.trajectory_points import (
     JointTrajectory, OLD_HEADER_TIMESTAMP, TrajectoryError, TrajectoryPoint, TrajectoryRules)
-from dsmc_ros.core.trajectory_spline import HoldReference
+from dsmc_ros.core.trajectory_spline import HoldReference, MIN_LEAD
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
@@ -100,7 +100,7 @@ def test_arrivals_come_in_order_and_a_flood_keeps_memory_bounded():
     reference = manager()
     for arrival in range(1000):
         reference.submit(trajectory((0.5, (arrival * 1e-3, 0.0))), arrival)
-    assert len(reference._pieces) <= 3
+    assert len(reference._pieces) == 2  # the one in force at the last arrival - 1, the newest
     with pytest.raises(ValueError, match='no reference kept'):
         reference.sample(0.0)
     with pytest.raises(ValueError, match='in order'):
@@ -151,7 +151,7 @@ def test_replacement_never_jumps(drawn):
         origin = submitted.start_time or start
         first_kept = origin + submitted.points[accepted.dropped_points].time_from_start
         after = reference.sample(start)
-        if first_kept > start:
+        if first_kept - start >= MIN_LEAD:  # else the point is at t_s0: reached at once
             assert after[0] == before[0]
             if kind != 'positions':
                 assert after[1] == before[1]

@@ -1,6 +1,6 @@
 """JTC's interpolation (dsmc_ros.core.trajectory_spline): values, continuity, two paths."""
 from dsmc_ros.core.trajectory_points import (
-    JointTrajectory, TrajectoryPoint, TrajectoryRules, validate_trajectory)
+    JointTrajectory, TrajectoryError, TrajectoryPoint, TrajectoryRules, validate_trajectory)
 from dsmc_ros.core.trajectory_spline import (
     build_reference, HoldReference, ReferenceState, SplineReference, StepReference)
 from hypothesis import assume, given, settings, strategies as st
@@ -110,7 +110,8 @@ def trajectories(draw, min_points=1, max_points=12):
     kind = draw(kinds())
     gaps = draw(st.lists(st.floats(0.01, 2.0), min_size=count, max_size=count))
     times = np.cumsum(gaps)
-    values = st.lists(st.floats(-2.0, 2.0), min_size=2, max_size=2)
+    # no subnormals: a0 / 2 of one underflows, the one place a knot is not exact
+    values = st.lists(st.floats(-2.0, 2.0, allow_subnormal=False), min_size=2, max_size=2)
     points = []
     for time in times:
         fields = {'positions': draw(values)}
@@ -195,3 +196,16 @@ def test_unknown_interpolation_and_unfilled_joints_are_refused():
         TrajectoryRules(('a', 'b'), allow_partial_joints_goal=True))
     with pytest.raises(ValueError, match='fill_held_joints'):
         build_reference(partial, REST, 0.0)
+
+
+def test_a_segment_too_short_for_its_values_is_refused_and_a_point_within_1_ns_is_reached():
+    # 1e-70 s apart, the points fall on one time once 5 s is added: no polynomial fits
+    with pytest.raises(TrajectoryError, match='too short') as caught:
+        reference([TrajectoryPoint(1e-70, (1.0, 0.0), (1.0, 0.0)),
+                   TrajectoryPoint(2e-70, (1.0, 0.0), (-1.0, 0.0))], activation=5.0)
+    assert (caught.value.kind, caught.value.point) == ('degenerate_segment', 1)
+    with pytest.raises(TrajectoryError, match='too short'):  # 1e300 rad in 1 ms: overflows
+        reference([TrajectoryPoint(1.0, (0.0, 0.0), (0.0, 0.0)),
+                   TrajectoryPoint(1.001, (1e300, 0.0), (0.0, 0.0))], activation=1.0)
+    piece = reference([TrajectoryPoint(1e-300, (1.0, 2.0), (0.0, 0.0))], activation=0.0)
+    assert at(piece, 0.0)[0].tolist() == [1.0, 2.0]
