@@ -12,7 +12,8 @@ sample the reference at k (qd, dqd, ddqd) and qd(k+1), through
 - the scalar path: two `TrajectoryManager.sample` calls;
 - the block path: two `TrajectoryReferenceTable.at` calls (1,024 samples per evaluation);
 
-and the tolerance evaluator's `update` per sample. It prints the best of --repeat runs in us
+the tolerance evaluator's `update` per sample, and a flood: a new one-point trajectory
+submitted before every sample. It prints the best of --repeat runs in us
 per sample and as a share of a lockstep sample (LOCKSTEP_SAMPLE_US, about what one costs
 through ROS today, docs/performance.md); the goal is at most 10 %. --memory also measures
 (tracemalloc) the largest trajectory accepted, MAX_TRAJECTORY_POINTS points.
@@ -124,6 +125,18 @@ def main(argv: list[str] | None = None) -> int:
             at(k)
             at(k + 1)
 
+    flood = JointTrajectory(names, [TrajectoryPoint(0.5, [0.1] * len(names),
+                                                    [0.0] * len(names), [0.0] * len(names))])
+    flood_samples = 2000
+
+    def flooded() -> None:  # a new one-point trajectory before every sample
+        flooding = manager()
+        table = TrajectoryReferenceTable(flooding)
+        for k in range(flood_samples):
+            flooding.submit(flood, k)
+            table.at(k)
+            table.at(k + 1)
+
     rows = []
     for label, function in (('scalar: 2 x TrajectoryManager.sample', scalar),
                             ('block: 2 x TrajectoryReferenceTable.at', block),
@@ -131,14 +144,18 @@ def main(argv: list[str] | None = None) -> int:
                             ("today: 2 x ReferenceTable.at (paper's sinusoid)", sinusoid)):
         per_sample = best(function, args.repeat) / samples * 1e6
         rows.append((label, per_sample))
+    rows.append(('flood: submit a 1-point trajectory + 2 x at',
+                 best(flooded, args.repeat) / flood_samples * 1e6))
     print(f'{args.joints}-joint quintic trajectory, {args.points} points, {samples} samples '
           f'at Ts = {sample_time:g} s (best of {args.repeat})')
     print(f'  submit (validate, build the spline): {take * 1e3:.2f} ms')
     for label, per_sample in rows:
         share = per_sample / LOCKSTEP_SAMPLE_US
-        verdict = 'within' if share <= GOAL_SHARE else 'OVER'
+        verdict = ('within' if share <= GOAL_SHARE else 'OVER') + ' the 10 % goal'
+        if label.startswith('flood'):
+            verdict = 'the goal is for sampling; a node takes the newest trajectory per sample'
         print(f'  {label:<48} {per_sample:6.2f} us/sample = {100 * share:5.2f} % of a '
-              f'{LOCKSTEP_SAMPLE_US:.0f} us lockstep sample ({verdict} the 10 % goal)')
+              f'{LOCKSTEP_SAMPLE_US:.0f} us lockstep sample ({verdict})')
     if args.memory:
         big = quintic_trajectory(MAX_TRAJECTORY_POINTS, args.joints, spacing=0.001)
         tracemalloc.start()

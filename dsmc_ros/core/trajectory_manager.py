@@ -229,8 +229,9 @@ class TrajectoryReferenceTable:
 
     The controller node needs qd(k), dqd(k), ddqd(k) and qd(k+1) once per sample; a block
     of 1,024 samples comes from one `TrajectoryManager.evaluate` call, as `ReferenceTable`
-    does for the sinusoid. A block is recomputed when the manager changed (a submission or a
-    hold); its rows before the change's start sample come out the same.
+    does for the sinusoid. After the manager changed (a submission or a hold) the next
+    QUIET_CALLS rows come from `TrajectoryManager.sample` instead, which gives the same
+    values bit for bit, so a flood of trajectories does not cost a block per sample.
 
     Args:
         manager: The reference.
@@ -238,22 +239,34 @@ class TrajectoryReferenceTable:
 
     """
 
+    QUIET_CALLS = 32
+    """Rows taken one by one after a change before blocks are evaluated again."""
+
     def __init__(self, manager: TrajectoryManager, block: int = 1024) -> None:
         self.manager = manager
         self.block = block
         self._first = 0
         self._version = -1
+        self._quiet = self.QUIET_CALLS
         self._rows: list[tuple[float, ...]] = []
 
     def at(self, sample: int) -> tuple[float, ...]:
         """(qd_1, .., qd_n, dqd_1, .., dqd_n, ddqd_1, .., ddqd_n) at t = sample Ts."""
+        manager = self.manager
         index = sample - self._first
-        if self._version != self.manager.version or not 0 <= index < len(self._rows):
-            self._first = sample - 1  # the controller also asks for k-1 at a start
-            times = np.arange(self._first, self._first + self.block) * self.manager.sample_time
-            position, velocity, acceleration = self.manager.evaluate(times)
-            self._rows = [tuple(row) for row in
-                          np.hstack((position, velocity, acceleration)).tolist()]
-            self._version = self.manager.version
-            index = sample - self._first
-        return self._rows[index]
+        if self._version == manager.version and 0 <= index < len(self._rows):
+            return self._rows[index]
+        if self._version != manager.version:
+            self._version = manager.version
+            self._rows = []
+            self._quiet = 0
+        if self._quiet < self.QUIET_CALLS:
+            self._quiet += 1
+            position, velocity, acceleration = manager.sample(sample * manager.sample_time)
+            return tuple(position + velocity + acceleration)
+        self._first = sample - 1  # the controller also asks for k-1 at a start
+        times = np.arange(self._first, self._first + self.block) * manager.sample_time
+        position, velocity, acceleration = manager.evaluate(times)
+        self._rows = [tuple(row) for row in
+                      np.hstack((position, velocity, acceleration)).tolist()]
+        return self._rows[sample - self._first]

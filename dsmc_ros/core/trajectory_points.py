@@ -226,8 +226,10 @@ def _joint_order(names: Sequence[str], rules: TrajectoryRules) -> list[int]:
 
 def _first(mask: NDArray[np.bool_]) -> int | None:
     """Index of the first True of `mask`, or None."""
-    hits = np.flatnonzero(mask)
-    return int(hits[0]) if len(hits) else None
+    if not len(mask):
+        return None
+    index = int(mask.argmax())
+    return index if mask[index] else None
 
 
 def _rows(points: Sequence[TrajectoryPoint], name: str, rows: NDArray[np.bool_],
@@ -245,7 +247,10 @@ def _rows(points: Sequence[TrajectoryPoint], name: str, rows: NDArray[np.bool_],
             index = len(flat) // count
             raise TrajectoryError('not_a_number', f'point {index}: {name} are not numbers',
                                   point=index) from None
-        values[rows] = np.frombuffer(flat, dtype=np.float64).reshape(-1, count)
+        given = np.frombuffer(flat, dtype=np.float64).reshape(-1, count)
+        if len(given) == len(points):
+            return given  # read-only; validate_trajectory copies it into its own arrays
+        values[rows] = given
     return values
 
 
@@ -321,6 +326,8 @@ def validate_trajectory(trajectory: JointTrajectory, rules: TrajectoryRules) -> 
              _rows(points, 'velocities', has_velocities, count),
              _rows(points, 'accelerations', has_accelerations, count)]
     for field, values in zip(('positions', 'velocities', 'accelerations'), given):
+        if np.isfinite(values).all():
+            continue
         bad = np.argwhere(~np.isfinite(values))
         if len(bad):
             index, joint = (int(v) for v in bad[0])
@@ -355,21 +362,24 @@ def validate_trajectory(trajectory: JointTrajectory, rules: TrajectoryRules) -> 
 
 def _check_limits(positions: NDArray[np.float64], commanded: tuple[bool, ...],
                   rules: TrajectoryRules) -> None:
-    """Refuse the first point whose position is beyond its joint's limits."""
+    """Refuse the first point with a position beyond its joint's limits (first such joint)."""
     assert rules.position_limits is not None
-    for joint, ((lower, upper), named) in enumerate(zip(rules.position_limits, commanded)):
-        if not named:
-            continue
-        column = positions[:, joint]
-        outside = np.flatnonzero((column < lower) | (column > upper))
-        if len(outside):
-            index = int(outside[0])
-            value = float(column[index])
-            side = f'below the lower limit {lower}' if value < lower else \
-                f'above the upper limit {upper}'
-            name = rules.joint_names[joint]
-            raise TrajectoryError('beyond_limits', f"point {index}, joint '{name}': position "
-                                  f'{value} {side}', point=index, joint=name)
+    limits = np.array(rules.position_limits).T
+    free = np.array([not named for named in commanded])
+    limits[0, free] = -math.inf
+    limits[1, free] = math.inf
+    if np.isinf(limits).all():
+        return
+    outside = np.argwhere((positions < limits[0]) | (positions > limits[1]))
+    if len(outside):
+        index, joint = (int(v) for v in outside[0])
+        lower, upper = rules.position_limits[joint]
+        value = float(positions[index, joint])
+        side = f'below the lower limit {lower}' if value < lower else \
+            f'above the upper limit {upper}'
+        name = rules.joint_names[joint]
+        raise TrajectoryError('beyond_limits', f"point {index}, joint '{name}': position "
+                              f'{value} {side}', point=index, joint=name)
 
 
 def fill_held_joints(trajectory: ValidTrajectory,

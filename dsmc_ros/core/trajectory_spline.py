@@ -114,29 +114,34 @@ def _coefficients(durations: Floats, start: Sequence[Floats], end: Sequence[Floa
         degree: (M,) 1, 3 or 5.
 
     """
-    p0, v0, a0 = start
-    p1, v1, a1 = end
-    t1 = durations[:, np.newaxis]
-    t2 = t1 * t1
-    t3 = t2 * t1
-    t4 = t3 * t1
-    t5 = t4 * t1
-    result = np.zeros((len(durations), 6, p0.shape[1]))
-    result[:, 0] = p0
-    linear = degree[:, np.newaxis] == 1
-    cubic = degree[:, np.newaxis] == 3
-    quintic = degree[:, np.newaxis] == 5
-    result[:, 1] = np.where(linear, (p1 - p0) / t1, v0)
-    result[:, 2] = np.where(cubic, (-3.0 * p0 + 3.0 * p1 - 2.0 * v0 * t1 - v1 * t1) / t2,
-                            np.where(quintic, 0.5 * a0, 0.0))
-    result[:, 3] = np.where(cubic, (2.0 * p0 - 2.0 * p1 + v0 * t1 + v1 * t1) / t3,
-                            np.where(quintic, (-20.0 * p0 + 20.0 * p1 - 3.0 * a0 * t2 + a1 * t2
-                                               - 12.0 * v0 * t1 - 8.0 * v1 * t1) / (2.0 * t3),
-                                     0.0))
-    result[:, 4] = np.where(quintic, (30.0 * p0 - 30.0 * p1 + 3.0 * a0 * t2 - 2.0 * a1 * t2
-                                      + 16.0 * v0 * t1 + 14.0 * v1 * t1) / (2.0 * t4), 0.0)
-    result[:, 5] = np.where(quintic, (-12.0 * p0 + 12.0 * p1 - a0 * t2 + a1 * t2
-                                      - 6.0 * v0 * t1 - 6.0 * v1 * t1) / (2.0 * t5), 0.0)
+    result = np.zeros((len(durations), 6, start[0].shape[1]))
+    result[:, 0] = start[0]
+    for order in (1, 3, 5):  # only the degrees present: fewer array operations
+        rows = slice(None) if (degree == order).all() else degree == order
+        if not np.any(degree == order):
+            continue
+        p0, v0, a0 = (values[rows] for values in start)
+        p1, v1, a1 = (values[rows] for values in end)
+        t1 = durations[rows, np.newaxis]
+        if order == 1:
+            result[rows, 1] = (p1 - p0) / t1
+            continue
+        t2 = t1 * t1
+        t3 = t2 * t1
+        result[rows, 1] = v0
+        if order == 3:
+            result[rows, 2] = (-3.0 * p0 + 3.0 * p1 - 2.0 * v0 * t1 - v1 * t1) / t2
+            result[rows, 3] = (2.0 * p0 - 2.0 * p1 + v0 * t1 + v1 * t1) / t3
+            continue
+        t4 = t3 * t1
+        t5 = t4 * t1
+        result[rows, 2] = 0.5 * a0
+        result[rows, 3] = (-20.0 * p0 + 20.0 * p1 - 3.0 * a0 * t2 + a1 * t2
+                           - 12.0 * v0 * t1 - 8.0 * v1 * t1) / (2.0 * t3)
+        result[rows, 4] = (30.0 * p0 - 30.0 * p1 + 3.0 * a0 * t2 - 2.0 * a1 * t2
+                           + 16.0 * v0 * t1 + 14.0 * v1 * t1) / (2.0 * t4)
+        result[rows, 5] = (-12.0 * p0 + 12.0 * p1 - a0 * t2 + a1 * t2
+                           - 6.0 * v0 * t1 - 6.0 * v1 * t1) / (2.0 * t5)
     return result
 
 
