@@ -239,12 +239,12 @@ def _rows(points: Sequence[TrajectoryPoint], name: str, rows: NDArray[np.bool_],
     if rows.any():
         flat = array('d')
         extend = flat.extend
+        index = 0
         try:
-            for point, row in zip(points, rows):
+            for index, (point, row) in enumerate(zip(points, rows)):
                 if row:
                     extend(getattr(point, name))
         except TypeError:
-            index = len(flat) // count
             raise TrajectoryError('not_a_number', f'point {index}: {name} are not numbers',
                                   point=index) from None
         given = np.frombuffer(flat, dtype=np.float64).reshape(-1, count)
@@ -282,7 +282,11 @@ def validate_trajectory(trajectory: JointTrajectory, rules: TrajectoryRules) -> 
     if len(points) == 0:
         raise TrajectoryError('empty_points', 'no points')
     order = _joint_order(names, rules)
-    start_time = float(trajectory.start_time)
+    try:
+        start_time = float(trajectory.start_time)
+    except (TypeError, ValueError):
+        raise TrajectoryError('bad_start_time', f'start time {trajectory.start_time!r} is not '
+                              'a number') from None
     if not 0.0 <= start_time <= MAX_START_TIME:
         raise TrajectoryError('bad_start_time', f'start time {start_time} s is not in [0, '
                               f'{MAX_START_TIME}]')

@@ -20,6 +20,7 @@ from collections.abc import Iterator
 import csv
 from dataclasses import dataclass
 from pathlib import Path
+import re
 
 import numpy as np
 import yaml
@@ -28,8 +29,9 @@ from ..core.trajectory_points import (
     JointTrajectory, MAX_TRAJECTORY_POINTS, seconds_from_stamp, TrajectoryError,
     TrajectoryPoint, TrajectoryRules, validate_trajectory, ValidTrajectory)
 
-MAX_FILE_BYTES = 64 * 1024 * 1024
-"""Largest trajectory file read [bytes]."""
+MAX_FILE_BYTES = {'yaml': 2 * 1024 * 1024, 'csv': 64 * 1024 * 1024}
+"""Largest trajectory file read [bytes]: PyYAML needs about 60 times a file's size in memory
+and 2 to 4 s per MiB (docs/trajectories.md), so big trajectories come as CSV."""
 
 TRAJECTORY_SUFFIXES = {'.yaml': 'yaml', '.yml': 'yaml', '.csv': 'csv'}
 POINT_FIELDS = ('positions', 'velocities', 'accelerations', 'effort', 'time_from_start')
@@ -95,9 +97,10 @@ def read_trajectory_file(path: str | Path) -> TrajectoryFile:
                                   '.yml or .csv')
     try:
         size = path.stat().st_size
-        if size > MAX_FILE_BYTES:
+        if size > MAX_FILE_BYTES[kind]:
+            hint = ' (a CSV file may be bigger)' if kind == 'yaml' else ''
             raise TrajectoryFileError(path, 0, 'file_too_big', f'{size} bytes, more than the '
-                                      f'{MAX_FILE_BYTES} read')
+                                      f'{MAX_FILE_BYTES[kind]} read{hint}')
         text = path.read_text(encoding='utf-8')
     except (OSError, UnicodeDecodeError) as error:
         raise TrajectoryFileError(path, 0, 'file_unreadable', f'cannot read it: {error}') \
@@ -132,6 +135,9 @@ def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> Itera
 
 
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+# YAML 1.1 reads 1e-06 (no dot) as a string; take YAML 1.2's numbers as floats too.
+_Loader.add_implicit_resolver('tag:yaml.org,2002:float', re.compile(
+    r'^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?$'), list('-+0123456789.'))
 
 
 def _numbers(path: Path, line: int, value: object, what: str) -> tuple[float, ...]:

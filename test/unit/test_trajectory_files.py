@@ -101,10 +101,19 @@ def test_a_missing_or_too_big_file_is_refused(tmp_path, monkeypatch):
         read_trajectory_file(tmp_path / 'missing.csv')
     assert caught.value.kind == 'file_unreadable'
     path = write(tmp_path, 'a.csv', CSV)
-    monkeypatch.setattr(trajectory_files, 'MAX_FILE_BYTES', 10)
+    monkeypatch.setattr(trajectory_files, 'MAX_FILE_BYTES', {'csv': 10, 'yaml': 10})
     with pytest.raises(TrajectoryFileError, match='more than the 10') as caught:
         read_trajectory_file(path)
     assert caught.value.kind == 'file_too_big'
+    with pytest.raises(TrajectoryFileError, match='a CSV file may be bigger'):
+        read_trajectory_file(write(tmp_path, 'a.yaml', YAML))
+
+
+def test_yaml_numbers_without_a_dot_are_numbers(tmp_path):
+    text = YAML.replace('[0.8, 1.0]', '[8e-1, 1E0]').replace('time_from_start: 3',
+                                                             'time_from_start: 3e0')
+    _, valid = load_trajectory(write(tmp_path, 'a.yaml', text), RULES)
+    assert valid.positions[0].tolist() == [1.0, 0.8] and valid.duration == 3.0
 
 
 def test_too_many_rows_are_refused_at_the_first_row_too_many(tmp_path, monkeypatch):
