@@ -66,7 +66,7 @@ COUNTERS: Final = (
     'joint_states_empty', 'joint_states_length', 'joint_states_names',
     'joint_states_non_finite', 'joint_states_stamp', 'joint_states_publisher',
     'joint_states_auth', 'non_finite_output', 'state_timeouts', 'republished_states',
-    'sample_gaps', 'resyncs', 'skipped_states')
+    'sample_gaps', 'resyncs')
 """Every counter of the controller's /diagnostics status, zeros included."""
 ACK_TIMEOUT: Final = 5.0
 """Longest wait at the end for subscribers to acknowledge the last answers [s]."""
@@ -210,8 +210,7 @@ class DsmcController(CountedParametersNode):
         counts = self.diagnostics.counts
         print(format_controller_done_line(
             self.answered, self.resent,
-            {'rejected': rejected, 'resyncs': counts['resyncs'],
-             'skipped_states': counts['skipped_states'], 'reason': reason.split()[0]}),
+            {'rejected': rejected, 'resyncs': counts['resyncs'], 'reason': reason.split()[0]}),
             flush=True)
         self.get_logger().info(f'{reason}: answered {self.answered} states '
                                f'({self.resent} answers resent), counters '
@@ -297,7 +296,7 @@ class DsmcController(CountedParametersNode):
                 f'{self.sample_time:g} s grid (does sample_time match the plant?)')
             return
         kind, why = self.states.classify(sample, self._last_sample, self.controller.started,
-                                         self._stale, self._last_valid_wall, gid)
+                                         self._stale, gid)
         if kind == 'reject':
             self.diagnostics.reject('joint_states_stamp', why)
             return
@@ -318,11 +317,12 @@ class DsmcController(CountedParametersNode):
         elif kind == 'resync':
             self.diagnostics.counts['resyncs'] += 1
             self.get_logger().warning(why)
-        self._answer(message, sample, q, dq, restart=kind in ('start', 'gap', 'resync'),
-                     gid=gid)
+        if self._answer(message, sample, q, dq, restart=kind in ('start', 'gap', 'resync'),
+                        gid=gid):
+            self.states.answered(sample, restarted=kind == 'start')
 
     def _answer(self, message: JointState, sample: int, q: Sequence[float],
-                dq: Sequence[float], restart: bool, gid: bytes | None) -> None:
+                dq: Sequence[float], restart: bool, gid: bytes | None) -> bool:
         controller = self.controller
         kept = (controller.previous_q, controller.previous_error)
         table = self.reference_table
@@ -337,7 +337,7 @@ class DsmcController(CountedParametersNode):
             controller.previous_q, controller.previous_error = kept
             self.diagnostics.reject('non_finite_output', f'law gave tau = ({tau1}, {tau2}): '
                                     'not published; state kept')
-            return
+            return False
         if self._binding.confirm(gid):
             self.diagnostics.state['bound_plant'] = self._binding.bound_name
         if self._stale:
@@ -383,6 +383,7 @@ class DsmcController(CountedParametersNode):
         sigma_norm = math.hypot(sigma1, sigma2)
         if sigma_norm > self._window_sigma:
             self._window_sigma = sigma_norm
+        return True
 
     def _resend(self, message: JointState) -> None:
         """Send the answer to the last answered state again (it was re-published)."""

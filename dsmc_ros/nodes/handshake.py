@@ -280,7 +280,12 @@ class Handshake:
                 return None
         if not self._from:
             return None
-        settings = self.peer = list(self._from.values())[-1]  # the latest
+        settings = list(self._from.values())[-1]  # the latest
+        if settings != self.peer:
+            self.peer = settings
+            self._node.get_logger().info(
+                f'{self._peer_name} runs with Ts = {settings.sample_time:g} s, joints '
+                f'{_names(settings.joints)}' + (f', {settings.mode}' if settings.mode else ''))
         plant, controller = ((self.mine, settings) if self.mine.role == 'plant'
                              else (settings, self.mine))
         if plant.role != 'plant' or controller.role != 'controller':

@@ -18,12 +18,18 @@ Which states the controller answers (docs/fault-tolerance.md):
   plant) starts the law afresh from its first state, once a new subscriber of its commands has
   matched (until then the lockstep plant re-publishes the state), so no answer is lost.
 - Behind a realtime plant (its `~/loop_config` says so, dsmc_ros.nodes.handshake): a
-  controller that was paused or starved finds the plant's stream ahead of it. It answers the
-  newest `max_sample_gap + 1` queued states only (`skipped_states`: the older ones' answers are
-  due already) and resynchronises at the first of them (`resyncs`, logged; the law restarts from
-  the measured state), provided the state is the bound plant's (or, once stale, the one the
-  binding admits again) and the jump is no larger than the wall time since the last answer
-  allows. A lockstep plant never runs ahead: there a jump stays a rejection.
+  controller that was paused or starved longer than its input queue holds (1,000 states), or
+  whose plant's writer dropped what it could not deliver in time (a realtime writer keeps
+  `publish_history` states), finds the plant's stream ahead of it. It resynchronises at the
+  first state after the gap (`resyncs`, logged; the law restarts from the measured state),
+  then answers the queued states in order and catches up (some 50 us a state; their answers
+  come late and the plant drops them, but every state it can still record is answered).
+  Provided the state is the bound plant's (or, once stale, the one the binding admits again)
+  and it is not from the future: a realtime plant publishes sample k at T0 + k Ts of its wall
+  clock, so no state arrives before `offset + k Ts`, where `offset` is the smallest
+  (take time - k Ts) of the states answered since the law last started; a stamp beyond
+  `now - offset + max_sample_gap Ts` is a forgery and stays rejected. A lockstep plant never
+  runs ahead: there a jump stays a rejection.
 """
 from __future__ import annotations
 
@@ -85,6 +91,7 @@ class StateInput:
         self._max_sample_gap = max_sample_gap
         self._realtime_plant = realtime_plant
         self._authentic = authentic
+        self._clock_offset: float | None = None  # min(take time - k Ts) of answered states
 
     @property
     def handle(self) -> Any:
@@ -92,10 +99,7 @@ class StateInput:
         return self.subscription.handle
 
     def take_all(self) -> tuple[int, list[tuple[JointState, bytes | None]]]:
-        """Take every queued message; return (how many, the admitted states to handle).
-
-        Behind a realtime plant only the newest `max_sample_gap + 1` states are returned.
-        """
+        """Take every queued message; return (how many, the admitted states to handle)."""
         states: list[tuple[JointState, bytes | None]] = []
         count = 0
         take = self._take
@@ -117,12 +121,6 @@ class StateInput:
                 message = deserialize_message(data, JointState)
                 if self._authentic(message, gid):  # a stranger's state never counts
                     states.append((message, gid))
-        keep = self._max_sample_gap() + 1
-        if len(states) > keep and self._realtime_plant():
-            # Fallen behind a realtime plant (paused, starved): the older states' answers are
-            # due already; answer from the newest ones, as a resynchronisation.
-            self._diagnostics.counts['skipped_states'] += len(states) - keep
-            states = states[-keep:]
         return count, states
 
     def read(self, message: JointState) -> State | tuple[str, str]:
@@ -148,8 +146,14 @@ class StateInput:
             return 'joint_states_non_finite', f'non-finite position or velocity: {q}, {dq}'
         return q, dq
 
+    def answered(self, sample: int, restarted: bool) -> None:
+        """Note that state `sample` was answered now (a restart forgets the plant's clock)."""
+        offset = time.monotonic() - sample * self._sample_time
+        if restarted or self._clock_offset is None or offset < self._clock_offset:
+            self._clock_offset = offset
+
     def classify(self, sample: int, last: int | None, started: bool, stale: bool,
-                 last_valid_wall: float, gid: bytes | None) -> tuple[str, str]:
+                 gid: bytes | None) -> tuple[str, str]:
         """Return how to treat state `sample`, and why (answer, start, resend, gap, resync...).
 
         Args:
@@ -157,7 +161,6 @@ class StateInput:
             last: The last answered sample (None: none yet).
             started: The law has its history (q(k-1), e(k-1)).
             stale: No valid state came for `state_timeout`.
-            last_valid_wall: When the last valid state came [s, time.monotonic].
             gid: The state's publisher.
 
         """
@@ -175,23 +178,23 @@ class StateInput:
         gap = self._max_sample_gap()
         jump = sample - last
         if jump > gap:
-            if self._may_resync(jump, gid, stale, last_valid_wall):
+            if self._may_resync(sample, gid, stale):
                 return ('resync', f'fell {jump} samples behind the realtime plant (last '
                         f'answered sample {last}): resynchronised at sample {sample}')
             return ('reject', f'stamp of sample {sample} jumps {jump} samples ahead of the '
                     f'last answered sample {last} (max_sample_gap {gap})')
         return 'gap', f'{jump - 1} sample(s) missing before sample {sample}'
 
-    def _may_resync(self, jump: int, gid: bytes | None, stale: bool,
-                    last_valid_wall: float) -> bool:
+    def _may_resync(self, sample: int, gid: bytes | None, stale: bool) -> bool:
         """Return True if a jump ahead is the realtime plant moving on while we fell behind."""
-        if not self._realtime_plant():
+        if not self._realtime_plant() or self._clock_offset is None:
             return False
         bound = self.binding.bound
         if gid != bound and not (stale and bound is None):
             return False
-        elapsed = time.monotonic() - last_valid_wall
-        return jump <= elapsed / self._sample_time + self._max_sample_gap()
+        # not from the future of the plant's clock (module docstring)
+        latest = time.monotonic() - self._clock_offset
+        return sample * self._sample_time <= latest + self._max_sample_gap() * self._sample_time
 
     def close(self) -> None:
         """Free the taker's buffer (before the subscription is destroyed)."""

@@ -115,7 +115,7 @@ def check_counted(observer: Observer, node: Any, expected: dict[str, int]) -> di
     name = node.get_name()
     for counter in expected:
         if counter in ('state_timeouts', 'command_timeouts', 'diverged', 'republished_states',
-                       'sample_gaps'):
+                       'sample_gaps', 'resyncs'):
             continue  # faults, not rejections: logged in their own words
         assert observer.harness.spin_until(
             lambda: observer.rejection_logs(name, counter), timeout=TIMEOUT), (

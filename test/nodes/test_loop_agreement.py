@@ -131,7 +131,7 @@ def restart_twin(rig: ControllerRig) -> None:
     rig.twin.controller.previous_error = None
 
 
-def test_a_controller_behind_a_realtime_plant_resynchronises_at_its_newest_state():
+def test_a_controller_behind_a_realtime_plant_resynchronises_and_catches_up():
     with ros_harness() as harness:
         rig = ControllerRig(harness)
         publish_settings(rig.feeder, 'dsmc_plant/loop_config',
@@ -149,16 +149,21 @@ def test_a_controller_behind_a_realtime_plant_resynchronises_at_its_newest_state
         sample = rig.next_sample + 1_000_000
         q, dq = rig.good_state(sample)
         rig.send_bad(state_message(sample, JOINTS, q, dq), 'joint_states_stamp')
-        # a burst of queued states (fallen behind): the newest are answered, the rest skipped
-        keep = rig.node._values['max_sample_gap'] + 1
+        # a burst of 50 queued states (a controller a little behind): every one is answered,
+        # in order, by the law going on (the twin agrees), no resynchronisation
         first = rig.next_sample
+        expected = []
         for sample in range(first, first + 50):
             q, dq = rig.good_state(sample)
             rig.publisher.publish(state_message(sample, JOINTS, q, dq))
-        assert harness.spin_until(lambda: rig.answered[-1:] == [first + 49], timeout=TIMEOUT)
-        assert rig.answered[-keep:] == list(range(first + 50 - keep, first + 50))
-        counts = rig.counts
-        assert (counts['skipped_states'], counts['resyncs']) == (50 - keep, 2)
+            expected.append(rig.twin.answer(sample, q, dq))
+        answered = len(rig.answered)
+        assert harness.spin_until(lambda: len(rig.answered) == answered + 50, timeout=TIMEOUT)
+        assert rig.answered[answered:] == list(range(first, first + 50))
+        assert rig.commands[-50:] == expected
+        rig.next_sample += 50
+        rig.good_count += 50
+        rig.finish({'joint_states_stamp': 1, 'resyncs': 1})
 
 
 def test_a_lockstep_plant_never_runs_ahead_so_a_jump_stays_rejected():
