@@ -42,11 +42,17 @@
        only when a URDF arm is loaded): ros-jazzy-pinocchio on a ROS 2 machine; on a pip-only
        machine the PyPI wheel pin, pinned in requirements.txt (4.1.0). -->
   <exec_depend>pinocchio</exec_depend>
+  <!-- Pillow writes the animation of a run (dsmc_ros/results/animation.py); matplotlib needs it
+       too. -->
+  <exec_depend>python3-pil</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
+  <!-- The viewer bag's test reads MCAP with Foxglove's mcap and mcap-ros2-support (no rosdep
+       keys: pip install the versions of requirements.txt); the report tests use Debian's
+       chromium and skip without it (not in CI). -->
 
   <export>
     <build_type>ament_python</build_type>

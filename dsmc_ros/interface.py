@@ -84,6 +84,16 @@ DIAGNOSTICS: Final = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'
 PARAMETER_EVENTS: Final = Topic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent')
 """Every node: parameter declarations and changes."""
 
+# Viewer topics (docs/visualisation.md): what RViz and Foxglove draw the arm from.
+ROBOT_DESCRIPTION: Final = Topic('/robot_description', 'std_msgs/msg/String')
+"""The arm's URDF; reliable, transient local, depth 1 (as robot_state_publisher offers it)."""
+TF: Final = Topic('/tf', 'tf2_msgs/msg/TFMessage')
+"""The moving joints' parent -> child transforms at the joint states, at a viewer's rate."""
+TF_STATIC: Final = Topic('/tf_static', 'tf2_msgs/msg/TFMessage')
+"""The fixed (and locked) joints' transforms, once; transient local."""
+VIEWER_TRACKING: Final = Topic('/dsmc_viewer/tracking', 'sensor_msgs/msg/JointState')
+"""Viewer bag: e(k) = q(k) - qd(k) as position [rad], tau(k) as effort [N m], per joint."""
+
 LOOP_TOPICS: Final = (JOINT_STATES, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
                       PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS)
 """What the recorder records by default, in this order."""

@@ -12,7 +12,8 @@ p50 / p99 / max, overruns, real-time settings), the samples missing from the per
 (a warning on stderr names them), and the replay check: the largest difference between a
 recorded state and one RK4 step of the state before it under the recorded torque (0.0: the
 plant did exactly what dsmc_sim's plant does). A bag with the plant's histograms also gets
-timing.png: the answer latency and tick jitter histograms.
+timing.png: the answer latency and tick jitter histograms. The options of dsmc_ros.cli.visual
+add animation.gif, report.html and viewer_bag/ (Foxglove and RViz), each on by default.
 
 Exit code: 0 done; 1 the results cannot be written (DIR is read-only, the disk is full); 2 bad
 arguments or params file, or a bag that cannot be read (no bag, damaged) or holds no run;
@@ -27,9 +28,10 @@ from pathlib import Path
 import sys
 from typing import Any
 
+from . import visual
 from .common import (
-    EXIT_FAILED, EXIT_INCOMPLETE_BAG, EXIT_OK, EXIT_USAGE, os_error_text, OutputError,
-    print_error, writable_folder)
+    EXIT_FAILED, EXIT_INCOMPLETE_BAG, EXIT_USAGE, os_error_text, OutputError, print_error,
+    writable_folder)
 from ..analysis.loop import plant_timing, replay_deviation, sample_gaps
 from ..analysis.recorded import (
     AnalysisError, BagRun, build_trajectory, IncompleteRecordingError, node_values, read_run,
@@ -57,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, topic in TOPICS.items():
         parser.add_argument(f'--{name.replace("_", "-")}-topic', default=topic,
                             help=f'topic name in the bag (default {topic})')
+    visual.add_arguments(parser, animation=True, viewer_bag=True)
     return parser
 
 
@@ -124,7 +127,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'  timing: {timing.get("deadline_misses")} deadline misses, answer latency '
               f'p50/p99/max {timing.get("latency_p50_us")}/{timing.get("latency_p99_us")}/'
               f'{timing.get("latency_max_us")} us ({timing.get("mode")})')
-    return EXIT_OK
+    model, facts = visual.recorded_run(args.bag, run, args.params)
+    return visual.write_visuals(PROG, args, args.output, trajectory, model, metrics,
+                                f'{args.bag.name}: recorded run', facts)
 
 
 if __name__ == '__main__':

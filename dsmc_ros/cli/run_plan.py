@@ -30,7 +30,8 @@ DEFAULT_STORAGE: Final = 'mcap'
 BAG_FILE_PATTERNS: Final = ('metadata.yaml', 'metadata.yaml.tmp', '*.mcap', '*.db3',
                             '*.db3-journal', '*.db3-wal', '*.db3-shm', '.dsmc_repair')
 #: What an analysis folder of an earlier run may hold.
-ANALYSIS_FILES: Final = ('trajectory.csv', 'metrics.json', 'figure2.png', '.dsmc_write_probe')
+ANALYSIS_FILES: Final = ('trajectory.csv', 'metrics.json', 'figure2.png', 'timing.png',
+                         'animation.gif', 'report.html', 'viewer_bag', '.dsmc_write_probe')
 
 
 @dataclass(frozen=True)

@@ -1,13 +1,15 @@
 """`dsmc_sim`: run the paper's closed loop offline (no ROS) and write its results.
 
-    dsmc_sim --params config/paper.yaml --output DIR [--duration SECONDS]
+    dsmc_sim --params config/paper.yaml --output DIR [--duration SECONDS] [--animation]
 
-writes DIR/trajectory.csv, DIR/metrics.json and DIR/figure2.png (see dsmc_ros.results); DIR
-is created if needed, and these three files are replaced if it has them.
+writes DIR/trajectory.csv, DIR/metrics.json, DIR/figure2.png and DIR/report.html (see
+dsmc_ros.results), with --animation DIR/animation.gif too (dsmc_ros.cli.visual); DIR is created
+if needed, and these files are replaced if it has them.
 
-Exit code: 0 done; 1 the results cannot be written (DIR is read-only, the disk is full);
-2 bad arguments or params file (nothing simulated); 3 the state diverged (not finite; the
-files are written). Errors are one line on stderr: ``dsmc_sim: error: ...``.
+Exit code: 0 done; 1 the results cannot be written (DIR is read-only, the disk is full) or the
+animation cannot be made; 2 bad arguments or params file (nothing simulated); 3 the state
+diverged (not finite; the files are written). Errors are one line on stderr:
+``dsmc_sim: error: ...``.
 """
 from __future__ import annotations
 
@@ -17,8 +19,9 @@ from pathlib import Path
 import sys
 import time
 
+from . import visual
 from .common import (
-    EXIT_DIVERGED, EXIT_FAILED, EXIT_OK, EXIT_USAGE, os_error_text, OutputError, print_error,
+    EXIT_DIVERGED, EXIT_FAILED, EXIT_USAGE, os_error_text, OutputError, print_error,
     writable_folder)
 from ..core.simulation import simulate
 from ..interface import PLANT_NODE
@@ -46,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--duration', type=float, default=None,
                         help="simulated time [s] (default: the plant's duration parameter)")
     parser.add_argument('--quiet', action='store_true', help='no progress output')
+    visual.add_arguments(parser, animation=False)
     return parser
 
 
@@ -75,11 +79,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_error(PROG, str(error))
         return EXIT_USAGE
     trajectory = result.trajectory
+    title = (f'{args.params.name}: law {controller.gains.law.value} '
+             f'{controller.gains.law.equation}, offline simulation')
     try:
-        metrics = write_outputs(
-            trajectory, args.output,
-            title=f'{args.params.name}: law {controller.gains.law.value} '
-                  f'{controller.gains.law.equation}, offline simulation')
+        metrics = write_outputs(trajectory, args.output, title=title)
     except OSError as error:
         print_error(PROG, f'cannot write the results: {os_error_text(error, args.output)}')
         return EXIT_FAILED
@@ -88,10 +91,14 @@ def main(argv: Sequence[str] | None = None) -> int:
           f'({1e6 * elapsed / samples:.2f} us/sample); wrote {args.output}/trajectory.csv, '
           f'metrics.json, figure2.png')
     print('\n'.join(summary_lines(metrics)))
+    from ..results.report import scenario_facts
+    code = visual.write_visuals(PROG, args, args.output, trajectory, plant.model, metrics, title,
+                                scenario_facts(plant, controller, args.params,
+                                               'offline simulation (dsmc_sim)'), args.quiet)
     if not metrics['finite']:
         print_error(PROG, 'the state diverged (not finite); the files show where')
         return EXIT_DIVERGED
-    return EXIT_OK
+    return code
 
 
 if __name__ == '__main__':

@@ -4,9 +4,9 @@
                [--quiet]
 
 SPEC is a study file (config/studies/*.yaml, docs/studies.md). Writes DIR/results.csv (one row
-per scenario), DIR/summary.json and the study's figures. The scenarios run through the batch
-simulator in chunks: in local processes (--workers, default one per core), or with
---scheduler on a Dask distributed cluster. Exit status: 0 done (diverged scenarios are
+per scenario), DIR/summary.json, the study's figures and DIR/report.html. The scenarios run
+through the batch simulator in chunks: in local processes (--workers, default one per core),
+or with --scheduler on a Dask distributed cluster. Exit status: 0 done (diverged scenarios are
 results, counted in the summary), 1 the run failed (e.g. the cluster), 2 a bad study file or
 option.
 """
@@ -86,10 +86,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     write_summary_json(args.output / SUMMARY_FILE, summary)
     from ..studies.figures import draw_figures  # matplotlib only once the results are in
     figures = draw_figures(spec, scenarios, metrics, args.output)
+    from ..studies.report import write_study_report
+    report = write_study_report(args.output, spec, scenarios, metrics, summary, elapsed)
     samples = sum(s.plant.sample_count for s in scenarios)
     print(f'dsmc_study: {spec.name}: {len(scenarios)} scenarios ({samples:,} samples) in '
           f'{elapsed:.1f} s, {summary["diverged"]} diverged; wrote {args.output}/'
-          f'{RESULTS_FILE}, {SUMMARY_FILE}' + ''.join(f', {p.name}' for p in figures))
+          f'{RESULTS_FILE}, {SUMMARY_FILE}' + ''.join(f', {p.name}' for p in figures)
+          + f', {report.name}')
     best = summary.get('best')
     if best:
         point = ', '.join(f'{k} = {v}' for k, v in best['point'].items())

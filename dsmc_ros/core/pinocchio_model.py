@@ -21,6 +21,7 @@ parent bodies), with locked joints removed by `pin.buildReducedModel`.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import cached_property
 import math
 
 import numpy as np
@@ -202,6 +203,22 @@ class PinocchioModel:
     def urdf(self) -> Urdf:
         """The checked URDF the model was built from."""
         return self._urdf
+
+    def link_frames(self, q: ArrayLike) -> dict[str, FloatArray]:
+        """Return each URDF link's placement in the root link's frame at q, as 4x4 matrices.
+
+        Forward kinematics with pinocchio's `framesForwardKinematics`: every link is a body
+        frame of the model (fixed and locked joints' links too), so the tf tree and the tool
+        frame come from the same model as the dynamics (dsmc_ros.core.kinematics).
+        """
+        data = self._data
+        pin.framesForwardKinematics(self._model, data, self._configuration(self._vector(q, 'q')))
+        return {name: data.oMf[index].homogeneous for name, index in self._body_frames}
+
+    @cached_property
+    def _body_frames(self) -> tuple[tuple[str, int], ...]:
+        return tuple((frame.name, index) for index, frame in enumerate(self._model.frames)
+                     if frame.type == pin.FrameType.BODY)
 
     def _vector(self, values: ArrayLike, name: str) -> FloatArray:
         """Return a vector of our joint order in pinocchio's velocity order."""

@@ -61,6 +61,7 @@ class Joint:
         effort: Effort limit [N m or N], inf if none.
         lower: Lower position limit [rad or m], -inf if none.
         upper: Upper position limit, inf if none.
+        origin: <origin xyz>: where the child link's frame sits in the parent's [m].
 
     """
 
@@ -71,6 +72,7 @@ class Joint:
     effort: float = math.inf
     lower: float = -math.inf
     upper: float = math.inf
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def moving(self) -> bool:
@@ -80,11 +82,12 @@ class Joint:
 
 @dataclass(frozen=True)
 class Urdf:
-    """A checked URDF: the robot's name, its links' inertials, its joints in file order."""
+    """A checked URDF: its name, its links' inertials, its joints in file order, its text."""
 
     name: str
     inertials: dict[str, Inertial | None]
     joints: tuple[Joint, ...]
+    text: str = ''
 
     @property
     def moving_joints(self) -> tuple[Joint, ...]:
@@ -211,7 +214,10 @@ def _joint(element: ElementTree.Element, links: dict[str, Inertial | None]) -> J
             upper = math.inf if high is None else high
             if lower > upper:
                 raise RobotModelError(f'{what}: lower {lower!r} > upper {upper!r}')
-    return Joint(name, kind, ends[0], ends[1], effort, lower, upper)
+    origin = element.find('origin')
+    xyz = _floats(None if origin is None else origin.get('xyz'), 3, f'joint {name} <origin>',
+                  '0 0 0')
+    return Joint(name, kind, ends[0], ends[1], effort, lower, upper, xyz)  # type: ignore[arg-type]
 
 
 def read_urdf(text: str) -> Urdf:
@@ -262,7 +268,7 @@ def read_urdf(text: str) -> Urdf:
         stray = next(link for link in links if link not in reached)
         raise RobotModelError(f'link {stray} is not connected to the root link {roots[0]} '
                               '(a cycle)')
-    urdf = Urdf(root.get('name', ''), links, tuple(joints))
+    urdf = Urdf(root.get('name', ''), links, tuple(joints), text)
     _check_moving_bodies(urdf)
     return urdf
 

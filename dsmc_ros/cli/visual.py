@@ -1,0 +1,187 @@
+"""The visual outputs of `dsmc_sim` and `dsmc_analyze`: animation.gif, report.html, viewer bag.
+
+- `--animation` / `--no-animation`: the run's animated GIF (dsmc_ros.results.animation). Off
+  by default for dsmc_sim (it would take longer than the simulation itself), on for
+  dsmc_analyze (a few % of a recorded run's wall time; docs/visualisation.md has the figures).
+- `--report` / `--no-report`: report.html (dsmc_ros.results.report), on by default.
+- `--viewer-bag` / `--no-viewer-bag` (dsmc_analyze): the viewer bag for Foxglove and RViz
+  (dsmc_ros.analysis.viewer) in DIR/viewer_bag, on by default.
+
+Rendering longer than `PROGRESS_AFTER` seconds shows its progress on stderr. A missing package
+or a model without kinematics is one line on stderr (``<prog>: error: ...``), the other files
+are written, and the exit code is 1.
+"""
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+from pathlib import Path
+import shutil
+import sys
+import time
+from typing import Any
+
+from .common import EXIT_FAILED, EXIT_OK, os_error_text, print_error
+from ..core.record import Trajectory
+from ..core.robot_model import RobotModel, RobotModelError
+
+ANIMATION_FILE = 'animation.gif'
+VIEWER_BAG = 'viewer_bag'
+PROGRESS_AFTER = 2.0
+"""Seconds of rendering after which the progress is shown."""
+FIGURES = (
+    ('figure2.png', 'Figure 2',
+     "As the paper's Figure 2: (a) the position errors e = q - qd, (b) the control torques, "
+     '(c) each joint against its reference (dashed); the dashed black line is the payload '
+     'change, and a recorded run adds (d) ||sigma|| against the +/- epsilon band.'),
+    ('timing.png', "The loop's timing",
+     'How long the controller took to answer a state (and, in realtime, how late each tick '
+     'was), on log axes: the dashed line is the median, the dotted one p99, red the maximum.'),
+    (ANIMATION_FILE, 'Animation',
+     'The arm (black) and its desired pose qd (grey ghost) from the forward kinematics of the '
+     'same model, slowed down; the strip below fills with e(k) as it plays.'),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser, animation: bool,
+                  viewer_bag: bool = False) -> None:
+    """Add --animation, --report (and, for dsmc_analyze, --viewer-bag) to a parser."""
+    parser.add_argument('--animation', action=argparse.BooleanOptionalAction, default=animation,
+                        help=f'write {ANIMATION_FILE}: the arm moving, with its tracking error '
+                        f'(default: {"on" if animation else "off"})')
+    parser.add_argument('--report', action=argparse.BooleanOptionalAction, default=True,
+                        help='write report.html: the run, its warnings, metrics and figures '
+                        '(default: on)')
+    if viewer_bag:
+        parser.add_argument('--viewer-bag', action=argparse.BooleanOptionalAction, default=True,
+                            help=f'write {VIEWER_BAG}/: /robot_description, /tf_static, /tf '
+                            'for Foxglove and RViz (default: on)')
+
+
+def timed_progress(label: str, quiet: bool = False) -> Callable[[int, int], None]:
+    """Return progress(done, total) that prints on stderr once PROGRESS_AFTER s have passed."""
+    started = time.monotonic()
+    shown = [False]
+
+    def progress(done: int, total: int) -> None:
+        if quiet or (not shown[0] and time.monotonic() - started < PROGRESS_AFTER
+                     and done < total):
+            return
+        if not shown[0] and done == total:
+            return  # finished before the delay: nothing to show
+        shown[0] = True
+        sys.stderr.write(f'\r  {label}: {done}/{total} frames ({100.0 * done / total:.0f} %)')
+        if done == total:
+            sys.stderr.write('\n')
+        sys.stderr.flush()
+
+    return progress
+
+
+def _replace_viewer_bag(path: Path) -> None:
+    """Delete an earlier viewer bag in the output folder (only a bag: metadata and .mcap)."""
+    if path.is_dir() and all(entry.name == 'metadata.yaml' or entry.suffix == '.mcap'
+                             for entry in path.iterdir()):
+        shutil.rmtree(path)
+
+
+def write_visuals(prog: str, args: argparse.Namespace, output: Path, trajectory: Trajectory,
+                  model: RobotModel | None, metrics: dict[str, Any], title: str,
+                  facts: Sequence[tuple[str, Any]], quiet: bool = False) -> int:
+    """Write the viewer bag, the animation and report.html as the options say; return the code.
+
+    `model` is the run's robot model (None: no kinematics, so no animation or viewer bag).
+    """
+    from ..core.kinematics import Kinematics  # lazily: the options may ask for nothing
+    code, notes = EXIT_OK, []
+    kinematics = None
+    wants_kinematics = args.animation or getattr(args, 'viewer_bag', False)
+    if wants_kinematics:
+        try:
+            if model is None:
+                raise RobotModelError("the run's robot model is not known")
+            kinematics = Kinematics.of(model)
+        except RobotModelError as error:
+            print_error(prog, f'no animation or viewer bag: {error}')
+            code = EXIT_FAILED
+    if kinematics is not None and getattr(args, 'viewer_bag', False):
+        code = max(code, _viewer_bag(prog, output, trajectory, kinematics, notes))
+    if kinematics is not None and args.animation:
+        code = max(code, _animation(prog, output, trajectory, kinematics, title, quiet, notes))
+    if args.report:
+        from ..results.report import Figure, write_run_report
+        try:
+            report = write_run_report(output, title, facts, metrics,
+                                      [Figure(file, caption, heading)
+                                       for file, heading, caption in FIGURES])
+            notes.append(report.name)
+        except OSError as error:
+            print_error(prog, f'cannot write the report: {os_error_text(error, output)}')
+            code = EXIT_FAILED
+    if notes:
+        print(f'{prog}: wrote {", ".join(notes)}')
+    return code
+
+
+def _viewer_bag(prog: str, output: Path, trajectory: Trajectory, kinematics: Any,
+                notes: list[str]) -> int:
+    from ..analysis.viewer import write_viewer_bag
+    from ..bag import BagError
+    path = output / VIEWER_BAG
+    try:
+        _replace_viewer_bag(path)
+        bag = write_viewer_bag(path, trajectory, kinematics)
+    except (BagError, OSError, ValueError) as error:
+        print_error(prog, f'cannot write the viewer bag: {error}')
+        return EXIT_FAILED
+    notes.append(f'{VIEWER_BAG}/ ({bag.tf_messages} /tf messages, {bag.size_bytes / 1e6:.2f} MB)')
+    return EXIT_OK
+
+
+def _animation(prog: str, output: Path, trajectory: Trajectory, kinematics: Any, title: str,
+               quiet: bool, notes: list[str]) -> int:
+    from ..results.animation import AnimationError, write_animation
+    try:
+        animation = write_animation(trajectory, kinematics, output / ANIMATION_FILE,
+                                    title=title, progress=timed_progress('animation', quiet))
+    except AnimationError as error:
+        print_error(prog, str(error))
+        return EXIT_FAILED
+    except OSError as error:
+        print_error(prog, f'cannot write the animation: {os_error_text(error, output)}')
+        return EXIT_FAILED
+    notes.append(f'{ANIMATION_FILE} ({animation.frames} frames, '
+                 f'{animation.size_bytes / 1e6:.1f} MB, {animation.seconds:.1f} s)')
+    return EXIT_OK
+
+
+def recorded_run(bag: Path, run: Any,
+                 params: Path | None) -> tuple[RobotModel | None, list[tuple[str, Any]]]:
+    """Return the robot model of a recorded run and the report's rows of what the run was.
+
+    The model is the bag's /robot_description (a URDF under pinocchio) where the bag has one,
+    else the paper's arm in closed form with the plant's parameters (the nodes' declarations,
+    the params file, the defaults: `node_values`).
+    """
+    from ..analysis.recorded import node_values
+    from ..bag import BagError, read_bag
+    from ..core.robot_model import load_urdf_model
+    from ..interface import ROBOT_DESCRIPTION
+    from ..params import ConfigError, controller_config, plant_config
+    from ..results.report import scenario_facts
+    plant_values, controller_values = node_values(run, params)
+    try:
+        plant, controller = plant_config(plant_values), controller_config(controller_values)
+    except (ConfigError, ValueError) as error:
+        return None, [('params file', str(params)), ('parameters', f'unusable: {error}')]
+    mode = f'{plant.mode} through ROS, recorded in {bag}'
+    model: RobotModel | None = plant.model
+    try:
+        descriptions = read_bag(bag, [ROBOT_DESCRIPTION.absolute]).get(
+            ROBOT_DESCRIPTION.absolute, [])
+        if descriptions:
+            model = load_urdf_model(str(descriptions[-1][1].data))
+    except (BagError, RobotModelError) as error:
+        print_error('dsmc_analyze', f"the bag's {ROBOT_DESCRIPTION.absolute} is not usable "
+                    f"({error}); the paper's arm is drawn")
+    return model, scenario_facts(plant, controller, params, mode)

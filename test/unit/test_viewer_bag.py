@@ -1,0 +1,183 @@
+"""The viewer bag: /robot_description, /tf_static and /tf that Foxglove and RViz show the arm from.
+
+Read back with mcap and mcap-ros2-support (what Foxglove's own libraries read), not with this
+package's reader: the tool frame's pose composed from /tf_static and /tf at random samples must
+be the forward kinematics of the run's state to 1e-9, by an independent route (the paper's
+closed form against its URDF under pinocchio; the UR5 against Universal Robots' DH tables).
+"""
+import math
+from pathlib import Path
+
+from dsmc_ros.analysis.viewer import viewer_rows, write_viewer_bag
+from dsmc_ros.bag import BagWriter, read_bag
+from dsmc_ros.bag.viewer import DEFAULT_RATE, quaternion, tf_message_cdr, ViewerTopics
+from dsmc_ros.core.kinematics import Kinematics, relative_placement
+from dsmc_ros.core.robot_model import load_urdf_model
+from harness.paths import PAPER_ARM_URDF
+from harness.runs import paper_run, ur5_dh, ur5_model, ur5_run
+from hypothesis import given, settings, strategies as st
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
+import yaml
+
+
+def read_mcap(bag: Path) -> tuple[dict, dict]:
+    """Return {topic: [(log time, decoded message)]} and {topic: (schema, channel)}."""
+    storage = next(bag.glob('*.mcap'))
+    messages, channels = {}, {}
+    with storage.open('rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            messages.setdefault(channel.topic, []).append((message.log_time, decoded))
+            channels[channel.topic] = (schema, channel)
+    return messages, channels
+
+
+def pose_of(transform) -> np.ndarray:
+    """Return a geometry_msgs/Transform as a 4x4 matrix."""
+    x, y, z, w = (transform.rotation.x, transform.rotation.y, transform.rotation.z,
+                  transform.rotation.w)
+    matrix = np.eye(4)
+    matrix[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    matrix[:3, 3] = (transform.translation.x, transform.translation.y, transform.translation.z)
+    return matrix
+
+
+def tool_in_root(static, moving, root: str, tool: str) -> np.ndarray:
+    """Compose the tf tree from the root frame to the tool frame."""
+    edges = {t.child_frame_id: (t.header.frame_id, pose_of(t.transform))
+             for t in [*static.transforms, *moving.transforms]}
+    pose, node = np.eye(4), tool
+    while node != root:
+        parent, step = edges[node]
+        pose, node = step @ pose, parent
+    return pose
+
+
+@pytest.fixture(scope='module')
+def ur5():
+    return ur5_model()
+
+
+@pytest.mark.parametrize('arm', ['paper', 'ur5'])
+def test_the_tool_pose_in_the_viewer_bag_is_the_forward_kinematics(tmp_path, arm, ur5):
+    if arm == 'paper':
+        trajectory, plant = paper_run(duration=0.6, change_time=0.3)
+        check = Kinematics.of(load_urdf_model(PAPER_ARM_URDF))  # pinocchio, not closed form
+
+        def expected(q):
+            return check.tool_pose(q)
+    else:
+        trajectory, plant = ur5_run(ur5, duration=0.6, change_time=0.3)
+
+        def expected(q):  # base_link is UR's DH base frame turned by pi about z
+            return np.diag([-1.0, -1.0, 1.0, 1.0]) @ ur5_dh(q)
+    kinematics = Kinematics.of(plant.model)
+    written = write_viewer_bag(tmp_path / 'viewer', trajectory, kinematics)
+    messages, _ = read_mcap(tmp_path / 'viewer')
+    tf, (static_time, static) = messages['/tf'], messages['/tf_static'][0]
+    rows = viewer_rows(trajectory)
+    assert written.tf_messages == len(tf) == len(rows) == 31  # 0.6 s at 50 Hz and the end
+    rng = np.random.default_rng(11)
+    for index in rng.choice(len(tf), 12, replace=False):
+        log_time, message = tf[index]
+        stamp = message.transforms[0].header.stamp
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        assert log_time == stamp_ns  # the viewer bag's time axis is simulation time
+        row = int(round(stamp_ns * 1e-9 / trajectory.sample_time))
+        assert row == rows[index]
+        q = trajectory.q[row]
+        pose = tool_in_root(static, message, kinematics.root, kinematics.tool)
+        assert np.abs(pose - expected(q)).max() < 1e-9
+    assert static_time == 0
+
+
+def test_the_viewer_topics_carry_their_qos_definitions_and_the_urdf(tmp_path):
+    trajectory, plant = paper_run(duration=0.2, change_time=0.1)
+    kinematics = Kinematics.of(plant.model)
+    write_viewer_bag(tmp_path / 'viewer', trajectory, kinematics)
+    metadata = yaml.safe_load((tmp_path / 'viewer' / 'metadata.yaml').read_text())
+    info = metadata['rosbag2_bagfile_information']
+    topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
+    assert {name: t['message_count'] for name, t in topics.items()} == {
+        '/robot_description': 1, '/tf_static': 1, '/tf': 11, '/dsmc_viewer/tracking': 11}
+    for name, durability, depth in (('/robot_description', 'transient_local', 1),
+                                    ('/tf_static', 'transient_local', 1),
+                                    ('/tf', 'volatile', 100)):
+        qos = topics[name]['topic_metadata']['offered_qos_profiles'][0]
+        assert (qos['durability'], qos['reliability'], qos['depth']) == (
+            durability, 'reliable', depth)
+    assert info['custom_data']['dsmc_ros.timestamp'].startswith('simulation time')
+    messages, channels = read_mcap(tmp_path / 'viewer')
+    schema, channel = channels['/tf']
+    assert schema.name == 'tf2_msgs/msg/TFMessage' and schema.encoding == 'ros2msg'
+    assert b'MSG: geometry_msgs/Quaternion' in schema.data  # nested definitions for Foxglove
+    assert 'transient_local' in channels['/robot_description'][1].metadata[
+        'offered_qos_profiles']
+    description = messages['/robot_description'][0][1].data
+    assert description == kinematics.description and '<visual>' in description
+    tracking = messages['/dsmc_viewer/tracking'][3][1]
+    row = viewer_rows(trajectory)[3]
+    assert list(tracking.name) == ['joint1', 'joint2']
+    assert np.array_equal(tracking.position, trajectory.error[row])
+    assert np.array_equal(tracking.effort, trajectory.tau[row])
+    stamps = [m.transforms[0].header.stamp.nanosec for _, m in messages['/tf']]
+    assert np.all(np.diff(stamps)[:-1] == 20_000_000)  # 50 Hz of simulation time,
+    assert stamps[-1] == round(trajectory.t[-1] * 1e9)  # and the run's last state
+    # and this package's own reader agrees
+    assert len(read_bag(tmp_path / 'viewer')['/tf']) == 11
+
+
+def test_due_keeps_a_viewers_rate_of_simulation_time(tmp_path):
+    with BagWriter(tmp_path / 'bag') as writer:
+        topics = ViewerTopics(writer, rate=DEFAULT_RATE)
+        stamps = np.arange(0, 1_000_000_000, 100_000)  # 1 s at Ts = 0.1 ms
+        due = [int(s) for s in stamps if topics.due(int(s))]
+        assert due == list(range(0, 1_000_000_000, 20_000_000))
+        assert topics.due(0)  # a stamp that jumps back starts again
+        with pytest.raises(ValueError, match='tracking topic'):
+            topics.write_tracking(['a'], [0.0], [0.0], 0, 0)
+    with pytest.raises(ValueError, match='rate'):
+        ViewerTopics(BagWriter(tmp_path / 'other'), rate=0.0)
+
+
+def _rotation(axis, angle):
+    axis = np.asarray(axis) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
+
+
+@settings(max_examples=200, deadline=None)
+@given(axis=st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(
+    lambda v: np.linalg.norm(v) > 1e-3), angle=st.floats(-math.pi, math.pi))
+def test_quaternions_of_rotations_round_trip(axis, angle):
+    rotation = _rotation(axis, angle)
+    x, y, z, w = quaternion(rotation)
+    assert w >= 0.0 and abs(x * x + y * y + z * z + w * w - 1.0) < 1e-12
+
+    class Transform:
+        pass
+    transform = Transform()
+    transform.rotation = type('Q', (), {'x': x, 'y': y, 'z': z, 'w': w})
+    transform.translation = type('V', (), {'x': 0.0, 'y': 0.0, 'z': 0.0})
+    assert np.abs(pose_of(transform)[:3, :3] - rotation).max() < 1e-12
+
+
+def test_a_tf_message_decodes_with_mcap_ros2_as_written(tmp_path):
+    pose = np.eye(4)
+    pose[:3, :3] = _rotation((0.3, -0.2, 0.9), 2.5)
+    pose[:3, 3] = (0.1, -0.2, 0.3)
+    data = tf_message_cdr([('a', 'b', pose)], 1_234_567_890)
+    with BagWriter(tmp_path / 'bag') as writer:
+        connection = writer.add_topic('/tf', 'tf2_msgs/msg/TFMessage')
+        writer.write(connection, 5, data)
+    (_, message), = read_mcap(tmp_path / 'bag')[0]['/tf']
+    transform, = message.transforms
+    assert (transform.header.frame_id, transform.child_frame_id) == ('a', 'b')
+    assert (transform.header.stamp.sec, transform.header.stamp.nanosec) == (1, 234_567_890)
+    assert np.abs(pose_of(transform.transform) - pose).max() < 1e-15
+    assert np.abs(relative_placement(np.eye(4), pose) - pose).max() == 0.0
