@@ -132,3 +132,22 @@ def test_dsmc_sim_writes_the_animation_and_the_report_when_asked(tmp_path, capsy
                      '--no-report', '--quiet']) == 0
     assert not (quiet / 'report.html').exists() and not (quiet / 'animation.gif').exists()
     assert math.isfinite((quiet / 'trajectory.csv').stat().st_size)
+
+
+def test_dsmc_sim_without_pillow_writes_the_rest_and_exits_1(tmp_path, capsys, monkeypatch):
+    real = animation._pillow
+
+    def without_pillow():  # matplotlib needs Pillow too: take it away from the animation only
+        with monkeypatch.context() as patch:
+            patch.setitem(sys.modules, 'PIL', None)
+            return real()
+
+    monkeypatch.setattr(animation, '_pillow', without_pillow)
+    output = tmp_path / 'run'
+    assert sim_main(['--params', str(PAPER), '--output', str(output), '--duration', '0.2',
+                     '--animation', '--quiet']) == 1
+    error = capsys.readouterr().err.strip().splitlines()
+    assert error[-1].startswith('dsmc_sim: error: the animation needs Pillow, which cannot be '
+                                'imported')
+    assert (output / 'metrics.json').is_file() and (output / 'report.html').is_file()
+    assert not (output / 'animation.gif').exists()

@@ -5,57 +5,22 @@ package's reader: the tool frame's pose composed from /tf_static and /tf at rand
 be the forward kinematics of the run's state to 1e-9, by an independent route (the paper's
 closed form against its URDF under pinocchio; the UR5 against Universal Robots' DH tables).
 """
+import json
 import math
-from pathlib import Path
+import re
 
 from dsmc_ros.analysis.viewer import viewer_rows, write_viewer_bag
 from dsmc_ros.bag import BagWriter, read_bag
 from dsmc_ros.bag.viewer import DEFAULT_RATE, quaternion, tf_message_cdr, ViewerTopics
 from dsmc_ros.core.kinematics import Kinematics, relative_placement
 from dsmc_ros.core.robot_model import load_urdf_model
-from harness.paths import PAPER_ARM_URDF
+from harness.mcap_read import pose_of, read_mcap, tool_in_root
+from harness.paths import CONFIG, PAPER_ARM_URDF
 from harness.runs import paper_run, ur5_dh, ur5_model, ur5_run
 from hypothesis import given, settings, strategies as st
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
 import yaml
-
-
-def read_mcap(bag: Path) -> tuple[dict, dict]:
-    """Return {topic: [(log time, decoded message)]} and {topic: (schema, channel)}."""
-    storage = next(bag.glob('*.mcap'))
-    messages, channels = {}, {}
-    with storage.open('rb') as stream:
-        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        for schema, channel, message, decoded in reader.iter_decoded_messages():
-            messages.setdefault(channel.topic, []).append((message.log_time, decoded))
-            channels[channel.topic] = (schema, channel)
-    return messages, channels
-
-
-def pose_of(transform) -> np.ndarray:
-    """Return a geometry_msgs/Transform as a 4x4 matrix."""
-    x, y, z, w = (transform.rotation.x, transform.rotation.y, transform.rotation.z,
-                  transform.rotation.w)
-    matrix = np.eye(4)
-    matrix[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
-    matrix[:3, 3] = (transform.translation.x, transform.translation.y, transform.translation.z)
-    return matrix
-
-
-def tool_in_root(static, moving, root: str, tool: str) -> np.ndarray:
-    """Compose the tf tree from the root frame to the tool frame."""
-    edges = {t.child_frame_id: (t.header.frame_id, pose_of(t.transform))
-             for t in [*static.transforms, *moving.transforms]}
-    pose, node = np.eye(4), tool
-    while node != root:
-        parent, step = edges[node]
-        pose, node = step @ pose, parent
-    return pose
 
 
 @pytest.fixture(scope='module')
@@ -181,3 +146,24 @@ def test_a_tf_message_decodes_with_mcap_ros2_as_written(tmp_path):
     assert (transform.header.stamp.sec, transform.header.stamp.nanosec) == (1, 234_567_890)
     assert np.abs(pose_of(transform.transform) - pose).max() < 1e-15
     assert np.abs(relative_placement(np.eye(4), pose) - pose).max() == 0.0
+
+
+def test_the_foxglove_layout_plots_what_the_viewer_bag_holds(tmp_path, ur5):
+    layout = json.loads((CONFIG / 'foxglove' / 'dsmc_run.json').read_text())
+    panels = layout['configById']
+    arm = panels['3D!arm']
+    assert arm['topics']['/robot_description']['visible']  # hidden by Foxglove's default
+    trajectory, plant = ur5_run(ur5, duration=0.1, change_time=0.05)
+    kinematics = Kinematics.of(plant.model)
+    assert arm['followTf'] == kinematics.root
+    write_viewer_bag(tmp_path / 'viewer', trajectory, kinematics)
+    messages, _ = read_mcap(tmp_path / 'viewer')
+    plotted = [path['value'] for panel in panels.values() for path in panel.get('paths', [])]
+    assert len(plotted) == 12  # e and tau of up to six joints
+    for value in plotted:
+        match = re.fullmatch(r'(/[\w/]+)\.(position|effort)\[(\d)\]', value)
+        topic, field, index = match.group(1), match.group(2), int(match.group(3))
+        _, message = messages[topic][-1]
+        assert index < len(getattr(message, field)), value
+    mosaic = json.dumps(layout['layout'])
+    assert all(name in mosaic for name in panels)
