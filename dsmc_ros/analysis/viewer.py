@@ -3,12 +3,15 @@
 `write_viewer_bag` writes, from a `Trajectory` and the `Kinematics` of its model, a rosbag2
 bag (MCAP, version 9) with /robot_description and /tf_static once, /tf and
 /dsmc_viewer/tracking (e and tau) at `rate` per second of simulation time
-(`dsmc_ros.bag.viewer`). Decision (docs/visualisation.md): `dsmc_analyze` writes it beside the
-analysis as a companion of the recorded bag, which is never modified, and on the simulation
-time axis: each message's bag timestamp is its header stamp, t_k = k Ts. Foxglove plays a bag
-in bag-timestamp order and looks transforms up by header stamp at the playback time, so the
-two must agree; in the recorded bag the timestamps are the wall-clock receive times, which run
-at another pace than simulation time (lockstep runs slower or faster than real time).
+(`dsmc_ros.bag.viewer`); a state that is not finite (a diverged run) is left out.
+
+Decision (docs/visualisation.md): `dsmc_analyze` writes it beside the analysis as a companion
+of the recorded bag, which is never modified, and on the simulation time axis: each message's
+bag timestamp is its header stamp, t_k = k Ts (t = 0 as 1 ns: `FIRST_STAMP_NS`). Foxglove
+plays a bag in bag-timestamp order and looks transforms up by header stamp at the playback
+time, so the two must agree; in the recorded bag the timestamps are the wall-clock receive
+times, which run at another pace than simulation time (lockstep runs slower or faster than
+real time).
 """
 from __future__ import annotations
 
@@ -24,6 +27,8 @@ from ..core.kinematics import Kinematics
 from ..core.record import Trajectory
 from ..interface import TF
 
+FIRST_STAMP_NS = 1
+"""The stamp of a state at t = 0 in the viewer bag [ns] (Foxglove's URDF layer owns stamp 0)."""
 VIEWER_TIMESTAMP_MEANING = 'simulation time (= the header stamps), ns'
 """metadata.yaml's custom_data dsmc_ros.timestamp of a viewer bag."""
 
@@ -69,7 +74,13 @@ def write_viewer_bag(path: str | os.PathLike[str], trajectory: Trajectory,
     """
     columns = model_columns(trajectory, kinematics)
     rows = viewer_rows(trajectory, rate)
+    rows = rows[np.isfinite(trajectory.q[rows][:, columns]).all(axis=1)]  # no NaN on /tf
+    if not rows.size:
+        raise ValueError('the run has no finite state to show')
     stamps = np.rint(np.asarray(trajectory.t)[rows] * 1e9).astype(np.int64)
+    # Foxglove's URDF layer puts every joint at q = 0 with stamp 0 and would replace a /tf
+    # stamped 0: the first state is stamped 1 ns instead (docs/visualisation.md).
+    stamps[stamps == 0] = FIRST_STAMP_NS
     error = trajectory.error
     with BagWriter(path, custom_data={TIMESTAMP_KEY: VIEWER_TIMESTAMP_MEANING}) as writer:
         topics = ViewerTopics(writer, rate=rate, tracking=True)

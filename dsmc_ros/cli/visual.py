@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 import shutil
 import sys
@@ -181,6 +182,7 @@ def recorded_run(bag: Path, run: Any,
             ROBOT_DESCRIPTION.absolute, [])
         if descriptions:
             model = load_urdf_model(str(descriptions[-1][1].data))
+            plant = replace(plant, robot=model)
     except (BagError, RobotModelError) as error:
         print_error('dsmc_analyze', f"the bag's {ROBOT_DESCRIPTION.absolute} is not usable "
                     f"({error}); the paper's arm is drawn")

@@ -163,9 +163,15 @@ class _Scene:
         self.desired = np.array(self.desired)
         self.tool_axes = np.array(self.tool_axes)
         self.tool = tool
-        span = self.actual.max(axis=(0, 1)) - self.actual.min(axis=(0, 1))
-        self.reach = float(max(np.linalg.norm(self.actual - self.actual[:, :1], axis=2).max(),
-                               span.max(), 1e-3))
+        drawn = np.isfinite(self.actual).all(axis=(1, 2)) & np.isfinite(self.desired).all(
+            axis=(1, 2))
+        if not drawn.any():
+            raise AnimationError('the run has no finite state to draw')
+        self.finite = np.concatenate((self.actual[drawn], self.desired[drawn]), axis=1)
+        """The points of the frames whose state is finite (a diverged run's end is not)."""
+        span = self.finite.max(axis=(0, 1)) - self.finite.min(axis=(0, 1))
+        reach = np.linalg.norm(self.finite - self.finite[:, :1], axis=2).max()
+        self.reach = float(max(reach, span.max(), 1e-3))
 
     def polyline(self, points: NDArray) -> NDArray:
         """Return the segments as one polyline with NaN breaks, shape (3 per segment, 3)."""
@@ -201,7 +207,7 @@ def write_animation(trajectory: Trajectory, kinematics: Kinematics, path: str | 
     t = np.asarray(trajectory.t)
     rows, played = frame_rows(t, settings)
     scene = _Scene(kinematics, trajectory.q[rows][:, columns], trajectory.qd[rows][:, columns])
-    view = _choose_view(np.concatenate((scene.actual, scene.desired), axis=1))
+    view = _choose_view(scene.finite)
     change_time, change_text = _mass_banner(trajectory)
     banners = ([''] if change_time is None else
                [f'payload change at {change_time:g} s',
@@ -274,7 +280,7 @@ def _figure(plt: object, trajectory: Trajectory, scene: _Scene, view: _View, tit
         arm.set_zlabel('z [m]', fontsize=8)
         axes_of = (0, 1, 2)
     arm.tick_params(labelsize=7)
-    everything = np.concatenate((scene.actual, scene.desired), axis=1).reshape(-1, 3)
+    everything = scene.finite.reshape(-1, 3)
     low, high = everything.min(axis=0), everything.max(axis=0)
     margin = 0.12 * scene.reach
     setters = (arm.set_xlim, arm.set_ylim, getattr(arm, 'set_zlim', None))

@@ -151,3 +151,20 @@ def test_dsmc_sim_without_pillow_writes_the_rest_and_exits_1(tmp_path, capsys, m
                                 'imported')
     assert (output / 'metrics.json').is_file() and (output / 'report.html').is_file()
     assert not (output / 'animation.gif').exists()
+
+
+def test_a_diverged_run_is_animated_until_it_diverges_and_its_report_warns(tmp_path):
+    text = PAPER.read_text()  # gains far too large for Ts = 10 ms (test_exit_codes)
+    for old, new in (('eta_eq: 27.5 ', 'eta_eq: 900000.0 '), ('epsilon: 0.03 ', 'epsilon: 1e-4 '),
+                     ('torque_limit: 150.0 ', 'torque_limit: 1e6 '),
+                     ('torque_limit: 200.0 ', 'torque_limit: 1e6 ')):
+        text = text.replace(old, new, 1)
+    params = tmp_path / 'unstable.yaml'
+    params.write_text(text.replace('sample_time: 0.0001 ', 'sample_time: 0.01 '))
+    output = tmp_path / 'out'
+    assert sim_main(['--params', str(params), '--output', str(output), '--duration', '2',
+                     '--quiet', '--animation']) == 3
+    _, frames = frames_of(output / 'animation.gif')
+    assert len(frames) == 51  # 1.99 s at 2 s per simulated second, 80 ms per frame
+    report = (output / 'report.html').read_text()
+    assert 'The state diverged (not finite)' in report and 'class="warnings"' in report

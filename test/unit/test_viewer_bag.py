@@ -9,7 +9,7 @@ import json
 import math
 import re
 
-from dsmc_ros.analysis.viewer import viewer_rows, write_viewer_bag
+from dsmc_ros.analysis.viewer import FIRST_STAMP_NS, viewer_rows, write_viewer_bag
 from dsmc_ros.bag import BagWriter, read_bag
 from dsmc_ros.bag.viewer import DEFAULT_RATE, quaternion, tf_message_cdr, ViewerTopics
 from dsmc_ros.core.kinematics import Kinematics, relative_placement
@@ -58,7 +58,7 @@ def test_the_tool_pose_in_the_viewer_bag_is_the_forward_kinematics(tmp_path, arm
         q = trajectory.q[row]
         pose = tool_in_root(static, message, kinematics.root, kinematics.tool)
         assert np.abs(pose - expected(q)).max() < 1e-9
-    assert static_time == 0
+    assert static_time == FIRST_STAMP_NS  # Foxglove's URDF layer owns stamp 0
 
 
 def test_the_viewer_topics_carry_their_qos_definitions_and_the_urdf(tmp_path):
@@ -91,7 +91,7 @@ def test_the_viewer_topics_carry_their_qos_definitions_and_the_urdf(tmp_path):
     assert np.array_equal(tracking.position, trajectory.error[row])
     assert np.array_equal(tracking.effort, trajectory.tau[row])
     stamps = [m.transforms[0].header.stamp.nanosec for _, m in messages['/tf']]
-    assert np.all(np.diff(stamps)[:-1] == 20_000_000)  # 50 Hz of simulation time,
+    assert stamps[0] == FIRST_STAMP_NS and np.all(np.diff(stamps)[1:-1] == 20_000_000)  # 50 Hz
     assert stamps[-1] == round(trajectory.t[-1] * 1e9)  # and the run's last state
     # and this package's own reader agrees
     assert len(read_bag(tmp_path / 'viewer')['/tf']) == 11
