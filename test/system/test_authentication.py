@@ -172,7 +172,7 @@ def test_strangers_on_the_recorded_topics_are_recorded_counted_and_left_out(
     for line in ("not from the run's plant were ignored", 'on /parameter_events'):
         assert line in output
     # the bag check counted the run's stamps only (no forged 999,999 states held it up)
-    assert 'every sample the plant published and the controller answered' in output
+    assert 'every sample the plant published, and every answer it took' in output
     assert 'strangers   ' in output
 
     # without the key: said plainly, and the conflicts are found
