@@ -382,6 +382,6 @@ class PinocchioModel:
 
     @classmethod
     def stack(cls, models: Sequence[RobotModel]) -> BatchDynamics:
-        """Not yet: batch rigid-body dynamics across scenarios are issue 19's."""
-        raise RobotModelError('the batch simulator runs the closed form of eq. (29) only; batch '
-                              'dynamics of URDF models are not implemented yet')
+        """Return N models of one URDF as one `urdf_batch.UrdfBatchDynamics` (batch ABA/RNEA)."""
+        from .urdf_batch import stack_pinocchio_models
+        return stack_pinocchio_models(models)

@@ -139,9 +139,8 @@ def test_the_closed_form_refuses_what_it_cannot_express(change):
         TwoLinkArm(ArmParameters()).with_mass_change(change)
 
 
-def test_batches_take_closed_form_arms_only():
-    with pytest.raises(RobotModelError, match='not implemented'):
-        stack_models([load_urdf_model(UR5_URDF)])
+def test_batches_take_arms_of_one_kind():
+    assert stack_models([load_urdf_model(UR5_URDF)] * 2).count == 2  # test_urdf_batch.py
     with pytest.raises(RobotModelError, match='one kind'):
         stack_models([TwoLinkArm(ArmParameters()), load_urdf_model(PAPER_ARM_URDF)])
     with pytest.raises(RobotModelError):

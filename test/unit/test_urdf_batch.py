@@ -1,0 +1,136 @@
+"""The batch simulator runs URDF arms: plant step, payload switch, closed loops, kernels.
+
+`PinocchioModel.stack` gives a `UrdfBatchDynamics`, whose plant step must be the scalar step
+of `PinocchioModel.make_plant_step` per scenario, whose `where` switches scenarios' models,
+and through which `simulate_batch` runs the paper's arm from its URDF as the closed form runs
+it (to 1e-9 rad) and as `simulate` runs the URDF arm. Both kernels are held to the same.
+"""
+from dataclasses import replace
+import os
+import subprocess
+import sys
+
+from dsmc_ros.core.batch import simulate_batch
+from dsmc_ros.core.laws import Law
+from dsmc_ros.core.robot_model import (
+    LinkMass, load_urdf_model, MassChange, PointPayload, stack_models)
+from dsmc_ros.core.simulation import simulate
+from dsmc_ros.core.urdf_batch import (
+    compiled_kernels_available, KERNELS_VARIABLE, stack_pinocchio_models, UrdfBatchDynamics)
+from dsmc_ros.params import load_scenario
+from harness.paths import PAPER, PAPER_ARM_URDF, ROOT, UR5_URDF
+from harness.random_arms import random_arm, random_changes, random_state
+import numpy as np
+import pytest
+
+KERNELS = [False] + ([True] if compiled_kernels_available() else [])
+
+
+@pytest.fixture(scope='module')
+def paper_urdf():
+    return load_urdf_model(PAPER_ARM_URDF)
+
+
+@pytest.fixture(scope='module')
+def ur5():
+    return load_urdf_model(UR5_URDF)
+
+
+@pytest.mark.parametrize('compiled', KERNELS)
+@pytest.mark.parametrize('substeps', [1, 3])
+def test_urdf_batch_plant_step_equals_the_scalar_plant_step(ur5, compiled, substeps):
+    rng = np.random.default_rng(5)
+    for model in (ur5, load_urdf_model(random_arm(11)), load_urdf_model(random_arm(12))):
+        models = random_changes(model, rng, 6)
+        n = model.joint_count
+        q, dq, tau = random_state(rng, n, len(models))
+        state = np.vstack((q, dq))
+        batch = stack_pinocchio_models(models, compiled=compiled)
+        step = batch.make_plant_step(1e-3, substeps)
+        for _ in range(3):
+            expected = np.array([each.make_plant_step(1e-3, substeps)(*state[:, s], *tau[:, s])
+                                 for s, each in enumerate(models)]).T
+            step(state, tau)
+            np.testing.assert_allclose(state, expected, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize('compiled', KERNELS)
+def test_where_switches_each_scenarios_model_at_its_payload_change(ur5, compiled):
+    heavy = ur5.with_mass_change(MassChange(payloads=(PointPayload('tool0', 4.0, (0, 0, .1)),)))
+    before = stack_pinocchio_models([ur5] * 4, compiled=compiled)
+    after = stack_pinocchio_models([heavy] * 4, compiled=compiled)
+    mask = np.array([True, False, False, True])
+    mixed = before.where(mask, after)
+    expected = stack_pinocchio_models([heavy, ur5, ur5, heavy], compiled=compiled)
+    assert np.array_equal(mixed.inertias, expected.inertias)
+    rng = np.random.default_rng(1)
+    q, dq, tau = random_state(rng, 6, 4)
+    state = np.vstack((q, dq))
+    switched = state.copy()
+    step = before.make_plant_step(1e-3)
+    step.set_dynamics(mixed)
+    step(switched, tau)
+    expected_step = expected.make_plant_step(1e-3)
+    expected_step(state, tau)
+    assert np.array_equal(switched, state)
+
+
+@pytest.mark.parametrize('compiled', KERNELS)
+@pytest.mark.parametrize('law', list(Law))
+def test_simulate_batch_runs_the_paper_arm_urdf_as_the_closed_form(paper_urdf, compiled, law,
+                                                                   monkeypatch):
+    """0.03 s of the paper's scenario, payloads per scenario from 0.015 s, nominal from URDF."""
+    monkeypatch.setenv(KERNELS_VARIABLE, 'compiled' if compiled else 'numpy')
+    plant, controller = load_scenario(PAPER)
+    controller = replace(controller, gains=controller.gains.updated(law=law))
+    masses = [(1.0, 1.0), (1.5, 1.25), (2.5, 0.4), (0.6, 2.0)]
+    plants = [replace(plant, duration=0.03, mass_change_time=0.015, mass_change_m1=m1,
+                      mass_change_m2=m2) for m1, m2 in masses]
+    nominal = paper_urdf.with_mass_change(MassChange(links=(LinkMass('link2', 1.1),)))
+    closed = simulate_batch(plants, [replace(controller, nominal=replace(
+        controller.nominal, m2=1.1))] * len(plants), record=True)
+    urdf = simulate_batch([replace(p, robot=paper_urdf) for p in plants],
+                          [replace(controller, nominal=nominal)] * len(plants), record=True)
+    for ours, theirs in zip(urdf.trajectories, closed.trajectories):
+        assert len(ours.t) == 300
+        assert np.abs(ours.q - theirs.q).max() <= 1e-9
+        assert np.abs(ours.dq - theirs.dq).max() <= 1e-7
+        assert np.abs(ours.tau - theirs.tau).max() <= 1e-6
+    for name, values in urdf.metrics.items():
+        np.testing.assert_allclose(values, closed.metrics[name], rtol=1e-7, atol=1e-12,
+                                   err_msg=name)
+    # and each scenario as simulate runs the URDF arm, one after another
+    first = simulate(replace(plants[2], robot=paper_urdf),
+                     replace(controller, nominal=nominal)).trajectory
+    assert np.abs(urdf.trajectories[2].q - first.q).max() <= 1e-9
+
+
+def test_stack_models_of_urdf_arms_is_a_urdf_batch(paper_urdf):
+    batch = stack_models([paper_urdf, paper_urdf.with_mass_change(
+        MassChange(links=(LinkMass('link1', 2.0),)))])
+    assert isinstance(batch, UrdfBatchDynamics)
+    assert (batch.joint_count, batch.count) == (2, 2)
+    assert batch.inertias[0, 0, 0] == 1.0 and batch.inertias[1, 0, 0] == 2.0
+
+
+def test_the_numpy_kernels_run_without_numba():
+    """With numba not importable the batch falls back to NumPy and gives the same numbers."""
+    script = """
+import sys
+sys.modules['numba'] = None  # import numba raises ImportError
+import numpy as np
+from dsmc_ros.core.robot_model import load_urdf_model
+from dsmc_ros.core.urdf_batch import compiled_kernels_available, stack_pinocchio_models
+model = load_urdf_model(sys.argv[1])
+batch = stack_pinocchio_models([model] * 3)
+assert not compiled_kernels_available() and not batch.compiled
+q = np.linspace(-1, 1, 18).reshape(6, 3)
+ddq = batch.forward_dynamics(q, q, q)
+assert np.allclose(ddq[:, 1], model.forward_dynamics(q[:, 1], q[:, 1], q[:, 1]), atol=1e-9)
+print('numpy kernels')
+"""
+    result = subprocess.run([sys.executable, '-c', script, str(UR5_URDF)], cwd=ROOT,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == 'numpy kernels'
