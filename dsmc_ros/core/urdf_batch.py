@@ -125,6 +125,8 @@ class UrdfBatchDynamics:
 
     def mass_matrix(self, q: FloatArray) -> FloatArray:
         """M(q) per scenario (CRBA), shape (n, n, N)."""
+        if self.compiled:
+            return self._kernels().mass_matrix(self, q)
         mass = batch_rbd.mass_matrix(self.chain, self.inertias, self._chain_rows(q, 'q'))
         return np.ascontiguousarray(mass[:, self.order][:, :, self.order].transpose(1, 2, 0))
 

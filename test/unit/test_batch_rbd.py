@@ -149,3 +149,22 @@ def test_a_batch_refuses_arms_of_other_structures():
         batch.where(np.array([True, False]), TwoLinkArm.stack([TwoLinkArm(ArmParameters())] * 2))
     with pytest.raises(ValueError, match=r'q must have shape \(2, 2\)'):
         batch.forward_dynamics(np.zeros((2, 3)), np.zeros((2, 2)), np.zeros((2, 2)))
+
+
+@pytest.mark.skipif(not compiled_kernels_available(), reason='numba cannot be imported')
+def test_compiled_kernels_equal_the_numpy_kernels_over_many_lanes():
+    """150 scenarios: two full groups of lanes and a padded one; the UR5 and a random tree."""
+    rng = np.random.default_rng(31)
+    for model in (load_urdf_model(UR5_URDF), load_urdf_model(random_arm(4))):
+        models = random_changes(model, rng, 150)
+        numpy_batch = stack_pinocchio_models(models, compiled=False)
+        compiled_batch = stack_pinocchio_models(models, compiled=True)
+        q, dq, tau = random_state(rng, model.joint_count, len(models))
+        for name, args in (('forward_dynamics', (q, dq, tau)), ('inverse_dynamics', (q, dq, tau)),
+                           ('bias_forces', (q, dq)), ('mass_matrix', (q,))):
+            expected = getattr(numpy_batch, name)(*args)
+            assert_close(getattr(compiled_batch, name)(*args), expected, name)
+        state, expected = np.vstack((q, dq)), np.vstack((q, dq))
+        compiled_batch.make_plant_step(1e-3, 2)(state, tau)
+        numpy_batch.make_plant_step(1e-3, 2)(expected, tau)
+        assert_close(state, expected, 'plant step')
