@@ -52,9 +52,7 @@ from .robot_model import as_robot_model, RobotModel, stack_models
 from .scenario import ControllerConfig, PlantConfig
 from .simulation import mass_event
 from .study_metrics import (
-    DEFAULT_DIVERGENCE_BOUND, FloatArray, NO_CHANGE, ROW_E1 as _E1, ROW_E2 as _E2,
-    ROW_SIGMA1 as _SIGMA1, ROW_SIGMA2 as _SIGMA2, ROW_U1 as _U1, ROW_U2 as _U2,
-    StudyMetricsAccumulator)
+    DEFAULT_DIVERGENCE_BOUND, FloatArray, NO_CHANGE, sample_rows, StudyMetricsAccumulator)
 
 BatchProgress = Callable[[int, int], None]
 """progress(samples_done, samples_total) of the longest scenario."""
@@ -64,7 +62,7 @@ METRIC_BLOCK = 64
 MISS_BLOCK = 1024
 """Miss draws taken per scenario at a time (any size gives the same draws)."""
 MAX_RECORDED_VALUES = 200_000_000
-"""Most float64 values `simulate_batch(record=True)` stores (1.6 GB): samples x 8 x N."""
+"""Most float64 values `simulate_batch(record=True)` stores (1.6 GB): samples x 4n x N."""
 
 
 @dataclass(frozen=True)
@@ -157,16 +155,19 @@ def simulate_batch(
         raise ValueError(f'divergence_bound must be finite and > 0, got {divergence_bound!r}')
     sample_counts = np.array([p.sample_count for p in plants], dtype=np.int64)
     total = int(sample_counts.max())
-    if record and total * 8 * count > MAX_RECORDED_VALUES:
+    per_sample = 4 * len(plants[0].joints)  # q, dq, tau, sigma
+    if record and total * per_sample * count > MAX_RECORDED_VALUES:
         raise ValueError(f'recording {count} scenarios of {total} samples needs '
-                         f'{total * 8 * count:,} values, more than {MAX_RECORDED_VALUES:,}: '
-                         'record fewer scenarios or shorter runs')
+                         f'{total * per_sample * count:,} values, more than '
+                         f'{MAX_RECORDED_VALUES:,}: record fewer scenarios or shorter runs')
     changes = np.array([NO_CHANGE if p.mass_change_sample is None else p.mass_change_sample
                         for p in plants], dtype=np.int64)
     models = _models([p.robot if p.robot is not None else (p.arm, p.joints) for p in plants])
-    if len({m.joint_count for m in models}) != 1 or models[0].joint_count != 2:
-        raise ValueError('the batch simulator runs two-joint arms (its study metrics are '
-                         'those of two joints)')
+    if len({m.joint_count for m in models}) != 1:
+        raise ValueError('a batch runs arms of one joint count, got '
+                         f'{sorted({m.joint_count for m in models})}')
+    joints = models[0].joint_count
+    rows_e, rows_sigma, rows_u = sample_rows(joints)
     before = stack_models(models)
     after = stack_models([m if k == NO_CHANGE else m.with_mass_change(p.scheduled_change)
                           for m, k, p in zip(models, changes, plants)])
@@ -177,11 +178,11 @@ def simulate_batch(
             divergence_bound, window_samples)
         step = before.where(changes <= 0, after).make_plant_step(sample_time, substeps)
         change_samples = {int(k) for k in changes if 0 < k < total}
-        recorded = np.empty((total, 8, count)) if record else None
-        # The samples of the current block, rows e1, e2, sigma1, sigma2, u1, u2: the loop
-        # writes each sample's row in place, the metrics read it, and the divergence check
-        # searches the block's rows.
-        block = np.zeros((METRIC_BLOCK, 6, count))
+        recorded = np.empty((total, 4 * joints, count)) if record else None
+        # The samples of the current block, rows e, sigma, u (n each): the loop writes each
+        # sample's rows in place, the metrics read them, and the divergence check searches the
+        # block's rows.
+        block = np.zeros((METRIC_BLOCK, 3 * joints, count))
         for first in range(0, total, METRIC_BLOCK):
             length = min(METRIC_BLOCK, total - first)
             for row in range(length):
@@ -190,14 +191,13 @@ def simulate_batch(
                     step.set_dynamics(before.where(changes <= sample, after))
                 values = block[row]
                 loop.control(sample, values)
-                torque = values[_U1:_U2 + 1]
-                accumulator.add_sample(sample, values[_E1:_E2 + 1],
-                                       values[_SIGMA1:_SIGMA2 + 1], torque,
+                torque = values[rows_u]
+                accumulator.add_sample(sample, values[rows_e], values[rows_sigma], torque,
                                        sample * sample_time)
                 if recorded is not None:
-                    recorded[sample, 0:4] = loop.state
-                    recorded[sample, 4:6] = torque
-                    recorded[sample, 6:8] = values[_SIGMA1:_SIGMA2 + 1]
+                    recorded[sample, :2 * joints] = loop.state
+                    recorded[sample, 2 * joints:3 * joints] = torque
+                    recorded[sample, 3 * joints:] = values[rows_sigma]
                 step(loop.state, torque)
             accumulator.check_divergence(
                 block[:length], first, np.arange(first, first + length) * sample_time)
@@ -215,7 +215,7 @@ class _BatchLoop:
     """The controller side of a batch: reference, laws, saturation, delay model, state.
 
     `control(sample, row)` writes e(k), sigma(k) and the torque u(k) held over [t_k, t_k+1)
-    into `row` (shape (6, N)), as one sample of `simulate` does before its plant step.
+    into `row` (shape (3n, N)), as one sample of `simulate` does before its plant step.
     """
 
     def __init__(self, plants: Sequence[PlantConfig], controllers: Sequence[ControllerConfig],
@@ -280,7 +280,7 @@ class _BatchLoop:
             self._misses = np.zeros((MISS_BLOCK, count), dtype=bool)
 
     def reference(self, sample: int) -> FloatArray:
-        """Return qd(sample) [rad], shape (2, 1) for a shared reference, else (2, N)."""
+        """Return qd(sample) [rad], shape (n, 1) for a shared reference, else (n, N)."""
         if self._table is not None:
             return self._table[sample + 1]
         angle = self._omega * (sample * self.sample_time) + self._phase
@@ -291,12 +291,13 @@ class _BatchLoop:
         reference = self._next_reference
         self._next_reference = self.reference(sample + 1)
         q = self.state[:self.joints]
-        error = row[_E1:_E2 + 1]
-        sigma = row[_SIGMA1:_SIGMA2 + 1]
+        rows_e, rows_sigma, rows_u = sample_rows(self.joints)
+        error = row[rows_e]
+        sigma = row[rows_sigma]
         np.subtract(q, reference, out=error)
         np.multiply(self.lambdas, self.previous_error, out=sigma)
         np.add(error, sigma, out=sigma)
-        torque = row[_U1:_U2 + 1] if self.ideal else self._torque
+        torque = row[rows_u] if self.ideal else self._torque
         switching = batch_switching_torque(sigma, self.gain, self.epsilon)
         if self.any_model:
             equivalent = batch_equivalent_control(
@@ -316,7 +317,7 @@ class _BatchLoop:
             np.maximum(torque, self.negative_limit, out=torque)
         self.previous_error = error  # a view of this sample's row, read before it is reused
         if not self.ideal:
-            self._delay(sample, torque, row[_U1:_U2 + 1])
+            self._delay(sample, torque, row[rows_u])
 
     def _delay(self, sample: int, answer: FloatArray, applied: FloatArray) -> None:
         """u(k) = tau(k - d) if k >= d and m(k) is false, else u(k - 1); u(-1) = 0."""
@@ -335,7 +336,8 @@ class _BatchLoop:
 
 def _trajectory(plant: PlantConfig, controller: ControllerConfig,
                 recorded: FloatArray) -> Trajectory:
-    """Build one scenario's Trajectory as `simulate` does, from its rows (total, 8)."""
+    """Build one scenario's Trajectory as `simulate` does, from its rows (total, 4n)."""
+    n = recorded.shape[1] // 4
     sample_time = plant.sample_time
     total = plant.sample_count
     data = recorded[:total]
@@ -349,8 +351,9 @@ def _trajectory(plant: PlantConfig, controller: ControllerConfig,
                                  model.with_mass_change(plant.scheduled_change), 'scheduled',
                                  plant.scheduled_change))
     return Trajectory(
-        t=times[1:total + 1], q=data[:, 0:2].copy(), dq=data[:, 2:4].copy(),
-        qd=reference[1:total + 1], tau=data[:, 4:6].copy(), sigma=data[:, 6:8].copy(),
+        t=times[1:total + 1], q=data[:, :n].copy(), dq=data[:, n:2 * n].copy(),
+        qd=reference[1:total + 1], tau=data[:, 2 * n:3 * n].copy(),
+        sigma=data[:, 3 * n:].copy(),
         joints=plant.joints, sample_time=sample_time, epsilon=controller.gains.layer_width,
         mass_change_time=plant.mass_change_time if change is not None and change < total
         else None, events=tuple(events))

@@ -23,8 +23,26 @@ DEFAULT_DIVERGENCE_BOUND = 10.0
 NO_CHANGE = np.iinfo(np.int64).max
 """Mass-change sample of a scenario without a payload change (never reached)."""
 
-# Rows of one sample in the batch loop, shape (6, N): e(k), sigma(k) of eq. (8), u(k) held.
+# Rows of one sample of the two-joint batch loop, shape (6, N): e(k), sigma(k) of eq. (8),
+# u(k) held; n joints have 3n rows, e, sigma, u n rows each (`sample_rows`).
 ROW_E1, ROW_E2, ROW_SIGMA1, ROW_SIGMA2, ROW_U1, ROW_U2 = range(6)
+
+
+def sample_rows(joints: int) -> tuple[slice, slice, slice]:
+    """Return the rows of e, sigma and u in one sample's block of 3n rows."""
+    return slice(0, joints), slice(joints, 2 * joints), slice(2 * joints, 3 * joints)
+
+
+def _row_sum(values: FloatArray) -> FloatArray:
+    """Sum the joints' rows in order (the two-joint form: values[0] + values[1])."""
+    total = values[0] + values[1] if len(values) > 1 else values[0].copy()
+    for row in range(2, len(values)):
+        total = total + values[row]
+    return total
+
+
+def _row_max(values: FloatArray) -> FloatArray:
+    return np.maximum(values[0], values[1]) if len(values) == 2 else values.max(axis=0)
 
 
 @dataclass(frozen=True)
@@ -74,8 +92,11 @@ def sample_terms(
 ) -> dict[str, FloatArray]:
     """Return the per-sample terms the study metrics are sums or maxima of.
 
-    The one definition of each term, for one sample of a batch (arrays (2, S), a time t_k,
-    epsilon (S,)) or for whole runs (arrays (2, S, L), times (L,), epsilon (S, 1)).
+    The one definition of each term, for one sample of a batch (arrays (n, S), a time t_k,
+    epsilon (S,)) or for whole runs (arrays (n, S, L), times (L,), epsilon (S, 1)). For n
+    joints each sum and maximum runs over the n rows (e1^2 + e2^2 below: e1^2 + ... + en^2),
+    the two-joint forms unchanged; ||sigma|| is hypot(sigma1, sigma2) for two joints, the
+    square root of the squares summed in order for n.
 
     Args:
         error: e(k) = q(k) - qd(k) [rad].
@@ -94,19 +115,20 @@ def sample_terms(
     """
     squared = error * error
     absolute = np.abs(error)
-    absolute_sum = absolute[0] + absolute[1]
+    absolute_sum = _row_sum(absolute)
     step = np.abs(torque - previous_torque)
     power = torque * torque
     magnitude = np.abs(torque)
-    sigma_norm = np.hypot(sigma[0], sigma[1])
+    sigma_norm = (np.hypot(sigma[0], sigma[1]) if len(sigma) == 2
+                  else np.sqrt(_row_sum(sigma * sigma)))
     return {
-        'squared': squared[0] + squared[1],
+        'squared': _row_sum(squared),
         'absolute': absolute_sum,
         'time_weighted': time * absolute_sum,
-        'largest': np.maximum(absolute[0], absolute[1]),
-        'variation': step[0] + step[1],
-        'power': power[0] + power[1],
-        'largest_torque': np.maximum(magnitude[0], magnitude[1]),
+        'largest': _row_max(absolute),
+        'variation': _row_sum(step),
+        'power': _row_sum(power),
+        'largest_torque': _row_max(magnitude),
         'sigma_norm': sigma_norm,
         'within': sigma_norm <= epsilon,
     }
@@ -117,9 +139,9 @@ def runaway_samples(error: FloatArray, sigma: FloatArray, torque: FloatArray,
     """Return which samples run away: a non-finite e, sigma or u, or |e_i| > the bound.
 
     Args:
-        error: e [rad], shape (2, ...).
-        sigma: sigma [rad], shape (2, ...).
-        torque: u [N m], shape (2, ...).
+        error: e [rad], shape (n, ...).
+        sigma: sigma [rad], shape (n, ...).
+        torque: u [N m], shape (n, ...).
         divergence_bound: The bound on |e_i| [rad].
 
     Returns:
@@ -128,7 +150,7 @@ def runaway_samples(error: FloatArray, sigma: FloatArray, torque: FloatArray,
     """
     finite = np.isfinite(error).all(axis=0) & np.isfinite(sigma).all(axis=0)
     finite &= np.isfinite(torque).all(axis=0)
-    return ~finite | (np.maximum(np.abs(error[0]), np.abs(error[1])) > divergence_bound)
+    return ~finite | (_row_max(np.abs(error)) > divergence_bound)
 
 
 class StudyMetricsAccumulator:
@@ -177,6 +199,7 @@ class StudyMetricsAccumulator:
         self._reaching_time = np.full(count, np.inf)
         self._diverged_time = np.full(count, np.nan)
         self._unreached = count
+        self._joints = 2  # n, from the rows of the samples added
         self._window_max: FloatArray | None = None
         self.window_samples = window_samples
         if window_samples is not None:
@@ -206,12 +229,13 @@ class StudyMetricsAccumulator:
 
         Args:
             sample: k.
-            error: e(k) [rad], shape (2, S).
-            sigma: sigma(k) [rad], shape (2, S).
-            torque: u(k) [N m], shape (2, S); kept (not copied) as u(k - 1) of the next call.
+            error: e(k) [rad], shape (n, S).
+            sigma: sigma(k) [rad], shape (n, S).
+            torque: u(k) [N m], shape (n, S); kept (not copied) as u(k - 1) of the next call.
             time: t_k [s].
 
         """
+        self._joints = len(error)
         if sample in self._mask_samples:
             self._set_masks(sample)
         previous = torque if self._previous_torque is None else self._previous_torque
@@ -251,8 +275,8 @@ class StudyMetricsAccumulator:
         scenarios are searched sample by sample, in the block just added.
 
         Args:
-            rows: The block's samples as the batch holds them: shape (L, 6, S), rows e1, e2,
-                sigma1, sigma2, u1, u2 per sample.
+            rows: The block's samples as the batch holds them: shape (L, 3n, S), rows e,
+                sigma, u (n each, `sample_rows`) per sample.
             first: Sample index of the block's first row.
             times: t_k of those samples [s], shape (L,).
 
@@ -264,9 +288,10 @@ class StudyMetricsAccumulator:
         suspect &= np.isnan(self._diverged_time)
         if not suspect.any():
             return
-        block = rows[:, :, suspect].transpose(1, 0, 2)  # (6, L, m)
-        runaway = runaway_samples(block[ROW_E1:ROW_E2 + 1], block[ROW_SIGMA1:ROW_SIGMA2 + 1],
-                                  block[ROW_U1:ROW_U2 + 1], self.divergence_bound)
+        block = rows[:, :, suspect].transpose(1, 0, 2)  # (3n, L, m)
+        error, sigma, torque = sample_rows(rows.shape[1] // 3)
+        runaway = runaway_samples(block[error], block[sigma], block[torque],
+                                  self.divergence_bound)
         samples = np.arange(first, first + len(rows))
         runaway &= samples[:, np.newaxis] < self.sample_count[suspect]
         found = runaway.any(axis=0)
@@ -278,12 +303,13 @@ class StudyMetricsAccumulator:
         """Add whole runs at once, from sample 0 (instead of add_sample).
 
         Args:
-            error: e [rad], shape (2, S, L).
-            sigma: sigma [rad], shape (2, S, L).
-            torque: u [N m], shape (2, S, L).
+            error: e [rad], shape (n, S, L).
+            sigma: sigma [rad], shape (n, S, L).
+            torque: u [N m], shape (n, S, L).
             times: t_k [s], shape (L,).
 
         """
+        self._joints = len(error)
         samples = np.arange(error.shape[2])
         counted = samples < self.sample_count[:, np.newaxis]
         after = samples >= self.change_sample[:, np.newaxis]
@@ -326,18 +352,20 @@ class StudyMetricsAccumulator:
         before_count = np.minimum(np.maximum(self.change_sample, 0), count)
         after_count = count - before_count
         ts = self.sample_time
+        joints = self._joints
         squared = self._squared_before + self._squared_after
         with np.errstate(invalid='ignore', divide='ignore'):
             metrics: dict[str, NDArray] = {
-                'rms_error': np.sqrt(squared / (2 * count)),
+                'rms_error': np.sqrt(squared / (joints * count)),
                 'max_abs_error': np.maximum(self._max_before, self._max_after),
                 'rms_error_before_change': np.where(
-                    before_count > 0, np.sqrt(self._squared_before / (2 * before_count)),
+                    before_count > 0, np.sqrt(self._squared_before / (joints * before_count)),
                     np.nan),
                 'max_abs_error_before_change': np.where(
                     before_count > 0, self._max_before, np.nan),
                 'rms_error_after_change': np.where(
-                    after_count > 0, np.sqrt(self._squared_after / (2 * after_count)), np.nan),
+                    after_count > 0, np.sqrt(self._squared_after / (joints * after_count)),
+                    np.nan),
                 'max_abs_error_after_change': np.where(after_count > 0, self._max_after, np.nan),
                 'ise': squared * ts,
                 'iae': self._absolute * ts,

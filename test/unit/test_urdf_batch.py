@@ -11,13 +11,17 @@ import subprocess
 import sys
 
 from dsmc_ros.core.batch import simulate_batch
-from dsmc_ros.core.laws import Law
+from dsmc_ros.core.laws import ControllerGains, Law
+from dsmc_ros.core.reference import SinusoidReference
 from dsmc_ros.core.robot_model import (
     LinkMass, load_urdf_model, MassChange, PointPayload, stack_models)
+from dsmc_ros.core.scenario import ControllerConfig, PlantConfig
 from dsmc_ros.core.simulation import simulate
+from dsmc_ros.core.two_link_arm import ArmParameters
 from dsmc_ros.core.urdf_batch import (
     compiled_kernels_available, KERNELS_VARIABLE, stack_pinocchio_models, UrdfBatchDynamics)
 from dsmc_ros.params import load_scenario
+from dsmc_ros.results.metrics import compute_metrics
 from harness.paths import PAPER, PAPER_ARM_URDF, ROOT, UR5_URDF
 from harness.random_arms import random_arm, random_changes, random_state
 import numpy as np
@@ -103,6 +107,51 @@ def test_simulate_batch_runs_the_paper_arm_urdf_as_the_closed_form(paper_urdf, c
     first = simulate(replace(plants[2], robot=paper_urdf),
                      replace(controller, nominal=nominal)).trajectory
     assert np.abs(urdf.trajectories[2].q - first.q).max() <= 1e-9
+
+
+def ur5_scenario(robot, law, payload, change_time, duration=0.1):
+    """Return the UR5 on sinusoids of all six joints, per-joint gains, a payload at tool0."""
+    reference = SinusoidReference(offset=(0.0, -1.2, 1.2, -1.5, -1.57, 0.0), amplitude=(0.3,) * 6,
+                                  frequency=(0.5, 0.4, 0.5, 0.6, 0.5, 0.7),
+                                  phase=(0.0, 1.0, 2.0, 3.0, 4.0, 5.0))
+    position, velocity, _ = reference.evaluate(0.0)
+    plant = PlantConfig(
+        joints=robot.joint_names, arm=ArmParameters(), sample_time=1e-3, substeps=1,
+        initial_position=tuple(position.tolist()), initial_velocity=tuple(velocity.tolist()),
+        duration=duration, mode='lockstep', command_timeout=1.0, mass_change_time=change_time,
+        mass_change_m1=1.0, mass_change_m2=1.0, torque_limit=float('inf'), robot=robot,
+        mass_change=MassChange(payloads=(PointPayload('tool0', payload, (0.0, 0.0, 0.05)),)))
+    eta = (30.0, 60.0, 30.0, 4.0, 2.5, 0.25)
+    gains = ControllerGains(law=law, eta_eq=eta, eta_sm=eta, epsilon=(0.01,) * 6,
+                            lambdas=(-0.7,) * 6, torque_limit=robot.effort_limits)
+    return plant, ControllerConfig(joints=robot.joint_names, gains=gains, sample_time=1e-3,
+                                   reference=reference, nominal=robot, state_timeout=1.0)
+
+
+@pytest.mark.parametrize('compiled', KERNELS)
+@pytest.mark.parametrize('law', [Law.MODEL_FREE_DSMC, Law.DSMC])
+def test_simulate_batch_runs_the_ur5_as_simulate_runs_it(ur5, law, compiled, monkeypatch):
+    """Six joints, a payload per scenario from its own time: trajectory and metrics."""
+    monkeypatch.setenv(KERNELS_VARIABLE, 'compiled' if compiled else 'numpy')
+    batch = [ur5_scenario(ur5, law, payload, change) for payload, change in
+             ((2.0, 0.05), (0.5, 0.02), (4.5, -1.0))]
+    plants, controllers = zip(*batch)
+    result = simulate_batch(plants, controllers, record=True)
+    for index, (plant, controller) in enumerate(batch):
+        expected = simulate(plant, controller).trajectory
+        ours = result.trajectories[index]
+        assert ours.q.shape == expected.q.shape == (100, 6)
+        for column in ('q', 'dq', 'sigma', 'qd'):
+            np.testing.assert_allclose(getattr(ours, column), getattr(expected, column),
+                                       rtol=0, atol=1e-9, err_msg=column)
+        np.testing.assert_allclose(ours.tau, expected.tau, rtol=0, atol=1e-6)
+        scalar = compute_metrics(expected)['study_metrics']
+        for name, value in result.scenario_metrics(index).items():
+            if scalar[name] is None:
+                assert not np.isfinite(value), name
+            else:
+                assert value == pytest.approx(scalar[name], rel=1e-7, abs=1e-12), name
+    assert not result.metrics['diverged'].any()
 
 
 def test_stack_models_of_urdf_arms_is_a_urdf_batch(paper_urdf):
