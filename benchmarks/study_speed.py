@@ -4,16 +4,22 @@
     python benchmarks/study_speed.py [--params config/paper.yaml] [--samples 2000]
                                      [--counts 1 100 1000 10000] [--law model_free_dsmc]
                                      [--scalar-scenarios 50] [--repeat 3]
+                                     [--robots paper ur5] [--ur5-count 1000]
+                                     [--ur5-samples 1000] [--ur5-scalar-scenarios 10]
 
-The scenarios are the params file's, each with its own payload after a change halfway
-through (mass_change_m1 from 1 to 2.5 kg), `--samples` samples each. For each batch size N it
-times `dsmc_ros.core.batch.simulate_batch` on N scenarios (best of --repeat) and, in the same
-run, `dsmc_ros.core.simulation.simulate` on --scalar-scenarios of them one after another, and
-prints scenario-samples per second of both and their ratio. Memory per scenario is the peak
-of the memory NumPy and Python allocate during a batch (tracemalloc, in a separate untimed
-run) divided by N. The scalar scenarios' batch metrics must equal compute_metrics of their
-simulate trajectories to 1e-9 (relative). Target (issue 13): at 1,000 scenarios at least 10
-times the scalar simulator's scenario-samples per second.
+Both robots in one run (--robots): the paper's arm (the closed form of eq. (29)) first, then
+the UR5 from config/robots/ur5.urdf (batch rigid-body dynamics, `urdf_batch`); the UR5 part is
+benchmarks/ur5_study_speed.py's `run` (its docstring says what it measures).
+
+The paper's arm: the scenarios are the params file's, each with its own payload after a change
+halfway through (mass_change_m1 from 1 to 2.5 kg), `--samples` samples each. For each batch
+size N it times `dsmc_ros.core.batch.simulate_batch` on N scenarios (best of --repeat) and, in
+the same run, `dsmc_ros.core.simulation.simulate` on --scalar-scenarios of them one after
+another, and prints scenario-samples per second of both and their ratio. Memory per scenario is
+the peak of the memory NumPy and Python allocate during a batch (tracemalloc, in a separate
+untimed run) divided by N. The scalar scenarios' batch metrics must equal compute_metrics of
+their simulate trajectories to 1e-9 (relative). Target (issue 13): at 1,000 scenarios at least
+10 times the scalar simulator's scenario-samples per second.
 """
 from __future__ import annotations
 
@@ -35,6 +41,7 @@ from dsmc_ros.core.simulation import simulate  # noqa: E402
 from dsmc_ros.core.study_metrics import STUDY_METRIC_NAMES  # noqa: E402
 from dsmc_ros.params import load_scenario  # noqa: E402
 from dsmc_ros.results.metrics import compute_metrics  # noqa: E402
+import ur5_study_speed  # noqa: E402
 
 TARGET_COUNT = 1000
 TARGET_SPEEDUP = 10.0
@@ -61,7 +68,20 @@ def main() -> int:
                         choices=[law.value for law in Law])
     parser.add_argument('--scalar-scenarios', type=int, default=50)
     parser.add_argument('--repeat', type=int, default=3)
+    parser.add_argument('--robots', nargs='+', default=['paper', 'ur5'], choices=['paper', 'ur5'])
+    ur5_study_speed.add_arguments(parser)
     args = parser.parse_args()
+    status = 0
+    if 'paper' in args.robots:
+        status = paper_arm(args)
+    if 'ur5' in args.robots:
+        print()
+        status = max(status, ur5_study_speed.run(args))
+    return status
+
+
+def paper_arm(args: argparse.Namespace) -> int:
+    """Run the paper's arm part (module docstring) and print its figures."""
     print(f'load average before: {" ".join(f"{v:.2f}" for v in os.getloadavg())}; '
           f'{args.params.name}, law {args.law}, {args.samples} samples per scenario')
 

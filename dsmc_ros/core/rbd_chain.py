@@ -169,16 +169,19 @@ def body_inertias(chain: RigidBodyChain, models: Sequence[Any]) -> FloatArray:
     """
     count = chain.joint_count
     result = np.empty((len(models), count, INERTIA_FIELDS))
-    for scenario, model in enumerate(models):
-        for index in range(count):
-            inertia = model.inertias[index + 1]
-            turn = chain.axes[index]
-            mass = float(inertia.mass)
-            center = turn.T @ np.asarray(inertia.lever, dtype=np.float64)
-            rotational = turn.T @ np.asarray(inertia.inertia, dtype=np.float64) @ turn
-            about_origin = rotational + mass * (center @ center * np.eye(3)
-                                                - np.outer(center, center))
-            result[scenario, index, 0] = mass
-            result[scenario, index, 1:4] = mass * center
-            result[scenario, index, 4:] = about_origin[(0, 0, 0, 1, 1, 2), (0, 1, 2, 1, 2, 2)]
+    for index in range(count):
+        inertias = [model.inertias[index + 1] for model in models]
+        mass = np.array([inertia.mass for inertia in inertias], dtype=np.float64)
+        lever = np.array([inertia.lever for inertia in inertias], dtype=np.float64)
+        rotational = np.array([inertia.inertia for inertia in inertias], dtype=np.float64)
+        turn = chain.axes[index]
+        center = lever @ turn  # A^T c, row by row
+        rotational = turn.T @ rotational @ turn
+        squared = np.einsum('ni,ni->n', center, center)
+        about_origin = rotational + mass[:, np.newaxis, np.newaxis] * (
+            squared[:, np.newaxis, np.newaxis] * np.eye(3)
+            - center[:, :, np.newaxis] * center[:, np.newaxis, :])
+        result[:, index, 0] = mass
+        result[:, index, 1:4] = mass[:, np.newaxis] * center
+        result[:, index, 4:] = about_origin[:, (0, 0, 0, 1, 1, 2), (0, 1, 2, 1, 2, 2)]
     return result

@@ -125,61 +125,63 @@ def _kinematics(prismatic, parents, rotations, translations, inertias, q, dq, wo
             bias_acceleration[j, 3, w] = wy * mwz - wz * mwy
             bias_acceleration[j, 4, w] = wz * mwx - wx * mwz
             bias_acceleration[j, 5, w] = wx * mwy - wy * mwx
-        for w in range(LANES):  # the body inertia in the base frame
-            _world_inertia(world_r, world_p, inertias, spatial, j, w)
+        _world_inertia(world_r, world_p, inertias, spatial, j, local, offset, trig)
 
 
-@compile_kernel(inline='always')
-def _world_inertia(world_r, world_p, inertias, spatial, j, w):
-    """Spatial inertia of body j in the base frame: m, h_w = R h + m p, I_w about the origin."""
-    mass = inertias[j, 0, w]
-    h0, h1, h2 = inertias[j, 1, w], inertias[j, 2, w], inertias[j, 3, w]
-    i00, i01, i02 = inertias[j, 4, w], inertias[j, 5, w], inertias[j, 6, w]
-    i11, i12, i22 = inertias[j, 7, w], inertias[j, 8, w], inertias[j, 9, w]
-    r00, r01, r02 = world_r[j, 0, 0, w], world_r[j, 0, 1, w], world_r[j, 0, 2, w]
-    r10, r11, r12 = world_r[j, 1, 0, w], world_r[j, 1, 1, w], world_r[j, 1, 2, w]
-    r20, r21, r22 = world_r[j, 2, 0, w], world_r[j, 2, 1, w], world_r[j, 2, 2, w]
-    px, py, pz = world_p[j, 0, w], world_p[j, 1, w], world_p[j, 2, w]
-    rh0 = r00 * h0 + r01 * h1 + r02 * h2
-    rh1 = r10 * h0 + r11 * h1 + r12 * h2
-    rh2 = r20 * h0 + r21 * h1 + r22 * h2
-    t00 = r00 * i00 + r01 * i01 + r02 * i02  # R I_o
-    t01 = r00 * i01 + r01 * i11 + r02 * i12
-    t02 = r00 * i02 + r01 * i12 + r02 * i22
-    t10 = r10 * i00 + r11 * i01 + r12 * i02
-    t11 = r10 * i01 + r11 * i11 + r12 * i12
-    t12 = r10 * i02 + r11 * i12 + r12 * i22
-    t20 = r20 * i00 + r21 * i01 + r22 * i02
-    t21 = r20 * i01 + r21 * i11 + r22 * i12
-    t22 = r20 * i02 + r21 * i12 + r22 * i22
-    shift = 2.0 * (px * rh0 + py * rh1 + pz * rh2) + mass * (px * px + py * py + pz * pz)
-    # R I_o R^T + shift 1 - (R h p^T + p (R h)^T + m p p^T), symmetric
-    spatial[j, 3, 3, w] = t00 * r00 + t01 * r01 + t02 * r02 + shift - 2.0 * rh0 * px - (
-        mass * px * px)
-    spatial[j, 4, 4, w] = t10 * r10 + t11 * r11 + t12 * r12 + shift - 2.0 * rh1 * py - (
-        mass * py * py)
-    spatial[j, 5, 5, w] = t20 * r20 + t21 * r21 + t22 * r22 + shift - 2.0 * rh2 * pz - (
-        mass * pz * pz)
-    i34 = t00 * r10 + t01 * r11 + t02 * r12 - rh0 * py - px * rh1 - mass * px * py
-    i35 = t00 * r20 + t01 * r21 + t02 * r22 - rh0 * pz - px * rh2 - mass * px * pz
-    i45 = t10 * r20 + t11 * r21 + t12 * r22 - rh1 * pz - py * rh2 - mass * py * pz
-    spatial[j, 3, 4, w] = spatial[j, 4, 3, w] = i34
-    spatial[j, 3, 5, w] = spatial[j, 5, 3, w] = i35
-    spatial[j, 4, 5, w] = spatial[j, 5, 4, w] = i45
-    hx, hy, hz = rh0 + mass * px, rh1 + mass * py, rh2 + mass * pz
-    spatial[j, 0, 0, w] = spatial[j, 1, 1, w] = spatial[j, 2, 2, w] = mass
-    spatial[j, 0, 1, w] = spatial[j, 0, 2, w] = spatial[j, 1, 2, w] = 0.0
-    spatial[j, 1, 0, w] = spatial[j, 2, 0, w] = spatial[j, 2, 1, w] = 0.0
-    # [[m 1, -[h]x], [[h]x, I]]
-    spatial[j, 4, 0, w] = spatial[j, 0, 4, w] = hz
-    spatial[j, 5, 0, w] = spatial[j, 0, 5, w] = -hy
-    spatial[j, 3, 1, w] = spatial[j, 1, 3, w] = -hz
-    spatial[j, 5, 1, w] = spatial[j, 1, 5, w] = hx
-    spatial[j, 3, 2, w] = spatial[j, 2, 3, w] = hy
-    spatial[j, 4, 2, w] = spatial[j, 2, 4, w] = -hx
-    spatial[j, 3, 0, w] = spatial[j, 0, 3, w] = 0.0
-    spatial[j, 4, 1, w] = spatial[j, 1, 4, w] = 0.0
-    spatial[j, 5, 2, w] = spatial[j, 2, 5, w] = 0.0
+@compile_kernel
+def _world_inertia(world_r, world_p, inertias, spatial, j, turned, rh, shift):
+    """Spatial inertia of body j in the base frame: m, h_w = R h + m p, I_w about the origin.
+
+    I_w = R I_o R^T + (2 p.(R h) + m |p|^2) 1 - (R h p^T + p (R h)^T + m p p^T); turned
+    (3, 3), rh (3,) and shift (>= 1,) are lane scratch.
+    """
+    for r in range(3):
+        for w in range(LANES):
+            rh[r, w] = (world_r[j, r, 0, w] * inertias[j, 1, w]
+                        + world_r[j, r, 1, w] * inertias[j, 2, w]
+                        + world_r[j, r, 2, w] * inertias[j, 3, w])
+    for r in range(3):
+        for c in range(3):  # R I_o, I_o stored as xx, xy, xz, yy, yz, zz
+            k0 = 4 + c  # row 0 of I_o: xx, xy, xz
+            k1 = 4 + (1 if c == 0 else 2 + c)  # row 1: xy, yy, yz
+            k2 = 4 + (2 if c == 0 else 3 + c)  # row 2: xz, yz, zz
+            for w in range(LANES):
+                turned[r, c, w] = (world_r[j, r, 0, w] * inertias[j, k0, w]
+                                   + world_r[j, r, 1, w] * inertias[j, k1, w]
+                                   + world_r[j, r, 2, w] * inertias[j, k2, w])
+    for w in range(LANES):
+        px, py, pz = world_p[j, 0, w], world_p[j, 1, w], world_p[j, 2, w]
+        shift[0, w] = (2.0 * (px * rh[0, w] + py * rh[1, w] + pz * rh[2, w])
+                       + inertias[j, 0, w] * (px * px + py * py + pz * pz))
+    for r in range(3):
+        for c in range(r, 3):
+            diagonal = 1.0 if r == c else 0.0
+            for w in range(LANES):
+                value = (turned[r, 0, w] * world_r[j, c, 0, w]
+                         + turned[r, 1, w] * world_r[j, c, 1, w]
+                         + turned[r, 2, w] * world_r[j, c, 2, w]
+                         - rh[r, w] * world_p[j, c, w] - world_p[j, r, w] * rh[c, w]
+                         - inertias[j, 0, w] * world_p[j, r, w] * world_p[j, c, w]
+                         + diagonal * shift[0, w])
+                spatial[j, 3 + r, 3 + c, w] = value
+                spatial[j, 3 + c, 3 + r, w] = value
+    for w in range(LANES):  # [[m 1, -[h]x], [[h]x, I]]
+        mass = inertias[j, 0, w]
+        hx = rh[0, w] + mass * world_p[j, 0, w]
+        hy = rh[1, w] + mass * world_p[j, 1, w]
+        hz = rh[2, w] + mass * world_p[j, 2, w]
+        spatial[j, 0, 0, w] = spatial[j, 1, 1, w] = spatial[j, 2, 2, w] = mass
+        spatial[j, 0, 1, w] = spatial[j, 0, 2, w] = spatial[j, 1, 2, w] = 0.0
+        spatial[j, 1, 0, w] = spatial[j, 2, 0, w] = spatial[j, 2, 1, w] = 0.0
+        spatial[j, 4, 0, w] = spatial[j, 0, 4, w] = hz
+        spatial[j, 5, 0, w] = spatial[j, 0, 5, w] = -hy
+        spatial[j, 3, 1, w] = spatial[j, 1, 3, w] = -hz
+        spatial[j, 5, 1, w] = spatial[j, 1, 5, w] = hx
+        spatial[j, 3, 2, w] = spatial[j, 2, 3, w] = hy
+        spatial[j, 4, 2, w] = spatial[j, 2, 4, w] = -hx
+        spatial[j, 3, 0, w] = spatial[j, 0, 3, w] = 0.0
+        spatial[j, 4, 1, w] = spatial[j, 1, 4, w] = 0.0
+        spatial[j, 5, 2, w] = spatial[j, 2, 5, w] = 0.0
 
 
 @compile_kernel
