@@ -44,7 +44,8 @@ sys.path.insert(0, str(ROOT))
 
 from dsmc_ros.core.batch import simulate_batch  # noqa: E402
 from dsmc_ros.core.laws import Law  # noqa: E402
-from dsmc_ros.core.robot_model import load_urdf_model, MassChange, PointPayload  # noqa: E402
+from dsmc_ros.core.robot_model import (  # noqa: E402
+    load_urdf_model, MassChange, PointPayload, stack_models)
 from dsmc_ros.core.simulation import simulate  # noqa: E402
 from dsmc_ros.core.study_metrics import STUDY_METRIC_NAMES  # noqa: E402
 from dsmc_ros.core.urdf_batch import (  # noqa: E402
@@ -202,6 +203,10 @@ def run(args: argparse.Namespace) -> int:
         bare = min(bare_loop(robot, args.ur5_samples, law) for _ in range(2)) / args.ur5_samples
         batch_time = cpu_time(lambda: simulate_batch(plants, controllers))
         per_sample = batch_time / (args.ur5_count * args.ur5_samples)
+        # the batch's set-up: a pinocchio model per payload (with_mass_change) and the stacks
+        set_up = cpu_time(lambda: stack_models([p.robot.with_mass_change(p.scheduled_change)
+                                                for p in plants]))
+        stepping = (batch_time - set_up) / (args.ur5_count * args.ur5_samples)
         check = simulate_batch([plants[i] for i in chosen], [controllers[i] for i in chosen])
         difference = largest_difference(check, trajectories)
         worst_difference = max(worst_difference, difference)
@@ -215,6 +220,9 @@ def run(args: argparse.Namespace) -> int:
         print(f'    simulate_batch, {args.ur5_count:,} scenarios: {1 / per_sample:,.0f} '
               f'scenario-samples/s ({1e6 * per_sample:.2f} us each, {batch_time:.2f} s): '
               f'{speedup:.1f}x simulate, {bare / per_sample:.1f}x the bare loop')
+        print(f'      of which set-up {set_up:.2f} s ({1e3 * set_up / args.ur5_count:.2f} ms per '
+              f'scenario, once per batch); the stepping alone {1 / stepping:,.0f} '
+              f'scenario-samples/s, {scalar / stepping:.1f}x simulate')
         print(f'    batch metrics against compute_metrics(simulate), {few} scenarios: largest '
               f'relative difference {difference:.1e}')
         if args.ur5_count == TARGET_COUNT:

@@ -34,11 +34,8 @@ def sample_rows(joints: int) -> tuple[slice, slice, slice]:
 
 
 def _row_sum(values: FloatArray) -> FloatArray:
-    """Sum the joints' rows in order (the two-joint form: values[0] + values[1])."""
-    total = values[0] + values[1] if len(values) > 1 else values[0].copy()
-    for row in range(2, len(values)):
-        total = total + values[row]
-    return total
+    """Sum the joints' rows (the two-joint form: values[0] + values[1])."""
+    return values[0] + values[1] if len(values) == 2 else np.add.reduce(values, axis=0)
 
 
 def _row_max(values: FloatArray) -> FloatArray:
