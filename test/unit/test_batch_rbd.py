@@ -168,3 +168,24 @@ def test_compiled_kernels_equal_the_numpy_kernels_over_many_lanes():
         compiled_batch.make_plant_step(1e-3, 2)(state, tau)
         numpy_batch.make_plant_step(1e-3, 2)(expected, tau)
         assert_close(state, expected, 'plant step')
+
+
+@pytest.mark.parametrize('compiled', KERNELS)
+def test_a_non_finite_scenario_stays_non_finite_and_leaves_its_neighbours_alone(compiled):
+    """Propagate NaN and inf (the batch simulator flags such a scenario as diverged)."""
+    rng = np.random.default_rng(41)
+    models = random_changes(load_urdf_model(UR5_URDF), rng, 70)
+    batch = stack_pinocchio_models(models, compiled=compiled)
+    q, dq, tau = random_state(rng, 6, len(models))
+    clean = batch.forward_dynamics(q, dq, tau)
+    q[2, 5], dq[0, 66], tau[4, 30] = np.nan, np.inf, -np.inf
+    state = np.vstack((q, dq))
+    with np.errstate(all='ignore'):  # as simulate_batch runs them
+        dirty = batch.forward_dynamics(q, dq, tau)
+        batch.make_plant_step(1e-3)(state, tau)
+    bad = [5, 30, 66]
+    assert not np.isfinite(dirty[:, bad]).all(axis=0).any()
+    good = np.setdiff1d(np.arange(len(models)), bad)
+    assert np.array_equal(dirty[:, good], clean[:, good])
+    assert not np.isfinite(state[:, bad]).all(axis=0).any()
+    assert np.isfinite(state[:, good]).all()
