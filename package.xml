@@ -42,6 +42,10 @@
        only when a URDF arm is loaded): ros-jazzy-pinocchio on a ROS 2 machine; on a pip-only
        machine the PyPI wheel pin, pinned in requirements.txt (4.1.0). -->
   <exec_depend>pinocchio</exec_depend>
+  <!-- numba, optional: the compiled batch rigid-body kernels of URDF arms
+       (dsmc_ros/core/rbd_lanes.py); without it the NumPy kernels run. On a pip-only machine
+       the pin of requirements.txt (0.68.1). -->
+  <exec_depend>python3-numba</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
