@@ -156,6 +156,9 @@ def chain_from_pinocchio(model: Any) -> RigidBodyChain:
         # The turned frames: T' = A_parent^T T A (module docstring).
         rotations[index] = parent_turn.T @ np.asarray(placement.rotation) @ axes[index]
         translations[index] = parent_turn.T @ np.asarray(placement.translation)
+    if np.any(np.asarray(model.gravity.angular) != 0.0):
+        raise RobotModelError('the gravity of the model has an angular part: the batch dynamics '
+                              'take a linear gravitational acceleration')
     return RigidBodyChain(parents, kinds, rotations, translations, axes,
                           np.array(model.gravity.linear, dtype=np.float64),
                           tuple(model.names[1:]))
