@@ -19,7 +19,7 @@ weighted slopes; `set_dynamics` switches scenarios' models at a payload change.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 import os
 
 import numpy as np
@@ -28,7 +28,8 @@ from numpy.typing import NDArray
 from . import batch_rbd
 from .integrator import rk4_tableau
 from .rbd_chain import body_inertias, chain_from_pinocchio, RigidBodyChain
-from .robot_model import BatchDynamics, FloatArray, RobotModel, RobotModelError
+from .robot_model import (
+    BatchDynamics, FloatArray, load_urdf_model, MassChange, RobotModel, RobotModelError)
 
 KERNELS_VARIABLE = 'DSMC_BATCH_KERNELS'
 """Environment variable: 'numpy' makes the NumPy kernels the default even with numba."""
@@ -226,3 +227,37 @@ def stack_pinocchio_models(models: Sequence[RobotModel],
     order = [first.pinocchio_model.joints[first.pinocchio_model.getJointId(name)].idx_v
              for name in first.joint_names]
     return UrdfBatchDynamics(chain, inertias[rows], order, compiled)
+
+
+def urdf_batch_dynamics(urdf: str | os.PathLike[str],
+                        changes: Sequence[MassChange | Sequence[MassChange] | None],
+                        locked_joints: Mapping[str, float] | None = None,
+                        gravity: float = 9.81,
+                        compiled: bool | None = None) -> UrdfBatchDynamics:
+    """Return one URDF arm under N mass changes (a study's payloads) as a batch.
+
+    Args:
+        urdf: A path to a URDF file or the URDF text (`robot_model.load_urdf_model`).
+        changes: Per scenario: None (the URDF's masses), a MassChange, or several applied in
+            order (`with_mass_change`); equal entries share one model.
+        locked_joints: Joints held at a position, as `load_urdf_model` takes them.
+        gravity: Gravitational acceleration along -z [m/s^2].
+        compiled: The kernels, as `UrdfBatchDynamics` takes them.
+
+    Raises:
+        RobotModelError: The URDF or a change refused, in one line naming the cause.
+
+    """
+    base = load_urdf_model(urdf, locked_joints, gravity)
+    built: dict[tuple[MassChange, ...], RobotModel] = {(): base}
+    models = []
+    for change in changes:
+        steps = () if change is None else (change,) if isinstance(change, MassChange) else tuple(
+            change)
+        if steps not in built:
+            model = base
+            for step in steps:
+                model = model.with_mass_change(step)
+            built[steps] = model
+        models.append(built[steps])
+    return stack_pinocchio_models(models, compiled)

@@ -14,12 +14,13 @@ from dsmc_ros.core.batch import simulate_batch
 from dsmc_ros.core.laws import ControllerGains, Law
 from dsmc_ros.core.reference import SinusoidReference
 from dsmc_ros.core.robot_model import (
-    LinkMass, load_urdf_model, MassChange, PointPayload, stack_models)
+    LinkMass, load_urdf_model, MassChange, PointPayload, RobotModelError, stack_models)
 from dsmc_ros.core.scenario import ControllerConfig, PlantConfig
 from dsmc_ros.core.simulation import simulate
 from dsmc_ros.core.two_link_arm import ArmParameters
 from dsmc_ros.core.urdf_batch import (
-    compiled_kernels_available, KERNELS_VARIABLE, stack_pinocchio_models, UrdfBatchDynamics)
+    compiled_kernels_available, KERNELS_VARIABLE, stack_pinocchio_models, urdf_batch_dynamics,
+    UrdfBatchDynamics)
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.metrics import compute_metrics
 from harness.paths import PAPER, PAPER_ARM_URDF, ROOT, UR5_URDF
@@ -183,3 +184,16 @@ print('numpy kernels')
                             text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == 'numpy kernels'
+
+
+def test_a_study_gets_its_batch_from_urdf_text_and_mass_changes(ur5):
+    payload = MassChange(payloads=(PointPayload('tool0', 2.0, (0.0, 0.0, 0.1)),))
+    heavier = MassChange(links=(LinkMass('forearm_link', 3.0),))
+    batch = urdf_batch_dynamics(UR5_URDF.read_text(), [None, payload, [payload, heavier],
+                                                       payload])
+    expected = stack_pinocchio_models([ur5, ur5.with_mass_change(payload), ur5.with_mass_change(
+        payload).with_mass_change(heavier), ur5.with_mass_change(payload)])
+    assert np.array_equal(batch.inertias, expected.inertias)
+    assert batch.count == 4 and batch.joint_count == 6
+    with pytest.raises(RobotModelError, match='no link or frame'):
+        urdf_batch_dynamics(UR5_URDF, [MassChange(payloads=(PointPayload('hand', 1.0),))])
