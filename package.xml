@@ -46,6 +46,10 @@
   <!-- Pillow writes the animation of a run (dsmc_ros/results/animation.py); matplotlib needs it
        too. -->
   <exec_depend>python3-pil</exec_depend>
+  <!-- numba, optional: the compiled batch rigid-body kernels of URDF arms
+       (dsmc_ros/core/rbd_lanes.py); without it the NumPy kernels run. On a pip-only machine
+       the pin of requirements.txt (0.68.1). -->
+  <exec_depend>python3-numba</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
