@@ -264,8 +264,12 @@ class PinocchioModel:
         Changes add up: a model changed twice has both. Each joint's body inertia is rebuilt
         from its links (at their body frames' placements) and payloads, in a copy of
         pinocchio's model. Raises RobotModelError naming an unknown or immovable link or
-        frame, or a change that leaves a joint moving no mass.
+        frame, or a change that leaves a joint moving no mass. A change that changes nothing
+        returns this model itself (models never change; rebuilt, it would differ in the last
+        bits).
         """
+        if not change.links and not change.payloads:
+            return self
         model = self._model.copy()
         links = dict(self._links)
         for link in change.links:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+import json
 import math
 import os
 from typing import Protocol, runtime_checkable, TYPE_CHECKING
@@ -138,6 +139,46 @@ class MassChange:
         twice = sorted({name for name in names if names.count(name) > 1})
         if twice:
             raise RobotModelError(f'link {twice[0]!r} is changed twice in one mass change')
+
+    @property
+    def empty(self) -> bool:
+        """True for a change that changes nothing."""
+        return not self.links and not self.payloads
+
+    def to_values(self) -> dict[str, str]:
+        """Return the change as the values `links` and `payload` of a mass_change event (JSON).
+
+        links: [{"link": name, "mass": kg or null, "center_of_mass": [x, y, z] or null}, ...];
+        payload: [{"frame": name, "mass": kg, "offset": [x, y, z]}, ...]. `from_values` reads
+        them back to an equal change (floats as JSON writes them: repr, exact).
+        """
+        links = [{'link': c.link, 'mass': c.mass,
+                  'center_of_mass': None if c.center_of_mass is None else list(c.center_of_mass)}
+                 for c in self.links]
+        payloads = [{'frame': p.frame, 'mass': p.mass, 'offset': list(p.offset)}
+                    for p in self.payloads]
+        return {'links': json.dumps(links), 'payload': json.dumps(payloads)}
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, str]) -> MassChange:
+        """Read `to_values` back (missing values: nothing changed there).
+
+        Raises:
+            RobotModelError: The values are not such JSON, or not a valid change.
+        """
+        try:
+            links = json.loads(values.get('links', '[]'))
+            payloads = json.loads(values.get('payload', '[]'))
+            return cls(
+                links=tuple(LinkMass(str(item['link']), item.get('mass'),
+                                     item.get('center_of_mass')) for item in links),
+                payloads=tuple(PointPayload(str(item['frame']), item['mass'],
+                                            item.get('offset', (0.0, 0.0, 0.0)))
+                               for item in payloads))
+        except (TypeError, ValueError, KeyError, AttributeError) as error:
+            if isinstance(error, RobotModelError):
+                raise
+            raise RobotModelError(f'not a mass change: {error}') from None
 
     def describe(self) -> str:
         """Return the change as one line, e.g. 'link2 = 1.25 kg, 2 kg at tool0'."""

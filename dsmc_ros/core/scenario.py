@@ -3,7 +3,8 @@
 The fields are the nodes' parameters (dsmc_ros.params builds these from a params file or from a
 node's declared parameters), as plain values and the math's own types. The paper's arm is
 given by `arm` (ArmParameters, the closed form of eq. (29)); any other arm by `robot`, a
-`RobotModel` (e.g. `load_urdf_model`), which then takes precedence.
+`RobotModel` (e.g. `load_urdf_model`), which then takes precedence. `PlantConfig.model` and
+`ControllerConfig.nominal_model` are the RobotModel either way.
 """
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ class PlantConfig:
     mass_change_time: float
     mass_change_m1: float
     mass_change_m2: float
-    torque_limit: float
+    torque_limit: float | tuple[float, ...]
+    """Largest |command| per joint [N m or N]: one for every joint, or one per joint."""
     start_subscribers: int = 1
     delay: DelayModel = DelayModel()
     """Which answer the plant applies at each sample (command_delay, misses)."""
@@ -40,6 +42,8 @@ class PlantConfig:
     """The arm, if not the closed form of `arm` (its joints must be `joints`)."""
     mass_change: MassChange | None = None
     """The scheduled change at mass_change_time; None: link1, link2 = mass_change_m1, _m2."""
+    locked_joints: tuple[tuple[str, float], ...] = ()
+    """The URDF joints held still, with their positions (they are not in `joints`)."""
 
     @property
     def sample_count(self) -> int:
@@ -84,3 +88,8 @@ class ControllerConfig:
     """Nominal model of laws (13), (16): the closed form of ArmParameters, or any model."""
     state_timeout: float
     start_subscribers: int = 1
+
+    @property
+    def nominal_model(self) -> RobotModel:
+        """The nominal model as a RobotModel (the closed form named `joints`)."""
+        return as_robot_model(self.nominal, self.joints)

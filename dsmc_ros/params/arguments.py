@@ -18,7 +18,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
-from .files import check_nodes_agree, controller_config, node_values, plant_config
+from .files import (
+    build_scenario, check_file_values, controller_config, node_values, plant_config)
 from .rcl_params import ConfigError, is_wildcard, ParameterSet, parse_override
 from .rcl_params import read_params_file
 from ..interface import CONTROLLER_NODE, PLANT_NODE
@@ -113,6 +114,34 @@ def _file_of(origin: str) -> str:
     return head if head and tail.isdigit() else origin
 
 
+def _own_origin(arguments: NodeArguments, node: str) -> str:
+    """Return the file (or override) of the first section that sets the node's values."""
+    name = arguments.namespace.rstrip('/') + '/' + node
+    for section, _ in arguments.parameters.matching(name):
+        return _file_of(arguments.parameters.first_origin[section])
+    return node
+
+
+def _check_own_config(arguments: NodeArguments, node: str, values: dict[str, Any]) -> None:
+    """Build the node's own configuration, so a robot it cannot use stops it before rclpy.
+
+    The plant's URDF, its vectors and payload change; the controller's when it has its
+    nominal model without the plant (closed form, or a URDF of its own).
+    """
+    if node not in LOOP_PEERS:
+        return
+    origin = _own_origin(arguments, node)
+    try:
+        if node == PLANT_NODE:
+            check_file_values(origin, {node: values}, plant_config(values))
+        elif values.get('nominal_model') != 'robot_description' or values.get(
+                'robot_description') or values.get('robot_description_file'):
+            controller_config(values)
+    except ConfigError as error:
+        text = str(error)
+        raise ConfigError(text if text.startswith(f'{origin}:') else f'{origin}: {text}') from None
+
+
 def _check_loop_peer(arguments: NodeArguments, node: str, values: dict[str, Any]) -> None:
     """Refuse values that disagree with the other end of the loop, if the arguments name it.
 
@@ -132,10 +161,8 @@ def _check_loop_peer(arguments: NodeArguments, node: str, values: dict[str, Any]
     except ConfigError:
         return  # the peer refuses its own values when it starts
     configs = {node: values, peer: peer_values}
-    plant = plant_config(configs[PLANT_NODE])
-    controller = controller_config(configs[CONTROLLER_NODE])
     path = _file_of(arguments.parameters.first_origin[own_sections[0]])
-    check_nodes_agree(path, plant, controller)
+    build_scenario(path, configs)
 
 
 def check_node_arguments(argv: Sequence[str], node: str) -> dict[str, Any]:
@@ -152,10 +179,13 @@ def check_node_arguments(argv: Sequence[str], node: str) -> dict[str, Any]:
     Raises:
         ConfigError: One line, the same as `load_scenario` gives for the same file: a file
             rcl cannot read, an unknown name in the node's section (or in ``/**`` unknown to
-            every dsmc node), a bad value, or (plant and controller, when the arguments
-            also have the other's section) a sample time or joints that disagree.
+            every dsmc node), a bad value, a robot the node cannot use (a URDF refused,
+            vectors of the wrong length, a payload on an unknown link), or (plant and
+            controller, when the arguments also have the other's section) a sample time or
+            joints that disagree.
     """
     arguments = parse_node_arguments(argv, node)
     values = node_values(arguments.parameters, node, arguments.fully_qualified_name)
+    _check_own_config(arguments, node, values)
     _check_loop_peer(arguments, node, values)
     return values

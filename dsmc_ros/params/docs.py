@@ -32,6 +32,8 @@ def _cell(text: str) -> str:
 
 
 def _default_text(spec: ParameterSpec) -> str:
+    if spec.default == []:
+        return '[]'
     if isinstance(spec.default, list):
         return '[' + ', '.join(repr(v) if isinstance(v, float) else str(v)
                                for v in spec.default) + ']'
@@ -43,14 +45,18 @@ def _default_text(spec: ParameterSpec) -> str:
 
 
 def parameter_table(node: str, specs: tuple[ParameterSpec, ...]) -> str:
-    """Return one Markdown table: name, default, range, live or read-only, description."""
-    lines = [f'`{node}`:', '', '| parameter | default | range | live | description |',
-             '|---|---|---|---|---|']
+    """Return one Markdown table: name, type, default, range, live or read-only, description.
+
+    The type of a per-joint parameter is `double or double[n]`, of a joint vector `T[n]` (n:
+    the robot's joint count).
+    """
+    lines = [f'`{node}`:', '', '| parameter | type | default | range | live | description |',
+             '|---|---|---|---|---|---|']
     for spec in specs:
         live = 'read-only' if spec.read_only else 'live'
         range_text = _cell(spec.range_text())
-        lines.append(f'| `{spec.name}` | `{_default_text(spec)}` | {range_text} | {live} | '
-                     f'{_cell(spec.description)} |')
+        lines.append(f'| `{spec.name}` | {spec.type_text()} | `{_default_text(spec)}` | '
+                     f'{range_text} | {live} | {_cell(spec.description)} |')
     return '\n'.join(lines)
 
 

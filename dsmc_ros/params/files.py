@@ -25,13 +25,12 @@ import difflib
 from pathlib import Path
 from typing import Any, Final
 
+from .configs import (  # noqa: F401 (the builders are re-exported from here)
+    controller_config, controller_gains, GENERAL_CHANGE_PARAMETERS, nominal_from,
+    NOMINAL_PARAMETERS, PAPER_ARM_PARAMETERS, plant_config, reference_from)
 from .rcl_params import (
     ConfigError, is_wildcard, ParameterSet, read_params_file, section_matches)
-from .table import RCLPY_PARAMETER_PREFIXES, RCLPY_SPECS, SPECS
-from ..core.delay import DelayModel
-from ..core.laws import ControllerGains, Law
-from ..core.model import ArmParameters
-from ..core.reference import SinusoidReference
+from .table import NOMINAL_MODELS, RCLPY_PARAMETER_PREFIXES, RCLPY_SPECS, SPECS
 from ..core.scenario import ControllerConfig, PlantConfig
 from ..interface import CONTROLLER_NODE, PLANT_NODE, RECORDER_NODE
 
@@ -46,7 +45,10 @@ def defaults(node: str) -> dict[str, Any]:
 
 def widened(node: str, name: str, value: Any) -> Any:
     """Return a checked value as the node holds it: ints widened to floats where floats are due."""
-    kind = SPECS[node][name].kind
+    spec = SPECS[node][name]
+    kind = spec.kind
+    if spec.per_joint:
+        return float(value) if isinstance(value, (int, float)) else [float(v) for v in value]
     if kind == 'float':
         return float(value)
     if kind == 'float_list':
@@ -171,69 +173,6 @@ def check_sections(parameters: ParameterSet, nodes: tuple[str, ...] = NODES) -> 
                 f'{", ".join(names)}{hint}')
 
 
-def plant_config(values: Mapping[str, Any]) -> PlantConfig:
-    """Build a PlantConfig from (a subset of) plant parameter values over the defaults."""
-    merged = defaults(PLANT_NODE)
-    merged.update(validate(PLANT_NODE, values))
-    return PlantConfig(
-        joints=tuple(merged['joints']),
-        arm=ArmParameters(m1=merged['m1'], m2=merged['m2'], l1=merged['l1'], l2=merged['l2'],
-                          g=merged['g']),
-        sample_time=merged['sample_time'],
-        substeps=merged['substeps'],
-        initial_position=tuple(merged['initial_position']),
-        initial_velocity=tuple(merged['initial_velocity']),
-        duration=merged['duration'],
-        mode=merged['mode'],
-        command_timeout=merged['command_timeout'],
-        mass_change_time=merged['mass_change_time'],
-        mass_change_m1=merged['mass_change_m1'],
-        mass_change_m2=merged['mass_change_m2'],
-        torque_limit=merged['torque_limit'],
-        start_subscribers=merged['start_subscribers'],
-        delay=DelayModel(delay=merged['command_delay'],
-                         miss_probability=merged['command_miss_probability'],
-                         seed=merged['command_miss_seed']),
-    )
-
-
-def controller_gains(values: Mapping[str, Any]) -> ControllerGains:
-    """Build ControllerGains from controller parameter values (law, eta_*, epsilon, ...)."""
-    return ControllerGains(
-        law=Law(values['law']), eta_eq=values['eta_eq'], eta_sm=values['eta_sm'],
-        epsilon=values['epsilon'], lambdas=tuple(values['lambda']),
-        torque_limit=values['torque_limit'])
-
-
-def reference_from(values: Mapping[str, Any]) -> SinusoidReference:
-    """Build the reference trajectory from controller parameter values."""
-    return SinusoidReference(
-        offset=values['reference_offset'], amplitude=values['reference_amplitude'],
-        frequency=values['reference_frequency'], phase=values['reference_phase'])
-
-
-def nominal_from(values: Mapping[str, Any]) -> ArmParameters:
-    """Build the nominal model of eq. (14) from controller parameter values."""
-    return ArmParameters(m1=values['nominal_m1'], m2=values['nominal_m2'],
-                         l1=values['nominal_l1'], l2=values['nominal_l2'],
-                         g=values['nominal_g'])
-
-
-def controller_config(values: Mapping[str, Any]) -> ControllerConfig:
-    """Build a ControllerConfig from (a subset of) controller parameter values."""
-    merged = defaults(CONTROLLER_NODE)
-    merged.update(validate(CONTROLLER_NODE, values))
-    return ControllerConfig(
-        joints=tuple(merged['joints']),
-        gains=controller_gains(merged),
-        sample_time=merged['sample_time'],
-        reference=reference_from(merged),
-        nominal=nominal_from(merged),
-        state_timeout=merged['state_timeout'],
-        start_subscribers=merged['start_subscribers'],
-    )
-
-
 def check_nodes_agree(where: str | Path, plant: PlantConfig,
                       controller: ControllerConfig) -> None:
     """Raise ConfigError (naming `where`) unless both nodes have one sample time and joint list.
@@ -244,28 +183,84 @@ def check_nodes_agree(where: str | Path, plant: PlantConfig,
         raise ConfigError(
             f'{where}: sample_time differs between {PLANT_NODE} ({plant.sample_time}) and '
             f'{CONTROLLER_NODE} ({controller.sample_time})')
+    if len(plant.joints) != len(controller.joints):
+        raise ConfigError(
+            f'{where}: the joint counts differ: {PLANT_NODE} has {len(plant.joints)} '
+            f'({", ".join(plant.joints)}), {CONTROLLER_NODE} {len(controller.joints)} '
+            f'({", ".join(controller.joints)})')
     if plant.joints != controller.joints:
         raise ConfigError(
             f'{where}: joints differ between {PLANT_NODE} ({", ".join(plant.joints)}) and '
             f'{CONTROLLER_NODE} ({", ".join(controller.joints)})')
 
 
+def _refuse_given(path: str | Path, node: str, given: Mapping[str, Any],
+                  names: tuple[str, ...], why: str) -> None:
+    """Refuse a params file that sets any of `names` (they do not apply, `why`)."""
+    found = [name for name in names if name in given]
+    if found:
+        raise ConfigError(f'{path}: {node}: {", ".join(found)} {why}')
+
+
+def check_file_values(path: str | Path, values: Mapping[str, Mapping[str, Any]],
+                      plant: PlantConfig) -> None:
+    """Refuse parameters a params file sets for another kind of robot or change.
+
+    For a URDF plant the paper's m1, m2, l1, l2, mass_change_m1, mass_change_m2; for the
+    closed form mass_change_m1/m2 beside the general change that replaces them; for a
+    nominal_model robot_description the closed form's nominal_m1 ... nominal_l2.
+    """
+    plant_values = values.get(PLANT_NODE, {})
+    if plant.robot is not None:
+        _refuse_given(path, PLANT_NODE, plant_values, PAPER_ARM_PARAMETERS,
+                      "are the paper's closed-form arm's: a URDF arm takes its masses from the "
+                      'URDF and its payload change from mass_change_links or payload_frame')
+    elif any(name in plant_values for name in GENERAL_CHANGE_PARAMETERS):
+        _refuse_given(path, PLANT_NODE, plant_values, ('mass_change_m1', 'mass_change_m2'),
+                      'and mass_change_links / payload_frame both set the payload change: '
+                      'give one of them')
+    controller_values = values.get(CONTROLLER_NODE, {})
+    if controller_values.get('nominal_model') == NOMINAL_MODELS[1]:
+        _refuse_given(path, CONTROLLER_NODE, controller_values, NOMINAL_PARAMETERS,
+                      "are the closed-form nominal model's: nominal_model robot_description "
+                      'takes the masses and lengths from the URDF')
+
+
+def build_scenario(path: str | Path, values: Mapping[str, Mapping[str, Any]]
+                   ) -> tuple[PlantConfig, ControllerConfig]:
+    """Build and cross-check the plant and controller of a params file's values.
+
+    Raises:
+        ConfigError: One line starting with `path`: a URDF that cannot be read or is refused,
+            vectors of the wrong length, unknown payload links, joints or sample times that
+            disagree, parameters of the other kind of robot.
+    """
+    try:
+        plant = plant_config(values.get(PLANT_NODE, {}))
+        check_file_values(path, values, plant)
+        controller = controller_config(values.get(CONTROLLER_NODE, {}), plant.model,
+                                       dict(plant.locked_joints))
+    except ConfigError as error:
+        text = str(error)
+        raise ConfigError(text if text.startswith(f'{path}:') else f'{path}: {text}') from None
+    check_nodes_agree(path, plant, controller)
+    return plant, controller
+
+
 def load_scenario(path: str | Path) -> tuple[PlantConfig, ControllerConfig]:
     """Read and check a params file; return the plant and controller configurations.
 
     Every section must apply to a dsmc node (`check_sections`) and every value of the three
-    nodes must pass `node_values`, so what this accepts, dsmc_bringup's nodes accept.
+    nodes must pass `node_values`, so what this accepts, dsmc_bringup's nodes accept. The
+    robot and the cross-checks are `build_scenario`'s.
 
     Raises:
         ConfigError: One line naming the file (and line) and the reason: a bad or unknown
-            value, a section for no dsmc node, or plant and controller disagreeing on the
-            sample time or the joints.
+            value, a section for no dsmc node, a robot or payload that cannot be built, or
+            plant and controller disagreeing on the sample time or the joints.
 
     """
     parameters = read_params_file(path)
     check_sections(parameters)
     values = {node: node_values(parameters, node) for node in NODES}
-    plant = plant_config(values[PLANT_NODE])
-    controller = controller_config(values[CONTROLLER_NODE])
-    check_nodes_agree(path, plant, controller)
-    return plant, controller
+    return build_scenario(path, values)

@@ -2,6 +2,15 @@
 
 `ParameterSpec.check` is the one validation of a value, used by the nodes' on-set callbacks,
 by the params-file loader and by the offline tools alike. No rclpy here.
+
+Two kinds of parameters depend on the robot's joint count n, which the spec alone does not
+know; the loader (dsmc_ros.params.configs) and the nodes check their length against it:
+
+- `per_joint`: a double for every joint, or a double array of one value per joint (gains,
+  torque limits). The nodes declare it with dynamic typing. `kind` stays the default's type
+  ('float' for eta_sm, 'float_list' for lambda), so code that types a parameter by its
+  default keeps working.
+- `joint_vector`: an array of one value per joint (joints, the initial state, the reference).
 """
 from __future__ import annotations
 
@@ -38,6 +47,9 @@ class ParameterSpec:
         read_only: True where the value cannot change while the node runs.
         choices: Allowed strings, for string parameters.
         length: Required list length, or None.
+        per_joint: A double (every joint) or a double array of one value per joint.
+        joint_vector: An array of one value per joint (its length is the joint count).
+        element: The element kind of a list whose default is empty: 'str' or 'float'.
 
     """
 
@@ -51,10 +63,13 @@ class ParameterSpec:
     read_only: bool = False
     choices: tuple[str, ...] = ()
     length: int | None = None
+    per_joint: bool = False
+    joint_vector: bool = False
+    element: str = 'float'
 
     @property
     def kind(self) -> str:
-        """'bool', 'float', 'int', 'str', 'float_list' or 'str_list'."""
+        """'bool', 'float', 'int', 'str', 'float_list' or 'str_list' (the default's type)."""
         if isinstance(self.default, bool):
             return 'bool'
         if isinstance(self.default, float):
@@ -63,7 +78,8 @@ class ParameterSpec:
             return 'int'
         if isinstance(self.default, str):
             return 'str'
-        if isinstance(self.default[0], str):
+        first = self.default[0] if self.default else ('' if self.element == 'str' else 0.0)
+        if isinstance(first, str):
             return 'str_list'
         return 'float_list'
 
@@ -77,9 +93,34 @@ class ParameterSpec:
             f'< {self.maximum:g}' if self.exclusive_maximum else f'<= {self.maximum:g}')
         return f'{low} x {high}'.strip() if (low or high) else 'any'
 
+    def type_text(self) -> str:
+        """Return the parameter's type as the docs show it, e.g. 'double or double[n]'."""
+        if self.per_joint:
+            return 'double or double[n]'
+        names = {'bool': 'bool', 'float': 'double', 'int': 'integer', 'str': 'string',
+                 'float_list': 'double[]', 'str_list': 'string[]'}
+        text = names[self.kind]
+        if self.joint_vector:
+            return text.replace('[]', '[n]')
+        return text if self.length is None else text.replace('[]', f'[{self.length}]')
+
     def check(self, value: Any) -> str | None:
-        """Return why `value` is not acceptable for this parameter, or None if it is."""
+        """Return why `value` is not acceptable for this parameter, or None if it is.
+
+        A `per_joint` parameter takes a number or a non-empty list of numbers; the length of
+        a list (the joint count) is checked by the loader and the nodes.
+        """
         kind = self.kind
+        if self.per_joint:
+            if isinstance(value, bool) or not isinstance(value, (int, float, Sequence)) or (
+                    isinstance(value, (str, bytes))):
+                return (f'{self.name} must be a number (every joint) or a list of numbers (one '
+                        f'per joint), got {shown_value(value)}')
+            if isinstance(value, (int, float)):
+                return self._check_number(value)
+            if not value:
+                return f'{self.name} needs at least one value'
+            kind = 'float_list'
         if kind == 'bool':
             if not isinstance(value, bool):
                 return f'{self.name} must be true or false, got {shown_value(value)}'

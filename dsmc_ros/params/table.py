@@ -19,6 +19,8 @@ from ..core.reference import PAPER_AMPLITUDE, PAPER_FREQUENCY, PAPER_OFFSET, PAP
 from ..interface import CONTROLLER_NODE, PLANT_NODE, RECORDER_NODE, TOPIC_TYPES
 
 MODES = ('lockstep', 'realtime')
+NOMINAL_MODELS = ('closed_form', 'robot_description')
+"""Values of the controller's `nominal_model`."""
 COMMAND_INTERFACES = ('joint_commands', 'effort_commands')
 DEFAULT_JOINTS = ('joint1', 'joint2')
 PAPER_INITIAL_VELOCITY = (0.2 * math.pi, 0.0)
@@ -54,24 +56,49 @@ LOOP_PROCESS_PARAMETERS: tuple[ParameterSpec, ...] = (
 """The process settings of the loop's nodes (plant and controller): scheduling, memory,
 transport, resend history (docs/realtime.md)."""
 
+ROBOT_DESCRIPTION_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('robot_description', '', 'URDF text of the arm (as robot_state_publisher '
+                  "takes it); empty: the paper's closed-form arm of eq. (29) (dsmc_plant: from "
+                  'm1, m2, l1, l2, g); not with robot_description_file', read_only=True),
+    ParameterSpec('robot_description_file', '', 'URDF file of the arm: absolute, relative to '
+                  "the working directory, or package://dsmc_ros/<path> (the package's share "
+                  'directory, else its source tree); not with robot_description',
+                  read_only=True),
+)
+"""Where a node's URDF comes from (docs/robot-models.md#urdf-robots-in-params-files)."""
+
 PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('joints', list(DEFAULT_JOINTS), 'Joint names, in the order of q1, q2',
-                  read_only=True, length=2),
-    ParameterSpec('m1', 1.0, 'Point mass at the end of link 1 [kg]', **_MASS),
-    ParameterSpec('m2', 1.0, 'Point mass at the end of link 2 [kg]', **_MASS),
-    ParameterSpec('l1', 1.0, 'Length of link 1 [m]', read_only=True, **_LENGTH),
-    ParameterSpec('l2', 1.0, 'Length of link 2 [m]', read_only=True, **_LENGTH),
-    ParameterSpec('g', STANDARD_GRAVITY, 'Gravitational acceleration [m/s^2]',
-                  minimum=0.0, maximum=100.0, read_only=True),
+    *ROBOT_DESCRIPTION_PARAMETERS,
+    ParameterSpec('locked_joints', [], "URDF joints held still (e.g. a gripper's fingers), "
+                  'each at its locked_positions value; they leave `joints`', read_only=True,
+                  element='str'),
+    ParameterSpec('locked_positions', [], 'Positions of locked_joints, one each [rad or m]',
+                  minimum=-100.0, maximum=100.0, read_only=True),
+    ParameterSpec('joints', list(DEFAULT_JOINTS), 'Joint names, in the order of q, dq, tau: '
+                  "the closed form's joint1, joint2, or exactly the URDF's moving joints in "
+                  'file order (its default), locked ones left out', read_only=True,
+                  joint_vector=True, element='str'),
+    ParameterSpec('m1', 1.0, 'Point mass at the end of link 1 [kg] (the closed form only)',
+                  **_MASS),
+    ParameterSpec('m2', 1.0, 'Point mass at the end of link 2 [kg] (the closed form only)',
+                  **_MASS),
+    ParameterSpec('l1', 1.0, 'Length of link 1 [m] (the closed form only)', read_only=True,
+                  **_LENGTH),
+    ParameterSpec('l2', 1.0, 'Length of link 2 [m] (the closed form only)', read_only=True,
+                  **_LENGTH),
+    ParameterSpec('g', STANDARD_GRAVITY, 'Gravitational acceleration [m/s^2] (a URDF arm: '
+                  'along -z)', minimum=0.0, maximum=100.0, read_only=True),
     ParameterSpec('sample_time', 0.0001, 'Sample time Ts [s]; the torque is held over each '
                   'sample', minimum=1e-6, maximum=1.0, read_only=True),
     ParameterSpec('substeps', 1, 'RK4 steps per sample', minimum=1, maximum=1000,
                   read_only=True),
-    ParameterSpec('initial_position', [1.0, 0.8], 'Initial joint angles q(0) [rad]',
-                  minimum=-100.0, maximum=100.0, read_only=True, length=2),
+    ParameterSpec('initial_position', [1.0, 0.8], 'Initial joint positions q(0), one per '
+                  "joint [rad or m]; default: the paper's (closed form), zeros (URDF)",
+                  minimum=-100.0, maximum=100.0, read_only=True, joint_vector=True),
     ParameterSpec('initial_velocity', list(PAPER_INITIAL_VELOCITY),
-                  'Initial joint velocities dq(0) [rad/s]', minimum=-1000.0, maximum=1000.0,
-                  read_only=True, length=2),
+                  'Initial joint velocities dq(0), one per joint [rad/s or m/s]; default: '
+                  "the paper's (closed form), zeros (URDF)", minimum=-1000.0, maximum=1000.0,
+                  read_only=True, joint_vector=True),
     ParameterSpec('duration', 12.0, 'Simulation time after which the plant exits [s]',
                   minimum=0.0, maximum=1e6, exclusive_minimum=True, read_only=True),
     ParameterSpec('mode', 'lockstep', 'lockstep: wait for the command answering each state; '
@@ -104,11 +131,26 @@ PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'holds simulation time (lockstep) [s]', minimum=0.001, maximum=3600.0),
     ParameterSpec('mass_change_time', 6.0, 'Simulation time of the scheduled payload change '
                   '[s]; negative disables it', minimum=-1.0, maximum=1e6, read_only=True),
-    ParameterSpec('mass_change_m1', 1.5, 'm1 after a payload change [kg]', **_MASS),
-    ParameterSpec('mass_change_m2', 1.25, 'm2 after a payload change [kg]', **_MASS),
-    ParameterSpec('torque_limit', 200.0, 'Largest accepted |effort command| per joint [N m]; '
-                  'larger commands are rejected', minimum=0.0, maximum=1e6,
-                  exclusive_minimum=True),
+    ParameterSpec('mass_change_m1', 1.5, 'm1 after a payload change [kg] (the closed form, '
+                  'unless mass_change_links or payload_frame is set)', **_MASS),
+    ParameterSpec('mass_change_m2', 1.25, 'm2 after a payload change [kg] (the closed form, '
+                  'unless mass_change_links or payload_frame is set)', **_MASS),
+    ParameterSpec('mass_change_links', [], 'Links whose masses a payload change sets (any '
+                  'robot; the closed form: link1, link2), to mass_change_link_masses',
+                  element='str'),
+    ParameterSpec('mass_change_link_masses', [], 'New masses of mass_change_links, one each '
+                  '[kg]', minimum=0.0, maximum=1000.0),
+    ParameterSpec('payload_frame', '', 'Link or frame where a payload change adds a point '
+                  'mass of payload_mass (any robot; the closed form: link2 or tool); empty: '
+                  'none'),
+    ParameterSpec('payload_mass', 0.0, 'Mass of the payload at payload_frame [kg] (0: none)',
+                  minimum=0.0, maximum=1000.0),
+    ParameterSpec('payload_offset', [0.0, 0.0, 0.0], 'Position of the payload in '
+                  'payload_frame [m]', minimum=-100.0, maximum=100.0, length=3),
+    ParameterSpec('torque_limit', 200.0, 'Largest accepted |effort command| per joint [N m or '
+                  'N]; larger commands are saturated to it; default: 200 (closed form), the '
+                  "URDF's <limit effort> (1e6 without one)", minimum=0.0, maximum=1e6,
+                  exclusive_minimum=True, per_joint=True),
     ParameterSpec('start_subscribers', 1, 'Matched joint_states subscribers to wait for before '
                   'the first sample (the controller; 2 with a recorder, whose /clock and '
                   'mass_change subscriptions are awaited too)', minimum=1, maximum=100,
@@ -116,37 +158,52 @@ PLANT_PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 
 CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec('joints', list(DEFAULT_JOINTS), 'Joint names, in the order of q1, q2; '
-                  'joint_states are matched by name', read_only=True, length=2),
+    ParameterSpec('nominal_model', NOMINAL_MODELS[0], 'Nominal model of laws (13), (16): '
+                  'closed_form = eq. (29) from nominal_m1 ... nominal_g; robot_description = '
+                  "the URDF of this node's robot_description(_file), else the plant's "
+                  '(its robot_description topic)', read_only=True, choices=NOMINAL_MODELS),
+    *ROBOT_DESCRIPTION_PARAMETERS,
+    ParameterSpec('joints', list(DEFAULT_JOINTS), 'Joint names, in the order of q, tau: the '
+                  "plant's; joint_states are matched by name; default with nominal_model "
+                  "robot_description: the model's joints", read_only=True, joint_vector=True,
+                  element='str'),
     ParameterSpec('law', Law.MODEL_FREE_DSMC.value, 'Control law: model_free_dsmc = eq. (28), '
                   'dsmc = eq. (16), computed_torque = eq. (13)', choices=LAW_NAMES),
-    ParameterSpec('eta_eq', 27.5, 'eta_eq of eq. (27) [N m]; eq. (28) uses eta_eq + eta_sm',
-                  minimum=0.0, maximum=1e6),
-    ParameterSpec('eta_sm', 27.5, 'eta_sm of eq. (17) [N m]', minimum=0.0, maximum=1e6),
-    ParameterSpec('epsilon', 0.03, 'Boundary-layer width epsilon of eq. (17) [rad]',
-                  minimum=0.0, maximum=100.0, exclusive_minimum=True),
+    ParameterSpec('eta_eq', 27.5, 'eta_eq of eq. (27) [N m], every joint or one per joint; '
+                  'eq. (28) uses eta_eq + eta_sm', minimum=0.0, maximum=1e6, per_joint=True),
+    ParameterSpec('eta_sm', 27.5, 'eta_sm of eq. (17) [N m], every joint or one per joint',
+                  minimum=0.0, maximum=1e6, per_joint=True),
+    ParameterSpec('epsilon', 0.03, 'Boundary-layer width epsilon of eq. (17) [rad], every '
+                  'joint or one per joint (docs/paper-decisions.md)', minimum=0.0,
+                  maximum=100.0, exclusive_minimum=True, per_joint=True),
     ParameterSpec('lambda', [-0.4, -0.4], 'Diagonal of Lambda in sigma(k) = e(k) + Lambda '
-                  'e(k-1), eq. (8), per joint (dimensionless)', minimum=-1.0, maximum=1.0,
-                  exclusive_minimum=True, exclusive_maximum=True, length=2),
+                  'e(k-1), eq. (8): every joint or one per joint (dimensionless); the default '
+                  'is -0.4 for every joint', minimum=-1.0, maximum=1.0, exclusive_minimum=True,
+                  exclusive_maximum=True, per_joint=True),
     ParameterSpec('sample_time', 0.0001, "Sample time Ts [s]; must equal the plant's",
                   minimum=1e-6, maximum=1.0, read_only=True),
-    ParameterSpec('reference_offset', list(PAPER_OFFSET), 'Reference offset per joint [rad]',
-                  minimum=-100.0, maximum=100.0, length=2),
+    ParameterSpec('reference_offset', list(PAPER_OFFSET), 'Reference offset per joint [rad]; '
+                  "the default is the paper's two joints'", minimum=-100.0, maximum=100.0,
+                  joint_vector=True),
     ParameterSpec('reference_amplitude', list(PAPER_AMPLITUDE),
                   'Reference amplitude per joint [rad]', minimum=-100.0, maximum=100.0,
-                  length=2),
+                  joint_vector=True),
     ParameterSpec('reference_frequency', list(PAPER_FREQUENCY),
-                  'Reference frequency per joint [Hz]', minimum=0.0, maximum=1000.0, length=2),
+                  'Reference frequency per joint [Hz]', minimum=0.0, maximum=1000.0,
+                  joint_vector=True),
     ParameterSpec('reference_phase', list(PAPER_PHASE), 'Reference phase per joint [rad]',
-                  minimum=-100.0, maximum=100.0, length=2),
+                  minimum=-100.0, maximum=100.0, joint_vector=True),
     ParameterSpec('nominal_m1', 1.0, 'Nominal m1 of the model in eq. (14) [kg]', **_MASS),
     ParameterSpec('nominal_m2', 1.0, 'Nominal m2 of the model in eq. (14) [kg]', **_MASS),
     ParameterSpec('nominal_l1', 1.0, 'Nominal l1 of the model in eq. (14) [m]', **_LENGTH),
     ParameterSpec('nominal_l2', 1.0, 'Nominal l2 of the model in eq. (14) [m]', **_LENGTH),
     ParameterSpec('nominal_g', STANDARD_GRAVITY, 'Nominal g of the model in eq. (14) '
-                  '[m/s^2]', minimum=0.0, maximum=100.0),
-    ParameterSpec('torque_limit', 150.0, 'Per-joint torque saturation of the command [N m]',
-                  minimum=0.0, maximum=1e6, exclusive_minimum=True),
+                  "[m/s^2]; also the gravity of this node's own URDF", minimum=0.0,
+                  maximum=100.0),
+    ParameterSpec('torque_limit', 150.0, 'Torque saturation of the command [N m], every joint '
+                  "or one per joint; default: 150 (closed form), the URDF's <limit effort> "
+                  '(nominal_model robot_description)', minimum=0.0, maximum=1e6,
+                  exclusive_minimum=True, per_joint=True),
     ParameterSpec('state_timeout', 1.0, 'Wall time without a valid joint_states message '
                   'after which the controller stops commanding [s]',
                   minimum=0.001, maximum=3600.0),
