@@ -52,9 +52,7 @@ from .robot_model import as_robot_model, RobotModel, stack_models
 from .scenario import ControllerConfig, PlantConfig
 from .simulation import mass_event
 from .study_metrics import (
-    DEFAULT_DIVERGENCE_BOUND, FloatArray, NO_CHANGE, ROW_E1 as _E1, ROW_E2 as _E2,
-    ROW_SIGMA1 as _SIGMA1, ROW_SIGMA2 as _SIGMA2, ROW_U1 as _U1, ROW_U2 as _U2,
-    StudyMetricsAccumulator)
+    DEFAULT_DIVERGENCE_BOUND, FloatArray, NO_CHANGE, sample_rows, StudyMetricsAccumulator)
 
 BatchProgress = Callable[[int, int], None]
 """progress(samples_done, samples_total) of the longest scenario."""
@@ -64,7 +62,7 @@ METRIC_BLOCK = 64
 MISS_BLOCK = 1024
 """Miss draws taken per scenario at a time (any size gives the same draws)."""
 MAX_RECORDED_VALUES = 200_000_000
-"""Most float64 values `simulate_batch(record=True)` stores (1.6 GB): samples x 8 x N."""
+"""Most float64 values `simulate_batch(record=True)` stores (1.6 GB): samples x 4n x N."""
 
 
 @dataclass(frozen=True)
@@ -157,19 +155,22 @@ def simulate_batch(
         raise ValueError(f'divergence_bound must be finite and > 0, got {divergence_bound!r}')
     sample_counts = np.array([p.sample_count for p in plants], dtype=np.int64)
     total = int(sample_counts.max())
-    if record and total * 8 * count > MAX_RECORDED_VALUES:
-        raise ValueError(f'recording {count} scenarios of {total} samples needs '
-                         f'{total * 8 * count:,} values, more than {MAX_RECORDED_VALUES:,}: '
-                         'record fewer scenarios or shorter runs')
     changes = np.array([NO_CHANGE if p.mass_change_sample is None else p.mass_change_sample
                         for p in plants], dtype=np.int64)
     models = _models([p.robot if p.robot is not None else (p.arm, p.joints) for p in plants])
-    if len({m.joint_count for m in models}) != 1 or models[0].joint_count != 2:
-        raise ValueError('the batch simulator runs two-joint arms (its study metrics are '
-                         'those of two joints)')
+    joints = models[0].joint_count
+    if any(m.joint_count != joints for m in models):
+        raise ValueError('a batch runs arms of one joint count, got '
+                         f'{sorted({m.joint_count for m in models})}')
+    width = 4 * joints  # q, dq, tau, sigma per sample
+    if record and total * width * count > MAX_RECORDED_VALUES:
+        raise ValueError(f'recording {count} scenarios of {total} samples needs '
+                         f'{total * width * count:,} values, more than {MAX_RECORDED_VALUES:,}: '
+                         'record fewer scenarios or shorter runs')
     before = stack_models(models)
     after = stack_models([m if k == NO_CHANGE else m.with_mass_change(p.scheduled_change)
                           for m, k, p in zip(models, changes, plants)])
+    errors, sigmas, torques = sample_rows(joints)
     with np.errstate(all='ignore'):
         loop = _BatchLoop(plants, controllers, sample_time, total)
         accumulator = StudyMetricsAccumulator(
@@ -177,11 +178,11 @@ def simulate_batch(
             divergence_bound, window_samples)
         step = before.where(changes <= 0, after).make_plant_step(sample_time, substeps)
         change_samples = {int(k) for k in changes if 0 < k < total}
-        recorded = np.empty((total, 8, count)) if record else None
-        # The samples of the current block, rows e1, e2, sigma1, sigma2, u1, u2: the loop
-        # writes each sample's row in place, the metrics read it, and the divergence check
-        # searches the block's rows.
-        block = np.zeros((METRIC_BLOCK, 6, count))
+        recorded = np.empty((total, width, count)) if record else None
+        # The samples of the current block, rows e, sigma, u (n each): the loop writes each
+        # sample's rows in place, the metrics read them, and the divergence check searches
+        # the block's rows.
+        block = np.zeros((METRIC_BLOCK, 3 * joints, count))
         for first in range(0, total, METRIC_BLOCK):
             length = min(METRIC_BLOCK, total - first)
             for row in range(length):
@@ -190,14 +191,13 @@ def simulate_batch(
                     step.set_dynamics(before.where(changes <= sample, after))
                 values = block[row]
                 loop.control(sample, values)
-                torque = values[_U1:_U2 + 1]
-                accumulator.add_sample(sample, values[_E1:_E2 + 1],
-                                       values[_SIGMA1:_SIGMA2 + 1], torque,
+                torque = values[torques]
+                accumulator.add_sample(sample, values[errors], values[sigmas], torque,
                                        sample * sample_time)
                 if recorded is not None:
-                    recorded[sample, 0:4] = loop.state
-                    recorded[sample, 4:6] = torque
-                    recorded[sample, 6:8] = values[_SIGMA1:_SIGMA2 + 1]
+                    recorded[sample, 0:2 * joints] = loop.state
+                    recorded[sample, 2 * joints:3 * joints] = torque
+                    recorded[sample, 3 * joints:] = values[sigmas]
                 step(loop.state, torque)
             accumulator.check_divergence(
                 block[:length], first, np.arange(first, first + length) * sample_time)
@@ -215,7 +215,7 @@ class _BatchLoop:
     """The controller side of a batch: reference, laws, saturation, delay model, state.
 
     `control(sample, row)` writes e(k), sigma(k) and the torque u(k) held over [t_k, t_k+1)
-    into `row` (shape (6, N)), as one sample of `simulate` does before its plant step.
+    into `row` (shape (3n, N)), as one sample of `simulate` does before its plant step.
     """
 
     def __init__(self, plants: Sequence[PlantConfig], controllers: Sequence[ControllerConfig],
@@ -225,6 +225,7 @@ class _BatchLoop:
         self.state = np.array([(*p.initial_position, *p.initial_velocity) for p in plants],
                               dtype=np.float64).T.copy()
         joints = self.joints = len(self.state) // 2
+        self._rows = sample_rows(joints)
         gains = [c.gains for c in controllers]
         laws = [g.law for g in gains]
         expanded = [g.per_joint(joints) for g in gains]
@@ -280,7 +281,7 @@ class _BatchLoop:
             self._misses = np.zeros((MISS_BLOCK, count), dtype=bool)
 
     def reference(self, sample: int) -> FloatArray:
-        """Return qd(sample) [rad], shape (2, 1) for a shared reference, else (2, N)."""
+        """Return qd(sample) [rad], shape (n, 1) for a shared reference, else (n, N)."""
         if self._table is not None:
             return self._table[sample + 1]
         angle = self._omega * (sample * self.sample_time) + self._phase
@@ -291,12 +292,13 @@ class _BatchLoop:
         reference = self._next_reference
         self._next_reference = self.reference(sample + 1)
         q = self.state[:self.joints]
-        error = row[_E1:_E2 + 1]
-        sigma = row[_SIGMA1:_SIGMA2 + 1]
+        errors, sigmas, torques = self._rows
+        error = row[errors]
+        sigma = row[sigmas]
         np.subtract(q, reference, out=error)
         np.multiply(self.lambdas, self.previous_error, out=sigma)
         np.add(error, sigma, out=sigma)
-        torque = row[_U1:_U2 + 1] if self.ideal else self._torque
+        torque = row[torques] if self.ideal else self._torque
         switching = batch_switching_torque(sigma, self.gain, self.epsilon)
         if self.any_model:
             equivalent = batch_equivalent_control(
@@ -316,7 +318,7 @@ class _BatchLoop:
             np.maximum(torque, self.negative_limit, out=torque)
         self.previous_error = error  # a view of this sample's row, read before it is reused
         if not self.ideal:
-            self._delay(sample, torque, row[_U1:_U2 + 1])
+            self._delay(sample, torque, row[torques])
 
     def _delay(self, sample: int, answer: FloatArray, applied: FloatArray) -> None:
         """u(k) = tau(k - d) if k >= d and m(k) is false, else u(k - 1); u(-1) = 0."""
@@ -335,10 +337,11 @@ class _BatchLoop:
 
 def _trajectory(plant: PlantConfig, controller: ControllerConfig,
                 recorded: FloatArray) -> Trajectory:
-    """Build one scenario's Trajectory as `simulate` does, from its rows (total, 8)."""
+    """Build one scenario's Trajectory as `simulate` does, from its rows (total, 4n)."""
     sample_time = plant.sample_time
     total = plant.sample_count
     data = recorded[:total]
+    n = data.shape[1] // 4
     times = np.arange(-1, total + 1) * sample_time
     reference, _, _ = controller.reference.evaluate(times)
     model = plant.model
@@ -349,8 +352,9 @@ def _trajectory(plant: PlantConfig, controller: ControllerConfig,
                                  model.with_mass_change(plant.scheduled_change), 'scheduled',
                                  plant.scheduled_change))
     return Trajectory(
-        t=times[1:total + 1], q=data[:, 0:2].copy(), dq=data[:, 2:4].copy(),
-        qd=reference[1:total + 1], tau=data[:, 4:6].copy(), sigma=data[:, 6:8].copy(),
+        t=times[1:total + 1], q=data[:, 0:n].copy(), dq=data[:, n:2 * n].copy(),
+        qd=reference[1:total + 1], tau=data[:, 2 * n:3 * n].copy(),
+        sigma=data[:, 3 * n:].copy(),
         joints=plant.joints, sample_time=sample_time, epsilon=controller.gains.layer_width,
         mass_change_time=plant.mass_change_time if change is not None and change < total
         else None, events=tuple(events))

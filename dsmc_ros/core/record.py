@@ -68,5 +68,5 @@ class Trajectory:
         return self.q - self.qd
 
     def as_columns(self) -> NDArray[np.float64]:
-        """Return the CSV table, shape (N, 11), in CSV_COLUMNS order."""
+        """Return the CSV table, shape (N, 1 + 5 n), in the order of trajectory.csv's columns."""
         return np.column_stack((self.t, self.q, self.dq, self.qd, self.tau, self.sigma))

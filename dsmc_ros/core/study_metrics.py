@@ -5,6 +5,9 @@ The metric definitions live here, once (docs/studies.md documents each one):
 its scenarios, and `dsmc_ros.results.metrics.compute_metrics` runs the same accumulator over a
 recorded trajectory. Sums run sample after sample, so each scenario's figures do not depend on
 the other scenarios of its batch.
+
+For n joints every sum over the joints runs in joint order, e1 first (for the paper's two
+exactly the operations of the two-joint formulas), and the RMS error divides by n N.
 """
 from __future__ import annotations
 
@@ -23,8 +26,38 @@ DEFAULT_DIVERGENCE_BOUND = 10.0
 NO_CHANGE = np.iinfo(np.int64).max
 """Mass-change sample of a scenario without a payload change (never reached)."""
 
-# Rows of one sample in the batch loop, shape (6, N): e(k), sigma(k) of eq. (8), u(k) held.
+# Rows of one sample in the batch loop, shape (3n, N): e(k), sigma(k) of eq. (8), u(k) held,
+# n rows each (`sample_rows`); for two joints these.
 ROW_E1, ROW_E2, ROW_SIGMA1, ROW_SIGMA2, ROW_U1, ROW_U2 = range(6)
+
+
+def sample_rows(joint_count: int) -> tuple[slice, slice, slice]:
+    """Return the rows of e, sigma and u in one sample of the batch loop (shape (3n, N))."""
+    n = joint_count
+    return slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n)
+
+
+def joint_sum(values: FloatArray) -> FloatArray:
+    """Return values[0] + values[1] + ... (the joints, in order), shape values.shape[1:]."""
+    total = values[0] + values[1] if len(values) > 1 else values[0].copy()
+    for row in range(2, len(values)):
+        total += values[row]
+    return total
+
+
+def joint_max(values: FloatArray) -> FloatArray:
+    """Return the elementwise maximum over the joints (axis 0), in joint order."""
+    largest = np.maximum(values[0], values[1]) if len(values) > 1 else values[0].copy()
+    for row in range(2, len(values)):
+        np.maximum(largest, values[row], out=largest)
+    return largest
+
+
+def joint_norm(values: FloatArray) -> FloatArray:
+    """Return ||values|| over the joints (axis 0): hypot for two, else sqrt of the squares."""
+    if len(values) == 2:
+        return np.hypot(values[0], values[1])
+    return np.sqrt(joint_sum(values * values))
 
 
 @dataclass(frozen=True)
@@ -44,22 +77,23 @@ class StudyMetric:
 
 
 STUDY_METRICS: tuple[StudyMetric, ...] = (
-    StudyMetric('rms_error', 'rad', 'sqrt(sum_k (e1^2 + e2^2) / (2 N)), all N samples'),
+    StudyMetric('rms_error', 'rad', 'sqrt(sum_k (e1^2 + ... + en^2) / (n N)), all N samples '
+                'of n joints'),
     StudyMetric('max_abs_error', 'rad', 'max_k max_i |e_i(k)|, all samples'),
     StudyMetric('rms_error_before_change', 'rad', 'rms_error over the samples k < k_c'),
     StudyMetric('max_abs_error_before_change', 'rad', 'max_abs_error over k < k_c'),
     StudyMetric('rms_error_after_change', 'rad', 'rms_error over k >= k_c (nan without a '
                 'change in the run)'),
     StudyMetric('max_abs_error_after_change', 'rad', 'max_abs_error over k >= k_c'),
-    StudyMetric('ise', 'rad^2 s', 'Ts sum_k (e1(k)^2 + e2(k)^2)'),
-    StudyMetric('iae', 'rad s', 'Ts sum_k (|e1(k)| + |e2(k)|)'),
-    StudyMetric('itae', 'rad s^2', 'Ts sum_k t_k (|e1(k)| + |e2(k)|)'),
+    StudyMetric('ise', 'rad^2 s', 'Ts sum_k sum_i e_i(k)^2'),
+    StudyMetric('iae', 'rad s', 'Ts sum_k sum_i |e_i(k)|'),
+    StudyMetric('itae', 'rad s^2', 'Ts sum_k t_k sum_i |e_i(k)|'),
     StudyMetric('torque_total_variation', 'N m',
-                'sum_{k>=1} (|u1(k) - u1(k-1)| + |u2(k) - u2(k-1)|)'),
-    StudyMetric('control_energy', 'N^2 m^2 s', 'Ts sum_k (u1(k)^2 + u2(k)^2)'),
+                'sum_{k>=1} sum_i |u_i(k) - u_i(k-1)|'),
+    StudyMetric('control_energy', 'N^2 m^2 s', 'Ts sum_k sum_i u_i(k)^2'),
     StudyMetric('max_abs_torque', 'N m', 'max_k max_i |u_i(k)|'),
     StudyMetric('fraction_sigma_within_epsilon', '1',
-                'share of the samples with hypot(sigma1, sigma2) <= epsilon'),
+                'share of the samples with ||sigma(k)|| <= epsilon'),
     StudyMetric('reaching_time', 's', 'first t_k with ||sigma(k)|| <= epsilon (inf if never)'),
     StudyMetric('diverged', '', '1 if some sample has a non-finite e, sigma or u, or '
                 '|e_i| > the divergence bound; then every other metric is nan'),
@@ -74,8 +108,9 @@ def sample_terms(
 ) -> dict[str, FloatArray]:
     """Return the per-sample terms the study metrics are sums or maxima of.
 
-    The one definition of each term, for one sample of a batch (arrays (2, S), a time t_k,
-    epsilon (S,)) or for whole runs (arrays (2, S, L), times (L,), epsilon (S, 1)).
+    The one definition of each term, for one sample of a batch (arrays (n, S), a time t_k,
+    epsilon (S,)) or for whole runs (arrays (n, S, L), times (L,), epsilon (S, 1)); the sums
+    and maxima over the joints are in joint order (`joint_sum`, `joint_max`, `joint_norm`).
 
     Args:
         error: e(k) = q(k) - qd(k) [rad].
@@ -86,27 +121,41 @@ def sample_terms(
         epsilon: Boundary-layer width [rad].
 
     Returns:
-        squared e1^2 + e2^2, absolute |e1| + |e2|, time_weighted t_k (|e1| + |e2|), largest
-        max(|e1|, |e2|), variation |u1(k) - u1(k-1)| + |u2(k) - u2(k-1)|, power u1^2 + u2^2,
-        largest_torque max(|u1|, |u2|), sigma_norm hypot(sigma1, sigma2), within
-        sigma_norm <= epsilon.
+        squared sum_i e_i^2, absolute sum_i |e_i|, time_weighted t_k sum_i |e_i|, largest
+        max_i |e_i|, variation sum_i |u_i(k) - u_i(k-1)|, power sum_i u_i^2, largest_torque
+        max_i |u_i|, sigma_norm ||sigma|| (hypot for two joints), within sigma_norm <= epsilon.
 
     """
-    squared = error * error
+    if len(error) == 2:  # the paper's arm, written out: the batch's hot path
+        squared = error * error
+        absolute = np.abs(error)
+        absolute_sum = absolute[0] + absolute[1]
+        step = np.abs(torque - previous_torque)
+        power = torque * torque
+        magnitude = np.abs(torque)
+        sigma_norm = np.hypot(sigma[0], sigma[1])
+        return {
+            'squared': squared[0] + squared[1],
+            'absolute': absolute_sum,
+            'time_weighted': time * absolute_sum,
+            'largest': np.maximum(absolute[0], absolute[1]),
+            'variation': step[0] + step[1],
+            'power': power[0] + power[1],
+            'largest_torque': np.maximum(magnitude[0], magnitude[1]),
+            'sigma_norm': sigma_norm,
+            'within': sigma_norm <= epsilon,
+        }
     absolute = np.abs(error)
-    absolute_sum = absolute[0] + absolute[1]
-    step = np.abs(torque - previous_torque)
-    power = torque * torque
-    magnitude = np.abs(torque)
-    sigma_norm = np.hypot(sigma[0], sigma[1])
+    absolute_sum = joint_sum(absolute)
+    sigma_norm = joint_norm(sigma)
     return {
-        'squared': squared[0] + squared[1],
+        'squared': joint_sum(error * error),
         'absolute': absolute_sum,
         'time_weighted': time * absolute_sum,
-        'largest': np.maximum(absolute[0], absolute[1]),
-        'variation': step[0] + step[1],
-        'power': power[0] + power[1],
-        'largest_torque': np.maximum(magnitude[0], magnitude[1]),
+        'largest': joint_max(absolute),
+        'variation': joint_sum(np.abs(torque - previous_torque)),
+        'power': joint_sum(torque * torque),
+        'largest_torque': joint_max(np.abs(torque)),
         'sigma_norm': sigma_norm,
         'within': sigma_norm <= epsilon,
     }
@@ -117,9 +166,9 @@ def runaway_samples(error: FloatArray, sigma: FloatArray, torque: FloatArray,
     """Return which samples run away: a non-finite e, sigma or u, or |e_i| > the bound.
 
     Args:
-        error: e [rad], shape (2, ...).
-        sigma: sigma [rad], shape (2, ...).
-        torque: u [N m], shape (2, ...).
+        error: e [rad], shape (n, ...).
+        sigma: sigma [rad], shape (n, ...).
+        torque: u [N m], shape (n, ...).
         divergence_bound: The bound on |e_i| [rad].
 
     Returns:
@@ -128,7 +177,7 @@ def runaway_samples(error: FloatArray, sigma: FloatArray, torque: FloatArray,
     """
     finite = np.isfinite(error).all(axis=0) & np.isfinite(sigma).all(axis=0)
     finite &= np.isfinite(torque).all(axis=0)
-    return ~finite | (np.maximum(np.abs(error[0]), np.abs(error[1])) > divergence_bound)
+    return ~finite | (joint_max(np.abs(error)) > divergence_bound)
 
 
 class StudyMetricsAccumulator:
@@ -162,6 +211,8 @@ class StudyMetricsAccumulator:
         self.sample_count = np.asarray(sample_count, dtype=np.int64)
         self.change_sample = np.asarray(change_sample, dtype=np.int64)
         self.divergence_bound = float(divergence_bound)
+        self.joint_count = 2
+        """n, taken from the first samples added (the RMS error divides by n N)."""
         count = len(self.epsilon)
         self._squared_before = np.zeros(count)
         self._squared_after = np.zeros(count)
@@ -206,12 +257,13 @@ class StudyMetricsAccumulator:
 
         Args:
             sample: k.
-            error: e(k) [rad], shape (2, S).
-            sigma: sigma(k) [rad], shape (2, S).
-            torque: u(k) [N m], shape (2, S); kept (not copied) as u(k - 1) of the next call.
+            error: e(k) [rad], shape (n, S).
+            sigma: sigma(k) [rad], shape (n, S).
+            torque: u(k) [N m], shape (n, S); kept (not copied) as u(k - 1) of the next call.
             time: t_k [s].
 
         """
+        self.joint_count = len(error)
         if sample in self._mask_samples:
             self._set_masks(sample)
         previous = torque if self._previous_torque is None else self._previous_torque
@@ -251,8 +303,8 @@ class StudyMetricsAccumulator:
         scenarios are searched sample by sample, in the block just added.
 
         Args:
-            rows: The block's samples as the batch holds them: shape (L, 6, S), rows e1, e2,
-                sigma1, sigma2, u1, u2 per sample.
+            rows: The block's samples as the batch holds them: shape (L, 3n, S), rows e,
+                sigma, u (n each, `sample_rows`) per sample.
             first: Sample index of the block's first row.
             times: t_k of those samples [s], shape (L,).
 
@@ -264,9 +316,10 @@ class StudyMetricsAccumulator:
         suspect &= np.isnan(self._diverged_time)
         if not suspect.any():
             return
-        block = rows[:, :, suspect].transpose(1, 0, 2)  # (6, L, m)
-        runaway = runaway_samples(block[ROW_E1:ROW_E2 + 1], block[ROW_SIGMA1:ROW_SIGMA2 + 1],
-                                  block[ROW_U1:ROW_U2 + 1], self.divergence_bound)
+        block = rows[:, :, suspect].transpose(1, 0, 2)  # (3n, L, m)
+        errors, sigmas, torques = sample_rows(len(block) // 3)
+        runaway = runaway_samples(block[errors], block[sigmas], block[torques],
+                                  self.divergence_bound)
         samples = np.arange(first, first + len(rows))
         runaway &= samples[:, np.newaxis] < self.sample_count[suspect]
         found = runaway.any(axis=0)
@@ -278,12 +331,13 @@ class StudyMetricsAccumulator:
         """Add whole runs at once, from sample 0 (instead of add_sample).
 
         Args:
-            error: e [rad], shape (2, S, L).
-            sigma: sigma [rad], shape (2, S, L).
-            torque: u [N m], shape (2, S, L).
+            error: e [rad], shape (n, S, L).
+            sigma: sigma [rad], shape (n, S, L).
+            torque: u [N m], shape (n, S, L).
             times: t_k [s], shape (L,).
 
         """
+        self.joint_count = len(error)
         samples = np.arange(error.shape[2])
         counted = samples < self.sample_count[:, np.newaxis]
         after = samples >= self.change_sample[:, np.newaxis]
@@ -326,18 +380,19 @@ class StudyMetricsAccumulator:
         before_count = np.minimum(np.maximum(self.change_sample, 0), count)
         after_count = count - before_count
         ts = self.sample_time
+        n = self.joint_count
         squared = self._squared_before + self._squared_after
         with np.errstate(invalid='ignore', divide='ignore'):
             metrics: dict[str, NDArray] = {
-                'rms_error': np.sqrt(squared / (2 * count)),
+                'rms_error': np.sqrt(squared / (n * count)),
                 'max_abs_error': np.maximum(self._max_before, self._max_after),
                 'rms_error_before_change': np.where(
-                    before_count > 0, np.sqrt(self._squared_before / (2 * before_count)),
+                    before_count > 0, np.sqrt(self._squared_before / (n * before_count)),
                     np.nan),
                 'max_abs_error_before_change': np.where(
                     before_count > 0, self._max_before, np.nan),
                 'rms_error_after_change': np.where(
-                    after_count > 0, np.sqrt(self._squared_after / (2 * after_count)), np.nan),
+                    after_count > 0, np.sqrt(self._squared_after / (n * after_count)), np.nan),
                 'max_abs_error_after_change': np.where(after_count > 0, self._max_after, np.nan),
                 'ise': squared * ts,
                 'iae': self._absolute * ts,

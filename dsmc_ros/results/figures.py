@@ -1,4 +1,8 @@
-"""The paper's Figure 2 (and a sliding-surface panel) from a Trajectory, with matplotlib (Agg)."""
+"""The paper's Figure 2 (and a sliding-surface panel) from a Trajectory, with matplotlib (Agg).
+
+A panel per quantity, one line per joint (any number of joints; the paper's two in blue and
+red, more in matplotlib's tab10 colours).
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,9 +16,18 @@ import numpy as np  # noqa: E402
 
 from .timing import DurationHistogram  # noqa: E402
 from ..core.record import Trajectory  # noqa: E402
+from ..core.study_metrics import joint_norm  # noqa: E402
 
 _JOINT_COLOURS = ('tab:blue', 'tab:red')
+_MORE_COLOURS = ('tab:blue', 'tab:orange', 'tab:green', 'tab:red', 'tab:purple', 'tab:brown',
+                 'tab:pink', 'tab:gray', 'tab:olive', 'tab:cyan')
 _MAX_POINTS = 20_000
+
+
+def joint_colours(count: int) -> tuple[str, ...]:
+    """Return one colour per joint: the paper's blue and red for two, tab10 for more."""
+    palette = _JOINT_COLOURS if count <= 2 else _MORE_COLOURS
+    return tuple(palette[i % len(palette)] for i in range(count))
 
 
 def _decimate(trajectory: Trajectory) -> slice:
@@ -51,8 +64,9 @@ def plot_figure2(
     every = _decimate(trajectory)
     t = trajectory.t[every]
     error = trajectory.error[every]
+    colours = joint_colours(len(trajectory.joints))
     for index, name in enumerate(trajectory.joints):
-        colour = _JOINT_COLOURS[index % len(_JOINT_COLOURS)]
+        colour = colours[index]
         axes[0].plot(t, error[:, index], color=colour, label=f'e{index + 1} ({name})')
         axes[1].plot(t, trajectory.tau[every, index], color=colour,
                      label=f'tau{index + 1} ({name})')
@@ -67,19 +81,22 @@ def plot_figure2(
     axes[2].set_ylabel('angle [rad]')
     axes[2].set_title('(c) link trajectories and reference')
     if sigma_panel:
-        norm = np.hypot(trajectory.sigma[every, 0], trajectory.sigma[every, 1])
-        axes[3].plot(t, norm, color='tab:purple', label='||sigma||')
+        norm = joint_norm(trajectory.sigma[every].T)
+        axes[3].plot(t, norm, color='black' if len(colours) > 2 else 'tab:purple',
+                     label='||sigma||')
         for index in range(trajectory.sigma.shape[1]):
             axes[3].plot(t, trajectory.sigma[every, index], linewidth=0.8,
-                         color=_JOINT_COLOURS[index % 2], alpha=0.7, label=f'sigma{index + 1}')
+                         color=colours[index], alpha=0.7, label=f'sigma{index + 1}')
         axes[3].axhspan(-trajectory.epsilon, trajectory.epsilon, color='tab:orange', alpha=0.2,
                         label=f'+/- epsilon = {trajectory.epsilon:g} rad')
         axes[3].set_ylabel('sliding surface [rad]')
         axes[3].set_title('(d) sliding surface sigma(k) = e(k) + Lambda e(k-1)')
+    columns = 2 if len(colours) <= 2 else 3
     for index, axis in enumerate(axes):
         _mark_events(axis, trajectory, label=True)
         axis.grid(True, alpha=0.3)
-        axis.legend(loc='upper right', fontsize='small', ncol=2)
+        axis.legend(loc='upper right', fontsize='small' if columns == 2 else 'x-small',
+                    ncol=columns)
     axes[-1].set_xlabel('time [s]')
     if title:
         figure.suptitle(title)

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from ..core.record import Trajectory
 from ..core.study_metrics import (
-    DEFAULT_DIVERGENCE_BOUND, NO_CHANGE, STUDY_METRICS, StudyMetricsAccumulator)
+    DEFAULT_DIVERGENCE_BOUND, joint_norm, NO_CHANGE, STUDY_METRICS, StudyMetricsAccumulator)
 
 DEFAULT_TRANSIENT_TIME = 1.0
 """Seconds after the start excluded from the max ||sigma|| metric (the reaching phase)."""
@@ -71,13 +71,15 @@ def compute_metrics(
       ||sigma|| <= epsilon;
     - per joint: total variation sum_k |tau(k+1) - tau(k)| [N m] (a chattering measure), max
       |tau| [N m], control energy sum_k tau(k)^2 Ts [N^2 m^2 s]; and the total energy;
-    - `study_metrics`: the per-scenario metrics of a study, over both joints (`study_metrics`
+    - `study_metrics`: the per-scenario metrics of a study, over all joints (`study_metrics`
       above; their units in `study_metric_units`).
+
+    `joints` maps each joint's name to its figures, in the order of trajectory.csv's columns.
     """
     error = trajectory.error
     change = trajectory.mass_change_time
     after = trajectory.t >= change if change is not None else np.zeros(len(trajectory.t), bool)
-    sigma_norm = np.hypot(trajectory.sigma[:, 0], trajectory.sigma[:, 1])
+    sigma_norm = joint_norm(trajectory.sigma.T)
     settled = trajectory.t >= transient_time
     energy = trajectory.tau ** 2 * trajectory.sample_time
     joints: dict[str, Any] = {}
