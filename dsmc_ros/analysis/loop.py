@@ -11,7 +11,10 @@
   masses in force at that sample (the mass-change events). It does to the last bit for a
   lockstep and for a realtime run alike, so any difference between a realtime run and
   dsmc_sim is the timing alone (which answer was held when), never the plant:
-  `replay_deviation`.
+  `replay_deviation`. The paper's closed form is rebuilt from m1, m2 of the events and l1,
+  l2, g; a URDF plant from the bag's robot_description (checked against the plant's signed
+  record, dsmc_ros.analysis.robot), its locked joints and g, with each event's change
+  (`links`, `payload`) applied in order, as the plant applies them.
 """
 from __future__ import annotations
 
@@ -21,10 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from .recorded import BagRun
+from .recorded import BagRun, TOPICS
+from .robot import is_urdf_plant, plant_model, plant_urdf
 from ..core.integrator import make_plant_step
 from ..core.model import ArmParameters
 from ..core.record import Trajectory
+from ..core.robot_model import MassChange, PlantStep, RobotModel, RobotModelError
 from ..results.timing import DurationHistogram
 
 MAX_LISTED_GAPS = 10
@@ -108,41 +113,91 @@ def _mass_schedule(run: BagRun) -> list[tuple[int, float, float]]:
     return sorted(schedule)
 
 
-def replay_deviation(run: BagRun, trajectory: Trajectory,
-                     plant: Mapping[str, Any]) -> float | None:
+def _change_schedule(run: BagRun) -> list[tuple[int, MassChange]] | None:
+    """Return [(sample, change)] of a URDF plant's recorded changes (None: one unreadable)."""
+    schedule = []
+    for message in run.mass_events:
+        for status in message.status:
+            values = {str(kv.key): str(kv.value) for kv in status.values}
+            if values.get('source') == 'initial':
+                continue
+            try:
+                schedule.append((int(values['sample']), MassChange.from_values(values)))
+            except (KeyError, ValueError):  # RobotModelError is a ValueError
+                return None
+    return sorted(schedule, key=lambda entry: entry[0])
+
+
+def replay_deviation(run: BagRun, trajectory: Trajectory, plant: Mapping[str, Any],
+                     topics: Mapping[str, str] = TOPICS) -> float | None:
     """Return max |recorded state k+1 - RK4(recorded state k, recorded torque)| [rad, rad/s].
 
     Over every sample whose successor is in the bag; None if there is none, or the bag lacks
-    the masses (no mass-change events) or the arm's parameters make no plant.
+    the masses (no mass-change events) or the arm's parameters make no plant; for a URDF
+    plant None also when its URDF is not known (dsmc_ros.analysis.robot.plant_urdf).
 
     Args:
         run: The decoded bag.
         trajectory: Its rows (the analysis' `build_trajectory`): state k and the torque held
             over [t_k, t_k+1).
-        plant: The plant's parameter values (l1, l2, g, m1, m2, substeps, sample_time).
+        plant: The plant's parameter values (l1, l2, g, m1, m2, substeps, sample_time; a URDF
+            plant's robot_description(_file), locked_joints, locked_positions).
+        topics: The bag topic of each stream.
 
     """
+    if len(trajectory.t) < 2:
+        return None
+    substeps = int(plant.get('substeps', 1))
+    sample_time = trajectory.sample_time
+    if is_urdf_plant(plant):
+        text = plant_urdf(run, plant, topics.get('robot_description',
+                                                 TOPICS['robot_description']))
+        model = None if text is None else plant_model(text, plant)
+        changes = _change_schedule(run)
+        if model is None or changes is None or model.joint_names != tuple(trajectory.joints):
+            return None
+        return _replay(trajectory, model.make_plant_step(sample_time, substeps),
+                       _model_steps(model, changes, sample_time, substeps))
     schedule = _mass_schedule(run)
-    if len(trajectory.t) < 2 or not schedule:
+    if not schedule:
         return None
     try:
         arm = ArmParameters(m1=schedule[0][1], m2=schedule[0][2], l1=plant['l1'],
                             l2=plant['l2'], g=plant['g'])
+        steps = [(sample, make_plant_step(arm.with_masses(m1, m2), sample_time, substeps))
+                 for sample, m1, m2 in schedule[1:]]
     except (KeyError, ValueError):
         return None
+    return _replay(trajectory, make_plant_step(arm, sample_time, substeps), steps)
+
+
+def _model_steps(model: RobotModel, changes: list[tuple[int, MassChange]], sample_time: float,
+                 substeps: int) -> list[tuple[int, PlantStep]]:
+    """Return the plant step from each change's sample on, the changes applied in order."""
+    steps = []
+    for sample, change in changes:
+        try:
+            model = model.with_mass_change(change)
+        except RobotModelError:
+            break  # the plant refused it too: it kept the model
+        steps.append((sample, model.make_plant_step(sample_time, substeps)))
+    return steps
+
+
+def _replay(trajectory: Trajectory, step: PlantStep,
+            changes: list[tuple[int, PlantStep]]) -> float:
+    """Return the replay's largest deviation, switching to each change's step at its sample."""
     sample_time = trajectory.sample_time
     samples = np.rint(trajectory.t / sample_time).astype(np.int64)
     states = np.column_stack((trajectory.q, trajectory.dq))
-    step = make_plant_step(arm, sample_time, int(plant.get('substeps', 1)))
-    changes = iter(schedule[1:])
-    change = next(changes, None)
+    pending = iter(changes)
+    change = next(pending, None)
     worst = 0.0
     for row in range(len(samples) - 1):
         k = int(samples[row])
         while change is not None and change[0] <= k:
-            arm = arm.with_masses(change[1], change[2])
-            step = make_plant_step(arm, sample_time, int(plant.get('substeps', 1)))
-            change = next(changes, None)
+            step = change[1]
+            change = next(pending, None)
         if samples[row + 1] != k + 1 or not np.all(np.isfinite(trajectory.tau[row])):
             continue
         predicted = step(*states[row], *trajectory.tau[row])

@@ -39,7 +39,8 @@ purpose their tag has, whatever they are called in the bag."""
 PUBLISHERS: Final = {ROLE_PLANT: "the run's plant", ROLE_CONTROLLER: "the run's controller"}
 USED_PARAMETERS: Final = {
     PLANT_NODE: ('sample_time', 'l1', 'l2', 'g', 'm1', 'm2', 'substeps', 'mode',
-                 'mass_change_time', 'mass_change_m1', 'mass_change_m2'),
+                 'mass_change_time', 'mass_change_m1', 'mass_change_m2', 'robot_description',
+                 'robot_description_file', 'locked_joints', 'locked_positions'),
     CONTROLLER_NODE: ('joints', 'lambda', 'epsilon', 'sample_time', 'reference_offset',
                       'reference_amplitude', 'reference_frequency', 'reference_phase')}
 """The parameters the analysis uses, checked against the params file without a key."""
@@ -255,6 +256,9 @@ def _check_mass_events(run: Any, plant: Mapping[str, Any], topic: str) -> None:
     for message in run.mass_events:
         for status in message.status:
             found = {str(kv.key): str(kv.value) for kv in status.values}
+            if 'm1' not in found and ('links' in found or 'payload' in found):
+                _check_change_event(run, plant, topic, found)
+                continue
             try:
                 m1, m2 = float(found['m1']), float(found['m2'])
                 sample = int(found.get('sample', '-1'))
@@ -281,3 +285,24 @@ def _check_mass_events(run: Any, plant: Mapping[str, Any], topic: str) -> None:
                     for at, values in changes):
                 provenance.conflict(topic, f'm1 = {m1:g}, m2 = {m2:g} kg at sample {sample}: '
                                     'no parameter change of the plant says so')
+
+
+def _check_change_event(run: Any, plant: Mapping[str, Any], topic: str,
+                        found: Mapping[str, str]) -> None:
+    """Count a URDF plant's mass-change event that the plant's values do not explain.
+
+    A scheduled change must be at the sample of the plant's mass_change_time; any other
+    change must come with a recorded parameter change of the plant at its sample (a service
+    call changes no parameter, so only a scheduled one is checked without records).
+    """
+    source = found.get('source', '')
+    try:
+        sample = int(found.get('sample', '-1'))
+    except ValueError:
+        run.provenance.conflict(topic, 'an event without its sample')
+        return
+    sample_time = float(plant.get('sample_time', 1e-4))
+    if source == 'scheduled' and 'mass_change_time' in plant and (
+            abs(sample * sample_time - plant['mass_change_time']) > sample_time / 2):
+        run.provenance.conflict(topic, f'a scheduled change at sample {sample}, not at the '
+                                "params file's mass_change_time")

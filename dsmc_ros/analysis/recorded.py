@@ -21,6 +21,9 @@ receive-time stamps):
   defaults; Ts can also be given with `--sample-time`.
 - `dsmc_plant/mass_change` gives the payload changes at their simulation time; a parameter
   change seen only on `/parameter_events` is placed at the last state received before it.
+- Any number of joints: the controller's `joints` (from its record, the params file or the
+  defaults), else the names of the first state; `robot_description` gives a URDF plant's
+  model for the replay check (dsmc_ros.analysis.robot).
 
 With the run's key (`read_run(..., key=...)`) only the messages its nodes signed are used, and
 never /parameter_events; without one, conflicting messages are found and counted
@@ -39,8 +42,10 @@ import numpy as np
 from .provenance import (
     authenticated_only, check_against_params, first_by_stamp, forged_parameter_events,
     Provenance)
+from .robot import ROBOT_DESCRIPTION_TOPIC
 from ..bag import BagError, header_stamp_ns, IncompleteBagError, read_bag
 from ..core.record import Event, Trajectory
+from ..core.robot_model import MassChange, RobotModelError
 from ..interface import (
     CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, DIAGNOSTICS, EFFORT_COMMANDS, JOINT_COMMANDS,
     JOINT_STATES, MASS_CHANGE, PARAMETER_EVENTS, PLANT_NODE, PLANT_PARAMETER_CHANGES, REFERENCE,
@@ -60,6 +65,7 @@ TOPICS = {
     'diagnostics': DIAGNOSTICS.absolute,
     'plant_parameters': PLANT_PARAMETER_CHANGES.absolute,
     'controller_parameters': CONTROLLER_PARAMETER_CHANGES.absolute,
+    'robot_description': ROBOT_DESCRIPTION_TOPIC,
 }
 """Where the analysis finds each stream in a bag (dsmc_analyze's --<stream>-topic flags)."""
 
@@ -92,6 +98,8 @@ class BagRun:
         default_factory=dict)
     """Node -> its parameter_changes records: (sample, 'initial' | 'changed', values)."""
     provenance: Provenance = field(default_factory=Provenance)
+    robot_descriptions: list[str] = field(default_factory=list)
+    """The texts on robot_description, in bag order (dsmc_ros.analysis.robot checks them)."""
 
 
 def read_run(bag: Path, topics: Mapping[str, str] = TOPICS, key: bytes | None = None) -> BagRun:
@@ -137,7 +145,10 @@ def read_run(bag: Path, topics: Mapping[str, str] = TOPICS, key: bytes | None = 
         parameter_records={
             PLANT_NODE: _records(data.get(topics['plant_parameters'], [])),
             CONTROLLER_NODE: _records(data.get(topics['controller_parameters'], []))},
-        provenance=provenance)
+        provenance=provenance,
+        robot_descriptions=[str(message.data) for _, message in
+                            data.get(topics.get('robot_description', ''), [])
+                            if isinstance(getattr(message, 'data', None), str)])
     if key is not None:  # unused anyway; counted if they contradict the signed records
         provenance.ignore(topics['parameter_events'], forged_parameter_events(
             declarations, run.parameter_records, parameter_value),
@@ -263,7 +274,8 @@ def _build_trajectory(run: BagRun, file_values: Mapping[str, Mapping[str, Any]],
     joints = tuple(controller['joints'])
     first_names = list(run.states[0][2].name)
     if _joint_indices(first_names, joints) is None:
-        joints = tuple(first_names[:2])
+        joints = tuple(first_names)  # a bag without the controller's joints: the plant's
+    count_joints = len(joints)
     if sample_time is None:
         if declared[PLANT_NODE].get('sample_time') or has_params_file:
             sample_time = float(plant['sample_time'])
@@ -289,9 +301,9 @@ def _build_trajectory(run: BagRun, file_values: Mapping[str, Mapping[str, Any]],
         raise AnalysisError('the bag needs states of at least two consecutive samples')
     count = len(rows)
     t = np.array(rows, dtype=np.float64) * sample_time
-    q = np.empty((count, 2))
-    dq = np.empty((count, 2))
-    tau = np.full((count, 2), np.nan)
+    q = np.empty((count, count_joints))
+    dq = np.empty((count, count_joints))
+    tau = np.full((count, count_joints), np.nan)
     for row, k in enumerate(rows):
         _, message, indices = by_sample[k]
         position, velocity = np.asarray(message.position), np.asarray(message.velocity)
@@ -304,20 +316,20 @@ def _build_trajectory(run: BagRun, file_values: Mapping[str, Mapping[str, Any]],
     if np.isnan(tau).all() and run.commands:
         # No efforts in the states: the n-th command answers the n-th state (lockstep).
         for row in range(min(count, len(run.commands))):
-            tau[row] = np.asarray(run.commands[row][1].data)[:2]
+            tau[row] = np.asarray(run.commands[row][1].data)[:count_joints]
 
-    reference = reference_from(controller)
-    lambdas = np.asarray(controller['lambda'], dtype=np.float64)
-    qd = np.empty((count, 2))
-    sigma = np.empty((count, 2))
-    computed_qd, _, _ = reference.evaluate(t)
+    qd = np.empty((count, count_joints))
+    sigma = np.empty((count, count_joints))
+    computed_qd, lambdas = _computed_reference(controller, t, count_joints)
     for row, k in enumerate(rows):
         stamp = by_sample[k][1].header.stamp
         key = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
         message = run.references.get(key)
-        qd[row] = np.asarray(message.position)[:2] if message is not None else computed_qd[row]
+        qd[row] = (np.asarray(message.position)[:count_joints] if message is not None
+                   else computed_qd[row])
         message = run.sigmas.get(key)
-        sigma[row] = np.asarray(message.position)[:2] if message is not None else np.nan
+        sigma[row] = (np.asarray(message.position)[:count_joints] if message is not None
+                      else np.nan)
     missing = np.isnan(sigma[:, 0])
     if missing.any():
         error = q - qd
@@ -327,8 +339,35 @@ def _build_trajectory(run: BagRun, file_values: Mapping[str, Mapping[str, Any]],
     events, mass_change_time = _events(run, by_sample, sample_time, t[0])
     return Trajectory(
         t=t, q=q, dq=dq, qd=qd, tau=tau, sigma=sigma, joints=joints, sample_time=sample_time,
-        epsilon=_final_value(run, CONTROLLER_NODE, 'epsilon', float(controller['epsilon'])),
+        epsilon=_layer_width(_final_value(run, CONTROLLER_NODE, 'epsilon',
+                                          controller['epsilon'])),
         mass_change_time=mass_change_time, events=tuple(events))
+
+
+def _layer_width(epsilon: Any) -> float:
+    """Epsilon, or the smallest per-joint epsilon (ControllerGains.layer_width)."""
+    if isinstance(epsilon, (int, float)):
+        return float(epsilon)
+    return float(min(epsilon))
+
+
+def _computed_reference(controller: Mapping[str, Any], t: np.ndarray,
+                        joints: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return qd(t) from the controller's reference values and Lambda, for `joints` joints.
+
+    nan where the values are not of that joint count (a bag of another arm, no params file).
+    """
+    try:
+        reference = reference_from(controller, joints)
+        computed, _, _ = reference.evaluate(t)
+    except (ConfigError, ValueError):
+        computed = np.full((len(t), joints), np.nan)
+    value = controller['lambda']
+    lambdas = np.full(joints, float(value)) if isinstance(value, (int, float)) else (
+        np.asarray(value, dtype=np.float64))
+    if lambdas.shape != (joints,):
+        lambdas = np.full(joints, np.nan)
+    return computed, lambdas
 
 
 def _final_value(run: BagRun, node: str, name: str, initial: float) -> float:
@@ -354,10 +393,17 @@ def _events(run: BagRun, by_sample: Mapping[int, tuple[int, Any, Any]], sample_t
         values = {kv.key: kv.value for status in message.status for kv in status.values}
         time = header_stamp_ns(message) * 1e-9
         source = values.get('source', '')
-        details = {'m1': float(values.get('m1', 'nan')), 'm2': float(values.get('m2', 'nan')),
-                   'source': source}
-        events.append(Event(time, 'mass', f'm1 = {details["m1"]:g} kg, '
-                            f'm2 = {details["m2"]:g} kg ({source})', details))
+        if 'm1' in values or 'links' not in values and 'payload' not in values:
+            details: dict[str, Any] = {'m1': float(values.get('m1', 'nan')),
+                                       'm2': float(values.get('m2', 'nan')), 'source': source}
+            text = f'm1 = {details["m1"]:g} kg, m2 = {details["m2"]:g} kg'
+        else:  # a URDF arm's event: the change it applied
+            try:
+                text = MassChange.from_values(values).describe()
+            except RobotModelError:
+                text = 'an unreadable change'
+            details = {'change': text, 'source': source}
+        events.append(Event(time, 'mass', f'{text} ({source})', details))
         if source != 'initial' and mass_change_time is None:
             mass_change_time = time
     receive_times = sorted((bag_ns, k) for k, (bag_ns, _, _) in by_sample.items())

@@ -11,7 +11,9 @@ figures (from its final /diagnostics status: deadline misses, answer latency and
 p50 / p99 / max, overruns, real-time settings), the samples missing from the per-sample topics
 (a warning on stderr names them), and the replay check: the largest difference between a
 recorded state and one RK4 step of the state before it under the recorded torque (0.0: the
-plant did exactly what dsmc_sim's plant does). A bag with the plant's histograms also gets
+plant did exactly what dsmc_sim's plant does); a URDF plant's model is rebuilt from the bag's
+robot_description, checked against the plant's record (dsmc_ros.analysis.robot). Any number
+of joints. A bag with the plant's histograms also gets
 timing.png: the answer latency and tick jitter histograms.
 
 Authentication (dsmc_ros.analysis.provenance): with `--key-file` (the run's key, which
@@ -72,12 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def loop_section(run: BagRun, trajectory: Trajectory, params: Path | None,
-                 output: Path, title: str) -> dict[str, Any]:
+                 output: Path, title: str, topics: dict[str, str] | None = None
+                 ) -> dict[str, Any]:
     """Return metrics.json's `loop` section; write timing.png when the bag has histograms."""
     timing, histograms = plant_timing(run)
     plant, _ = node_values(run, params)
     gaps = sample_gaps(run, trajectory.sample_time)
-    deviation = replay_deviation(run, trajectory, plant)
+    deviation = replay_deviation(run, trajectory, plant, topics or TOPICS)
     section: dict[str, Any] = {
         'timing': timing,
         'gaps': gaps,
@@ -122,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         metrics = write_outputs(trajectory, args.output, sigma_panel=True,
                                 title=f'{args.bag.name}: recorded run')
         metrics['loop'] = loop_section(run, trajectory, args.params, args.output,
-                                       f'{args.bag.name}: loop timing')
+                                       f'{args.bag.name}: loop timing', topics)
         metrics['authentication'] = run.provenance.to_json()
         write_metrics_json(args.output / 'metrics.json', metrics)
     except OutputError as error:

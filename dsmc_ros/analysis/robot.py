@@ -1,0 +1,110 @@
+"""The plant's robot in a recorded run: which URDF it ran, checked against its signed record.
+
+A plant publishes the URDF text of its robot on `robot_description` (std_msgs/String, which
+cannot carry a tag) and puts the text's SHA-256 into its initial parameter record
+(`robot_description_sha256`), which it signs with the run key. So the analysis takes the
+plant's URDF (`plant_urdf`) from the bag's robot_description messages whose SHA-256 is the
+record's, else from the record's own `robot_description` value or the params file's
+robot_description(_file) when those match it:
+
+- with the run's key (the record is signed) only a text whose SHA-256 is the record's is used;
+  the other texts on the topic are counted as ignored (not the run's plant). A record without
+  a SHA-256 (a plant of an older version) authenticates no text: the replay is not done.
+- without a key the text whose SHA-256 is the record's is used, the others counted as
+  conflicts; without a SHA-256 in the bag the first text is used.
+
+`plant_model` builds the model with the plant's locked joints and g (its parameter values).
+The closed form (no robot_description(_file) in the plant's values) needs none of this: its
+replay is eq. (29) from m1, m2, l1, l2, g (dsmc_ros.analysis.loop).
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+import hashlib
+from typing import Any, Final
+
+from ..core.robot_model import RobotModel
+from ..interface import PLANT_NODE, Topic
+from ..params import ConfigError
+from ..params.robots import load_robot, locked_joints_of, robot_source, RobotSource
+
+try:  # the nodes' side of issue 16 names them in dsmc_ros.interface
+    from ..interface import (  # type: ignore[attr-defined]
+        ROBOT_DESCRIPTION, ROBOT_DESCRIPTION_SHA256)
+except ImportError:
+    ROBOT_DESCRIPTION = Topic('robot_description', 'std_msgs/msg/String')
+    ROBOT_DESCRIPTION_SHA256 = 'robot_description_sha256'
+
+ROBOT_DESCRIPTION_TOPIC: Final = ROBOT_DESCRIPTION.absolute
+"""Where a bag holds the plant's URDF text ('/robot_description')."""
+
+
+def description_sha256(text: str) -> str:
+    """Return the SHA-256 of a robot_description text (its UTF-8 bytes), as hex."""
+    return hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()
+
+
+def is_urdf_plant(plant: Mapping[str, Any]) -> bool:
+    """Return True if the plant's values name a URDF (not the paper's closed form)."""
+    return bool(plant.get('robot_description') or plant.get('robot_description_file'))
+
+
+def recorded_sha256(run: Any) -> str | None:
+    """Return the robot_description_sha256 of the plant's initial record (None: none)."""
+    for _, source, values in run.parameter_records.get(PLANT_NODE, ()):
+        if source == 'initial' and isinstance(values.get(ROBOT_DESCRIPTION_SHA256), str):
+            return values[ROBOT_DESCRIPTION_SHA256]
+    return None
+
+
+def plant_urdf(run: Any, plant: Mapping[str, Any], topic: str = ROBOT_DESCRIPTION_TOPIC
+               ) -> str | None:
+    """Return the URDF text the run's plant ran (module docstring), or None if none is known.
+
+    Texts that are not the record's are counted in `run.provenance` (ignored with a key,
+    conflicts without).
+    """
+    texts = list(run.robot_descriptions)
+    sha256 = recorded_sha256(run)
+    provenance = run.provenance
+    if sha256 is None:
+        if provenance.authenticated:
+            provenance.ignore(topic, len(texts), "the run's plant (its signed record has no "
+                              'robot_description_sha256 to check them against)')
+            return None
+        if texts:
+            return texts[0]
+        return _local_text(plant)
+    wrong = [text for text in texts if description_sha256(text) != sha256]
+    if provenance.authenticated:
+        provenance.ignore(topic, len(wrong), "the run's plant (its signed "
+                          'robot_description_sha256)')
+    else:
+        for text in wrong[:3]:
+            provenance.conflict(topic, f'a text with SHA-256 {description_sha256(text)[:16]}..., '
+                                f"the plant's record says {sha256[:16]}...")
+        for _ in wrong[3:]:
+            provenance.conflict(topic, 'another text')
+    for text in texts:
+        if description_sha256(text) == sha256:
+            return text
+    local = _local_text(plant)
+    return local if local is not None and description_sha256(local) == sha256 else None
+
+
+def _local_text(plant: Mapping[str, Any]) -> str | None:
+    """Return the URDF of the plant's values (the record's text, the params file's file)."""
+    try:
+        source = robot_source(plant)
+    except ConfigError:
+        return None
+    return None if source is None else source.text
+
+
+def plant_model(text: str, plant: Mapping[str, Any]) -> RobotModel | None:
+    """Return the plant's model from its URDF text, locked joints and g (None if refused)."""
+    try:
+        return load_robot(RobotSource(text, 'robot_description'), locked_joints_of(plant),
+                          float(plant.get('g', 9.81)))
+    except (ConfigError, KeyError, TypeError, ValueError):
+        return None
