@@ -8,10 +8,12 @@
 The paper gives no Lambda; this is how the params files' Lambda was chosen
 (docs/paper-decisions.md shows the commands and their tables). Each value runs the full offline
 simulation through the batch simulator (`dsmc_ros.core.batch.simulate_batch`, equal to
-`simulate`), with Lambda = diag(value, value), or diag(L1, L2) for a value `L1,L2`, and with each
-epsilon of `--epsilon` (default: the file's). `--delay`, `--miss-probability` and `--seed` set
-the command delay model of the plant (dsmc_ros.core.delay) for every run, so a realtime loop can
-be reproduced offline.
+`simulate`), with Lambda = diag(value, ..., value) for every joint, or diag(L1, ..., Ln) for a
+value `L1,...,Ln` of one per joint, and with each epsilon of `--epsilon` (default: the file's).
+An arm the batch simulator cannot run yet (a URDF arm: its batch dynamics are issue 19's) runs
+the same points with `simulate`, one after another, with the same metrics. `--delay`,
+`--miss-probability` and `--seed` set the command delay model of the plant
+(dsmc_ros.core.delay) for every run, so a realtime loop can be reproduced offline.
 
 Two Markdown tables are printed, lowest max |e| first. The first has the metrics of the whole
 run and the growth of the error: the worst |e| of the first, the middle and the last window of
@@ -37,6 +39,10 @@ import numpy as np
 from .common import print_error
 from ..core.batch import simulate_batch
 from ..core.delay import DelayModel
+from ..core.robot_model import RobotModelError, stack_models
+from ..core.scenario import ControllerConfig, PlantConfig
+from ..core.simulation import simulate
+from ..core.study_metrics import NO_CHANGE, StudyMetricsAccumulator
 from ..params import ConfigError, load_scenario
 
 DEFAULT_VALUES = ('-0.99', '-0.98', '-0.95', '-0.9', '-0.8', '-0.7', '-0.6', '-0.5', '-0.4',
@@ -46,10 +52,11 @@ DEFAULT_WINDOW = 6.0
 DEFAULT_TOLERANCE = 0.05
 """Largest growth - 1 (last window over the middle one) of a bounded value."""
 
-NEGATIVE_VALUE = re.compile(r'^-[0-9.][0-9.eE+-]*(,[-+]?[0-9.][0-9.eE+-]*)?$')
-"""A command-line word that is a negative Lambda value (L or L1,L2), not an option."""
+NEGATIVE_VALUE = re.compile(r'^-[0-9.][0-9.eE+-]*(,[-+]?[0-9.][0-9.eE+-]*)*$')
+"""A command-line word that is a negative Lambda value (L or L1,...,Ln), not an option."""
 
-Lambda = tuple[float, float]
+Lambda = tuple[float, ...]
+"""Lambda's diagonal as given: one value (every joint) or one per joint."""
 
 
 @dataclass(frozen=True)
@@ -57,7 +64,7 @@ class SweepPoint:
     """One run of the sweep.
 
     Attributes:
-        lambdas: Diagonal of Lambda of eq. (8), one value per joint.
+        lambdas: Diagonal of Lambda of eq. (8): one value for every joint, or one per joint.
         epsilon: Boundary-layer width of eqs. (17), (27), (28) [rad]; None for the file's.
 
     """
@@ -91,15 +98,15 @@ class SweepRow:
     Attributes:
         lambdas: Diagonal of Lambda.
         epsilon: Boundary-layer width [rad].
-        rms_error: RMS of e over both joints and the whole run [rad].
-        max_abs_error: max |e| over both joints and the whole run [rad].
+        rms_error: RMS of e over all joints and the whole run [rad].
+        max_abs_error: max |e| over all joints and the whole run [rad].
         rms_error_after_change: RMS of e after the mass change [rad].
         fraction_sigma_within_epsilon: Share of the samples with ||sigma|| <= epsilon.
-        torque_total_variation: TV of the torque, both joints [N m] (chattering).
+        torque_total_variation: TV of the torque, all joints [N m] (chattering).
         max_abs_torque: max |tau| [N m].
         diverged: True if the run ran away (|e_i| > 10 rad or a non-finite value).
         diverged_time: When it did [s] (nan if not).
-        windows: max |e| over both joints per window of the sweep's `--window` [rad].
+        windows: max |e| over all joints per window of the sweep's `--window` [rad].
 
     """
 
@@ -139,20 +146,30 @@ class SweepRow:
 
 
 def parse_lambda(text: str) -> Lambda:
-    """Return Lambda's diagonal from `L` (both joints) or `L1,L2` (per joint).
+    """Return Lambda's diagonal from `L` (every joint) or `L1,...,Ln` (one per joint).
 
     Raises:
-        argparse.ArgumentTypeError: If the text is not one or two numbers with |L| < 1.
+        argparse.ArgumentTypeError: If the text is not numbers with |L| < 1.
 
     """
     try:
         values = tuple(float(part) for part in text.split(','))
     except ValueError:
         values = ()
-    if len(values) not in (1, 2) or not all(math.isfinite(v) and abs(v) < 1.0 for v in values):
+    if not values or not all(math.isfinite(v) and abs(v) < 1.0 for v in values):
         raise argparse.ArgumentTypeError(
-            f'{text!r}: a Lambda value is L or L1,L2 with each |L| < 1')
-    return (values[0], values[-1])
+            f'{text!r}: a Lambda value is L or L1,...,Ln (one per joint) with each |L| < 1')
+    return values
+
+
+def lambdas_for(lambdas: Lambda, joint_count: int) -> tuple[float, ...]:
+    """Return Lambda's diagonal for `joint_count` joints (ValueError for another count)."""
+    if len(lambdas) == 1:
+        return lambdas * joint_count
+    if len(lambdas) != joint_count:
+        raise ValueError(f'Lambda value {_lambda_text(lambdas)} has {len(lambdas)} values; the '
+                         f'arm has {joint_count} joints (give one value, or one per joint)')
+    return lambdas
 
 
 def window_samples(window: float, sample_time: float) -> int:
@@ -161,23 +178,32 @@ def window_samples(window: float, sample_time: float) -> int:
 
 
 def evaluate(settings: SweepSettings, points: Sequence[SweepPoint]) -> list[SweepRow]:
-    """Simulate the scenario of `settings` at each point, in one batch; return their rows."""
+    """Simulate the scenario of `settings` at each point, in one batch; return their rows.
+
+    An arm the batch simulator cannot run (no batch dynamics for it yet) runs point after
+    point with `simulate`, its metrics from the same accumulator (`study_metrics`).
+    """
     plant, controller = load_scenario(settings.params)
     if settings.duration is not None:
         plant = replace(plant, duration=settings.duration)
     if settings.delay is not None:
         plant = replace(plant, delay=settings.delay)
+    joints = plant.model.joint_count
     controllers = []
     for point in points:
-        changes: dict[str, object] = {'lambdas': point.lambdas}
+        changes: dict[str, object] = {'lambdas': lambdas_for(point.lambdas, joints)}
         if point.epsilon is not None:
             changes['epsilon'] = point.epsilon
         controllers.append(replace(controller, gains=controller.gains.updated(**changes)))
-    result = simulate_batch([plant] * len(points), controllers,
-                            window_samples=window_samples(settings.window, plant.sample_time))
-    windows = result.window_max_abs_error
+    window = window_samples(settings.window, plant.sample_time)
+    try:
+        stack_models([plant.model])
+    except RobotModelError:
+        metrics, windows = _one_by_one(plant, controllers, window)
+    else:
+        result = simulate_batch([plant] * len(points), controllers, window_samples=window)
+        metrics, windows = result.metrics, result.window_max_abs_error
     assert windows is not None
-    metrics = result.metrics
     return [SweepRow(
         lambdas=point.lambdas, epsilon=config.gains.epsilon,
         rms_error=float(metrics['rms_error'][i]),
@@ -189,6 +215,28 @@ def evaluate(settings: SweepSettings, points: Sequence[SweepPoint]) -> list[Swee
         diverged=bool(metrics['diverged'][i]), diverged_time=float(metrics['diverged_time'][i]),
         windows=tuple(float(v) for v in windows[i]),
     ) for i, (point, config) in enumerate(zip(points, controllers))]
+
+
+def _one_by_one(plant: PlantConfig, controllers: Sequence[ControllerConfig],
+                window: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Run each controller with `simulate`; return the study metrics and window maxima."""
+    rows, windows = [], []
+    for controller in controllers:
+        trajectory = simulate(plant, controller).trajectory
+        count = len(trajectory.t)
+        change = trajectory.mass_change_time
+        accumulator = StudyMetricsAccumulator(
+            plant.sample_time, [trajectory.epsilon], [count],
+            [NO_CHANGE if change is None else round(change / plant.sample_time)],
+            window_samples=window)
+        accumulator.add_runs(trajectory.error.T[:, np.newaxis], trajectory.sigma.T[:, np.newaxis],
+                             trajectory.tau.T[:, np.newaxis], np.asarray(trajectory.t))
+        rows.append(accumulator.result())
+        maxima = accumulator.window_maxima()
+        assert maxima is not None
+        windows.append(maxima[0])
+    metrics = {name: np.concatenate([row[name] for row in rows]) for name in rows[0]}
+    return metrics, np.array(windows)
 
 
 def run_sweep(settings: SweepSettings, points: Sequence[SweepPoint],
@@ -206,8 +254,9 @@ def run_sweep(settings: SweepSettings, points: Sequence[SweepPoint],
 
 
 def _lambda_text(lambdas: Lambda) -> str:
-    first, second = lambdas
-    return f'{first:g}' if first == second else f'{first:g}, {second:g}'
+    if all(value == lambdas[0] for value in lambdas):
+        return f'{lambdas[0]:g}'
+    return ', '.join(f'{value:g}' for value in lambdas)
 
 
 def _number(value: float, digits: int = 4) -> str:
@@ -266,7 +315,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--params', required=True, type=Path)
     parser.add_argument('--values', type=parse_lambda, nargs='+',
                         default=[parse_lambda(v) for v in DEFAULT_VALUES],
-                        help='Lambda values: L for both joints or L1,L2 per joint, |L| < 1')
+                        help='Lambda values: L for every joint or L1,...,Ln one per joint, '
+                        '|L| < 1')
     parser.add_argument('--epsilon', type=float, nargs='+', default=None,
                         help="boundary-layer widths [rad], each with every Lambda (the file's)")
     parser.add_argument('--duration', type=float, default=None, help='simulated time [s]')
@@ -320,8 +370,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     best = bounded[0] if bounded else rows[0]
     epsilon = f', epsilon = {best.epsilon:g}' if with_epsilon else ''
     print(f'\nbest: Lambda = {_lambda_text(best.lambdas)}{epsilon} '
-          + ('(lowest max |e| over both joints and the whole run among the bounded values)'
-             if bounded else '(lowest max |e| over both joints and the whole run; no value '
+          + ('(lowest max |e| over all joints and the whole run among the bounded values)'
+             if bounded else '(lowest max |e| over all joints and the whole run; no value '
              'is bounded, or the run has fewer than three windows)'))
     return 0
 

@@ -2,8 +2,9 @@
 
 results.csv: the header `scenario,<varied parameters>,<metrics>` and one row per scenario in
 index order. Floats are written with repr (read back, the same float; nan and inf as `nan`,
-`inf`), integers and strings as they are, `diverged` as 0 or 1. So the same study gives the
-same file byte for byte.
+`inf`), integers and strings as they are, a list value (one per joint) as its elements in
+brackets without commas (`[30.0 20.0 5.0]`), `diverged` as 0 or 1. So the same study gives
+the same file byte for byte.
 
 summary.json: the study, its scenario count, each metric's statistics over the scenarios that
 did not diverge, and with a grid one entry per grid point (its draws' worst, mean and best
@@ -39,6 +40,8 @@ def format_value(value: Any) -> str:
         return str(int(value))
     if isinstance(value, (float, np.floating)):
         return repr(float(value))
+    if isinstance(value, (tuple, list)):  # a whole per-joint value: [a b c], no commas
+        return '[' + ' '.join(format_value(item) for item in value) + ']'
     text = str(value)
     if any(c in text for c in ',"\n\r'):
         raise ValueError(f'{text!r} cannot be a results.csv cell')

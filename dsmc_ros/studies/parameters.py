@@ -1,11 +1,19 @@
 """The parameters a study file sets: names checked against the parameter table, their values.
 
 `parse_parameter` reads a name of a study file (`node.parameter`, or `node.parameter[i]` for
-one element of a list parameter) and refuses anything but a parameter that changes an offline
-run (`OFFLINE_PARAMETERS`); `check_value` checks a value against the parameter table,
-`apply_value` sets it in the nodes' values (both nodes for `sample_time`), `parse_distribution`
-reads a Monte Carlo distribution (`DISTRIBUTIONS`). Every problem is a `StudyError` with one
-line naming the file and the key (`study_error`), for the whole study file (dsmc_ros.studies.spec).
+one element of a list or per-joint parameter) and refuses anything but a parameter that changes
+an offline run (`OFFLINE_PARAMETERS`); `check_value` checks a value against the parameter
+table, `apply_value` sets it in the nodes' values (both nodes for `sample_time`),
+`parse_distribution` reads a Monte Carlo distribution (`DISTRIBUTIONS`). Every problem is a
+`StudyError` with one line naming the file and the key (`study_error`), for the whole study
+file (dsmc_ros.studies.spec).
+
+Values: a number for a whole list parameter sets every element (for a per-joint parameter
+such as `eta_sm` it is the one value of every joint); a list sets the whole parameter (one
+value per joint for the per-joint ones and the joint vectors, checked against the joint count
+of the base file's robot) and is kept as a tuple; `node.parameter[i]` sets element i (of the
+joint count). A payload (`payload_mass`, `payload_offset[i]`) needs `payload_frame`, link
+masses (`mass_change_link_masses[i]`) `mass_change_links`, in the base file or in `set`.
 """
 from __future__ import annotations
 
@@ -18,13 +26,14 @@ import re
 from typing import Any
 
 from ..interface import CONTROLLER_NODE, PLANT_NODE
-from ..params import SPECS
+from ..params import ParameterSpec, SPECS
 
 OFFLINE_PARAMETERS: dict[str, tuple[str, ...]] = {
     PLANT_NODE: ('m1', 'm2', 'l1', 'l2', 'g', 'sample_time', 'substeps', 'initial_position',
                  'initial_velocity', 'duration', 'mass_change_time', 'mass_change_m1',
-                 'mass_change_m2', 'command_delay', 'command_miss_probability',
-                 'command_miss_seed'),
+                 'mass_change_m2', 'mass_change_links', 'mass_change_link_masses',
+                 'payload_frame', 'payload_mass', 'payload_offset', 'command_delay',
+                 'command_miss_probability', 'command_miss_seed'),
     CONTROLLER_NODE: ('law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'sample_time',
                       'reference_offset', 'reference_amplitude', 'reference_frequency',
                       'reference_phase', 'nominal_m1', 'nominal_m2', 'nominal_l1',
@@ -115,7 +124,7 @@ def parse_parameter(text: Any, path: Path, where: str) -> StudyParameter:
                           'or wall time), so a study cannot vary it')
     spec = specs[name]
     if index is not None:
-        if spec.kind != 'float_list':
+        if spec.kind != 'float_list' and not spec.per_joint:
             raise study_error(path, where, f'{text}: {node}.{name} is not a list parameter')
         if spec.length is not None and int(index) >= spec.length:
             raise study_error(path, where, f'{text}: {node}.{name} has {spec.length} elements')
@@ -123,31 +132,69 @@ def parse_parameter(text: Any, path: Path, where: str) -> StudyParameter:
                           index=None if index is None else int(index))
 
 
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _length(spec: ParameterSpec, base: Mapping[str, Any]) -> int:
+    """Return the length a whole list parameter has in the base (the joint count, or fixed)."""
+    if spec.joint_vector or spec.per_joint:
+        return len(base['joints'])
+    return spec.length or len(base[spec.name])
+
+
+def _per_joint_text(spec: ParameterSpec) -> str:
+    return ' (one per joint)' if spec.per_joint or spec.joint_vector else ''
+
+
+def _elements(spec: ParameterSpec, base: Mapping[str, Any]) -> list[Any]:
+    """Return the base's value of a list or per-joint parameter as a list of its elements."""
+    value = base[spec.name]
+    return [value] * _length(spec, base) if _is_number(value) else list(value)
+
+
 def check_value(parameter: StudyParameter, value: Any, base: Mapping[str, Any]) -> Any:
     """Return `value` as the node holds it (ints widened to floats), or raise ValueError.
 
     Args:
         parameter: The parameter.
-        value: Its value in the study (a number for a whole list sets every element).
-        base: The node's values it replaces an element of, for an indexed parameter.
+        value: Its value in the study: a number (for a whole list parameter: every element),
+            a list (a whole list or per-joint parameter), or a string.
+        base: The node's values it replaces an element of, for an indexed parameter (and
+            the joints, whose count a per-joint list must have).
 
     """
     spec = SPECS[parameter.node][parameter.name]
-    if spec.kind == 'float_list':
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f'{parameter.text} must be a number, got {value!r}')
-        if parameter.index is None:
-            whole = [value] * (spec.length or 2)
-        else:
-            whole = list(base[parameter.name])
+    if spec.kind == 'float_list' or spec.per_joint:
+        if parameter.index is not None:
+            if not _is_number(value):
+                raise ValueError(f'{parameter.text} must be a number, got {value!r}')
+            whole = _elements(spec, base)
+            if parameter.index >= len(whole):
+                raise ValueError(f'{parameter.text}: {parameter.name} has {len(whole)} '
+                                 f'elements{_per_joint_text(spec)}')
             whole[parameter.index] = value
+        elif isinstance(value, list):
+            whole = value
+            if len(whole) != _length(spec, base):
+                raise ValueError(f'{parameter.text} needs {_length(spec, base)} values'
+                                 f'{_per_joint_text(spec)}, got {len(whole)}')
+        elif _is_number(value):
+            whole = value if spec.per_joint else [value] * _length(spec, base)
+        else:
+            raise ValueError(f'{parameter.text} must be a number or a list of numbers, got '
+                             f'{value!r}')
         reason = spec.check(whole)
         if reason:
             raise ValueError(reason)
-        return float(value)
+        return tuple(float(v) for v in value) if isinstance(value, list) else float(value)
+    if isinstance(value, list) and spec.kind == 'str_list':
+        value = list(value)
     reason = spec.check(value)
     if reason:
         raise ValueError(reason)
+    if spec.kind == 'str_list':
+        return tuple(value)
     return float(value) if spec.kind == 'float' else value
 
 
@@ -155,15 +202,18 @@ def apply_value(values: dict[str, dict[str, Any]], parameter: StudyParameter,
                 value: Any) -> None:
     """Set a checked value in {node: {name: value}} (both nodes for sample_time)."""
     for node in parameter.nodes():
-        if parameter.index is None and SPECS[node][parameter.name].kind == 'float_list':
-            length = SPECS[node][parameter.name].length or 2
-            values[node][parameter.name] = [value] * length
-        elif parameter.index is None:
-            values[node][parameter.name] = value
-        else:
-            whole = list(values[node][parameter.name])
+        spec = SPECS[node][parameter.name]
+        listed = spec.kind in ('float_list', 'str_list') or spec.per_joint
+        if isinstance(value, tuple):
+            values[node][parameter.name] = list(value)
+        elif parameter.index is not None:
+            whole = _elements(spec, values[node])
             whole[parameter.index] = value
             values[node][parameter.name] = whole
+        elif listed and not spec.per_joint and _is_number(value):
+            values[node][parameter.name] = [value] * _length(spec, values[node])
+        else:
+            values[node][parameter.name] = value
 
 
 def parse_distribution(parameter: StudyParameter, value: Any, path: Path,

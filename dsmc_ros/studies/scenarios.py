@@ -100,7 +100,8 @@ def generate(spec: StudySpec) -> list[Scenario]:
             index = len(scenarios)
             try:
                 plant = plant_config(nodes[PLANT_NODE])
-                controller = controller_config(nodes[CONTROLLER_NODE])
+                controller = controller_config(nodes[CONTROLLER_NODE], plant.model,
+                                               dict(plant.locked_joints))
             except (ConfigError, ValueError) as error:
                 described = ', '.join(f'{p.text} = {v!r}' for p, v in zip(varied, row))
                 raise StudyError(f'{spec.path}: scenario {index} ({described}): '

@@ -40,10 +40,12 @@ from .parameters import apply_value  # noqa: F401 (re-exported: scenarios import
 from .parameters import (
     check_value, did_you_mean, Distribution, parse_distribution, parse_parameter, study_error,
     StudyError, StudyParameter)
+from ..core.robot_model import RobotModelError, stack_models
 from ..core.study_metrics import DEFAULT_DIVERGENCE_BOUND, STUDY_METRIC_NAMES
 from ..interface import CONTROLLER_NODE, PLANT_NODE
-from ..params import ConfigError, controller_config, defaults, load_params_file, plant_config
+from ..params import build_scenario, ConfigError, defaults, load_params_file, robot_defaults
 from ..params import validate
+from ..params.configs import NOMINAL_PARAMETERS, PAPER_ARM_PARAMETERS
 from ..params.input_file import InputFileError, load_limited_yaml, read_input_file, shown_path
 
 DEFAULT_CHUNK_SIZE = 250
@@ -309,6 +311,7 @@ def load_study(path: str | Path) -> StudySpec:
                 for bound in distribution.arguments[:1 if distribution.kind == 'normal' else 2]:
                     checked(parameter, bound, where)
             distributions[parameter] = distribution
+    check_applies(path, list(parameters.values()), _with_fixed(base_values, fixed))
     count = math.prod(len(v) for v in grid.values()) * draws
     if count > MAX_SCENARIOS:
         raise study_error(path, 'grid', f'{count:,} scenarios, more than {MAX_SCENARIOS:,}')
@@ -334,6 +337,13 @@ def load_study(path: str | Path) -> StudySpec:
     varied = {p.text: p for p in list(grid) + list(distributions)}
     figures = tuple(_figure(entry, index, path, varied, [p.text for p in grid], metrics)
                     for index, entry in enumerate(figures_value))
+    for index, figure in enumerate(figures):
+        if figure.kind == 'scatter' and figure.x is not None:
+            given = grid.get(figure.x) or (distributions[figure.x].arguments
+                                           if figure.x in distributions else ())
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in given):
+                raise study_error(path, f'figures[{index}].x', f'{figure.x.text} has values '
+                                  'that are not numbers: a scatter needs a number parameter')
     files = [f.file or default_figure_file(f) for f in figures]
     if len(set(files)) != len(files):
         raise study_error(path, 'figures',
@@ -346,6 +356,15 @@ def load_study(path: str | Path) -> StudySpec:
         chunk_size=chunk_size, figures=figures)
 
 
+def _with_fixed(base: Mapping[str, Mapping[str, Any]],
+                fixed: Mapping[StudyParameter, Any]) -> dict[str, dict[str, Any]]:
+    """Return the base values with the study's `set` applied."""
+    values = {node: dict(node_values) for node, node_values in base.items()}
+    for parameter, value in fixed.items():
+        apply_value(values, parameter, value)
+    return values
+
+
 def default_figure_file(figure: FigureSpec) -> str:
     """Return the file name of a figure without `file`: kind, metric and axes."""
     parts = [figure.kind, figure.metric]
@@ -356,16 +375,61 @@ def default_figure_file(figure: FigureSpec) -> str:
 
 
 def _base_values(base: Path, path: Path) -> dict[str, dict[str, Any]]:
-    """Return the base params file's values of both nodes over their defaults."""
+    """Return the base params file's values of both nodes over their defaults (the robot's).
+
+    The file is checked as dsmc_sim checks it (`build_scenario`); the robot's defaults (a URDF
+    arm's joints, torque limits, initial state) are filled in, so per-joint values can be
+    checked against its joint count. A robot the batch simulator cannot run yet is refused.
+    """
     try:
         nodes = load_params_file(base)
+        given = {node: validate(node, nodes.get(node, {}))
+                 for node in (PLANT_NODE, CONTROLLER_NODE)}
+        plant, _ = build_scenario(shown_path(base), given)
         values = {}
         for node in (PLANT_NODE, CONTROLLER_NODE):
             merged = defaults(node)
-            merged.update(validate(node, nodes.get(node, {})))
+            merged.update(given[node])
+            for name, value in robot_defaults(node, merged, plant.model).items():
+                if name not in given[node]:
+                    merged[name] = value
             values[node] = merged
-        plant_config(values[PLANT_NODE])
-        controller_config(values[CONTROLLER_NODE])
     except (ConfigError, ValueError) as error:
         raise study_error(path, 'base', ' '.join(str(error).split())) from None
+    try:
+        stack_models([plant.model])
+    except RobotModelError as error:
+        raise study_error(path, 'base', f'{shown_path(base)}: batch URDF dynamics: not yet '
+                          f'({error})') from None
     return values
+
+
+def check_applies(spec_path: Path, parameters: Sequence[StudyParameter],
+                  values: Mapping[str, Mapping[str, Any]]) -> None:
+    """Refuse a study parameter that would change nothing in the base's scenario.
+
+    The paper's arm's m1 ... mass_change_m2 and nominal_m1 ... nominal_l2 on a URDF arm or a
+    nominal model from a URDF; mass_change_m1/m2 when mass_change_links or payload_frame sets
+    the change; a payload without payload_frame, link masses without mass_change_links.
+    """
+    plant, controller = values[PLANT_NODE], values[CONTROLLER_NODE]
+    urdf = bool(plant['robot_description'] or plant['robot_description_file'])
+    general = bool(plant['mass_change_links'] or plant['payload_frame'])
+    for parameter in parameters:
+        name = parameter.name
+        if parameter.node == PLANT_NODE and urdf and name in PAPER_ARM_PARAMETERS:
+            why = "is the paper's closed-form arm's; the base's arm is a URDF"
+        elif parameter.node == PLANT_NODE and general and name in ('mass_change_m1',
+                                                                   'mass_change_m2'):
+            why = 'changes nothing: mass_change_links / payload_frame set the payload change'
+        elif name in ('payload_mass', 'payload_offset') and not plant['payload_frame']:
+            why = 'needs payload_frame (set it in the base file or in set)'
+        elif name == 'mass_change_link_masses' and not plant['mass_change_links']:
+            why = 'needs mass_change_links (set it in the base file or in set)'
+        elif (parameter.node == CONTROLLER_NODE and name in NOMINAL_PARAMETERS
+              and controller['nominal_model'] != 'closed_form'):
+            why = ("is the closed-form nominal model's; the base has nominal_model "
+                   'robot_description')
+        else:
+            continue
+        raise StudyError(f'{spec_path}: {parameter.text} {why}')

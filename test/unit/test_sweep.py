@@ -23,12 +23,20 @@ def row(windows, diverged=False, largest=0.05):
         diverged_time=math.nan, windows=tuple(windows))
 
 
-def test_a_lambda_value_is_one_for_both_joints_or_one_per_joint():
-    assert sweep.parse_lambda('-0.3') == (-0.3, -0.3)
+def test_a_lambda_value_is_one_for_every_joint_or_one_per_joint():
+    assert sweep.parse_lambda('-0.3') == (-0.3,)
+    assert sweep.lambdas_for(sweep.parse_lambda('-0.3'), 2) == (-0.3, -0.3)
+    assert sweep.lambdas_for(sweep.parse_lambda('-0.3'), 6) == (-0.3,) * 6
     assert sweep.parse_lambda('0.5,-0.3') == (0.5, -0.3)
-    for bad in ('1.0', '-1', '0.2,0.3,0.4', 'x', 'nan', '0.2,'):
+    assert sweep.lambdas_for((0.5, -0.3), 2) == (0.5, -0.3)
+    assert sweep.parse_lambda('0.2,0.3,0.4') == (0.2, 0.3, 0.4)
+    with pytest.raises(ValueError, match='has 3 values; the arm has 2 joints'):
+        sweep.lambdas_for((0.2, 0.3, 0.4), 2)
+    for bad in ('1.0', '-1', '0.2,0.3,-1.5', 'x', 'nan', '0.2,'):
         with pytest.raises(argparse.ArgumentTypeError, match='|L| < 1'):
             sweep.parse_lambda(bad)
+    # a negative per-joint value of any length is a value, not an option
+    assert sweep.NEGATIVE_VALUE.match('-0.5,-0.4,-0.3,-0.2,-0.1,-0.6')
 
 
 def test_growth_is_the_last_window_over_the_middle_one():
