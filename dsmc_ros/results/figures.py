@@ -52,15 +52,19 @@ def _mark_events(axis: plt.Axes, trajectory: Trajectory, label: bool) -> None:
 
 def plot_figure2(
     trajectory: Trajectory, path: str | Path, sigma_panel: bool = False, title: str = '',
+    dpi: int = 110,
 ) -> None:
     """Write the paper's Figure 2: (a) position errors, (b) control torques, (c) trajectories.
 
     With `sigma_panel`, a fourth panel (d) shows ||sigma(k)|| with the epsilon boundary layer.
-    Mass changes are dashed black lines, parameter changes dotted green lines.
+    Mass changes are dashed black lines, parameter changes dotted green lines. One line per
+    joint; with more than two joints the legends stand right of the panels and the
+    references share one entry.
     """
     panels = 4 if sigma_panel else 3
-    figure, axes = plt.subplots(panels, 1, figsize=(9, 3.0 * panels), sharex=True,
-                                constrained_layout=True)
+    many = len(trajectory.joints) > 2
+    figure, axes = plt.subplots(panels, 1, figsize=(11.5 if many else 9, 3.0 * panels),
+                                sharex=True, constrained_layout=True)
     every = _decimate(trajectory)
     t = trajectory.t[every]
     error = trajectory.error[every]
@@ -72,8 +76,10 @@ def plot_figure2(
                      label=f'tau{index + 1} ({name})')
         axes[2].plot(t, trajectory.q[every, index], color=colour,
                      label=f'q{index + 1} ({name})')
+        reference = f'qd{index + 1} (reference)' if not many else (
+            'qd (references, dashed)' if index == 0 else None)
         axes[2].plot(t, trajectory.qd[every, index], color=colour, linestyle='--',
-                     linewidth=1.0, label=f'qd{index + 1} (reference)')
+                     linewidth=1.0, label=reference)
     axes[0].set_ylabel('position error [rad]')
     axes[0].set_title('(a) position errors e = q - qd')
     axes[1].set_ylabel('torque [N m]')
@@ -82,8 +88,7 @@ def plot_figure2(
     axes[2].set_title('(c) link trajectories and reference')
     if sigma_panel:
         norm = joint_norm(trajectory.sigma[every].T)
-        axes[3].plot(t, norm, color='black' if len(colours) > 2 else 'tab:purple',
-                     label='||sigma||')
+        axes[3].plot(t, norm, color='black' if many else 'tab:purple', label='||sigma||')
         for index in range(trajectory.sigma.shape[1]):
             axes[3].plot(t, trajectory.sigma[every, index], linewidth=0.8,
                          color=colours[index], alpha=0.7, label=f'sigma{index + 1}')
@@ -91,16 +96,17 @@ def plot_figure2(
                         label=f'+/- epsilon = {trajectory.epsilon:g} rad')
         axes[3].set_ylabel('sliding surface [rad]')
         axes[3].set_title('(d) sliding surface sigma(k) = e(k) + Lambda e(k-1)')
-    columns = 2 if len(colours) <= 2 else 3
     for index, axis in enumerate(axes):
         _mark_events(axis, trajectory, label=True)
         axis.grid(True, alpha=0.3)
-        axis.legend(loc='upper right', fontsize='small' if columns == 2 else 'x-small',
-                    ncol=columns)
+        if many:
+            axis.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize='small')
+        else:
+            axis.legend(loc='upper right', fontsize='small', ncol=2)
     axes[-1].set_xlabel('time [s]')
     if title:
         figure.suptitle(title)
-    figure.savefig(path, dpi=110)
+    figure.savefig(path, dpi=dpi)
     plt.close(figure)
 
 

@@ -140,10 +140,14 @@ def _length(spec: ParameterSpec, base: Mapping[str, Any]) -> int:
     """Return the length a whole list parameter has in the base (the joint count, or fixed)."""
     if spec.joint_vector or spec.per_joint:
         return len(base['joints'])
+    if spec.name == 'mass_change_link_masses':
+        return len(base['mass_change_links'])
     return spec.length or len(base[spec.name])
 
 
 def _per_joint_text(spec: ParameterSpec) -> str:
+    if spec.name == 'mass_change_link_masses':
+        return ' (one per link of mass_change_links)'
     return ' (one per joint)' if spec.per_joint or spec.joint_vector else ''
 
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .spec import apply_value, check_value, Distribution, StudyError, StudySpec
+from .spec import apply_value, check_value, Distribution, StudyError, StudySpec, with_fixed
 from ..core.scenario import ControllerConfig, PlantConfig
 from ..interface import CONTROLLER_NODE, PLANT_NODE
 from ..params import ConfigError, controller_config, plant_config
@@ -64,12 +64,13 @@ def draws(spec: StudySpec) -> list[tuple[Any, ...]]:
     if not spec.distributions:
         return [()]
     generator = np.random.Generator(np.random.PCG64(spec.seed))
+    base = with_fixed(spec.base_values, spec.fixed)
     columns = []
     for parameter, distribution in spec.distributions.items():
         column = []
         for number, value in enumerate(_sample(generator, distribution, spec.draws)):
             try:
-                column.append(check_value(parameter, value, spec.base_values[parameter.node]))
+                column.append(check_value(parameter, value, base[parameter.node]))
             except ValueError as error:
                 raise StudyError(
                     f'{spec.path}: monte_carlo.parameters.{parameter.text}: draw {number} is '
@@ -85,9 +86,7 @@ def generate(spec: StudySpec) -> list[Scenario]:
         StudyError: If a draw or a combination of values is not a valid scenario.
 
     """
-    start = {node: dict(values) for node, values in spec.base_values.items()}
-    for parameter, value in spec.fixed.items():
-        apply_value(start, parameter, value)
+    start = with_fixed(spec.base_values, spec.fixed)
     varied = spec.varied
     drawn = draws(spec)
     scenarios = []

@@ -262,9 +262,11 @@ def load_study(path: str | Path) -> StudySpec:
         parameters[parameter.text] = parameter
         return parameter
 
+    current = with_fixed(base_values, {})  # with `set` applied as it is read
+
     def checked(parameter: StudyParameter, value: Any, where: str) -> Any:
         try:
-            return check_value(parameter, value, base_values[parameter.node])
+            return check_value(parameter, value, current[parameter.node])
         except ValueError as error:
             raise study_error(path, where, str(error)) from None
 
@@ -272,6 +274,7 @@ def load_study(path: str | Path) -> StudySpec:
     for text, value in _mapping(document, 'set', path).items():
         parameter = claim(text, f'set.{text}')
         fixed[parameter] = checked(parameter, value, f'set.{text}')
+        apply_value(current, parameter, fixed[parameter])
     grid = {}
     for text, values in _mapping(document, 'grid', path).items():
         parameter = claim(text, f'grid.{text}')
@@ -311,7 +314,7 @@ def load_study(path: str | Path) -> StudySpec:
                 for bound in distribution.arguments[:1 if distribution.kind == 'normal' else 2]:
                     checked(parameter, bound, where)
             distributions[parameter] = distribution
-    check_applies(path, list(parameters.values()), _with_fixed(base_values, fixed))
+    check_applies(path, list(parameters.values()), current)
     count = math.prod(len(v) for v in grid.values()) * draws
     if count > MAX_SCENARIOS:
         raise study_error(path, 'grid', f'{count:,} scenarios, more than {MAX_SCENARIOS:,}')
@@ -356,8 +359,8 @@ def load_study(path: str | Path) -> StudySpec:
         chunk_size=chunk_size, figures=figures)
 
 
-def _with_fixed(base: Mapping[str, Mapping[str, Any]],
-                fixed: Mapping[StudyParameter, Any]) -> dict[str, dict[str, Any]]:
+def with_fixed(base: Mapping[str, Mapping[str, Any]],
+               fixed: Mapping[StudyParameter, Any]) -> dict[str, dict[str, Any]]:
     """Return the base values with the study's `set` applied."""
     values = {node: dict(node_values) for node, node_values in base.items()}
     for parameter, value in fixed.items():
