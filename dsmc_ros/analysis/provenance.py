@@ -193,6 +193,10 @@ def forged_parameter_events(events: Sequence[tuple[int, Any]],
 
 def _differs(value: Any, expected: Any) -> bool:
     value, expected = _plain(value), _plain(expected)
+    if isinstance(value, list) != isinstance(expected, list):
+        # a per-joint value: one number is that number for every joint
+        values, number = (value, expected) if isinstance(value, list) else (expected, value)
+        return not values or any(_differs(v, number) for v in values)
     if isinstance(value, float) and isinstance(expected, (int, float)):
         return not math.isclose(value, float(expected), rel_tol=1e-12, abs_tol=0.0)
     return value != expected
@@ -289,11 +293,9 @@ def _check_mass_events(run: Any, plant: Mapping[str, Any], topic: str) -> None:
 
 def _check_change_event(run: Any, plant: Mapping[str, Any], topic: str,
                         found: Mapping[str, str]) -> None:
-    """Count a URDF plant's mass-change event that the plant's values do not explain.
+    """Count a URDF plant's scheduled mass-change event not at its mass_change_time.
 
-    A scheduled change must be at the sample of the plant's mass_change_time; any other
-    change must come with a recorded parameter change of the plant at its sample (a service
-    call changes no parameter, so only a scheduled one is checked without records).
+    (A change by the service changes no parameter, so no record can confirm it.)
     """
     source = found.get('source', '')
     try:

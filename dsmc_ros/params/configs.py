@@ -192,9 +192,12 @@ def plant_config(values: Mapping[str, Any]) -> PlantConfig:
 def controller_gains(values: Mapping[str, Any], joint_count: int | None = None) -> ControllerGains:
     """Build ControllerGains from controller parameter values (law, eta_*, epsilon, ...).
 
-    A double is one value for every joint, a list one per joint; with `joint_count` the lists
-    must have that length and lambda is expanded to it.
+    A double is one value for every joint, a list one per joint; with `joint_count` (default:
+    the length of `values['joints']` if there is one) the lists must have that length and
+    lambda is expanded to it.
     """
+    if joint_count is None and 'joints' in values:
+        joint_count = len(values['joints'])
     count = joint_count or 0
 
     def gain(name: str) -> Gain:
@@ -215,7 +218,12 @@ def controller_gains(values: Mapping[str, Any], joint_count: int | None = None) 
 
 def reference_from(values: Mapping[str, Any], joint_count: int | None = None,
                    why: str = '') -> SinusoidReference:
-    """Build the reference trajectory from controller parameter values (of `joint_count`)."""
+    """Build the reference trajectory from controller parameter values (of `joint_count`).
+
+    `joint_count` defaults to the length of `values['joints']` if there is one.
+    """
+    if joint_count is None and 'joints' in values:
+        joint_count = len(values['joints'])
     names = ('reference_offset', 'reference_amplitude', 'reference_frequency',
              'reference_phase')
     if joint_count is not None:
@@ -289,7 +297,7 @@ def controller_config(values: Mapping[str, Any], plant_robot: Any = None,
         if joints != tuple(nominal.joint_names):
             raise ConfigError(f'{CONTROLLER_NODE}: joints [{", ".join(joints)}] are not the '
                               f'nominal model\'s [{", ".join(nominal.joint_names)}]')
-    why = '' if count == CLOSED_FORM_JOINTS else f' of {count}'
+    why = '' if merged['nominal_model'] == NOMINAL_MODELS[0] else ' of the nominal model'
     return ControllerConfig(
         joints=joints,
         gains=controller_gains(merged, count),

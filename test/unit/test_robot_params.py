@@ -206,7 +206,7 @@ def test_row_joint_counts_that_disagree(tmp_path, capsys):
     refused(params(tmp_path, f'    {UR5}\n    initial_position: [1.0, 0.8]'), capsys,
             'initial_position needs 6 values (one per joint of the URDF), got 2')
     refused(params(tmp_path, f'    {UR5}', '    nominal_model: robot_description'), capsys,
-            'reference_offset needs 6 values (one per joint of 6), got 2')
+            'reference_offset needs 6 values (one per joint of the nominal model), got 2')
     # the plant (6) and the controller (the closed form's 2)
     refused(params(tmp_path, f'    {UR5}', REFERENCE.replace(SIX, '[0.0, 0.0]')), capsys,
             'the joint counts differ: dsmc_plant has 6 (shoulder_pan_joint', 'dsmc_controller 2 '
