@@ -268,7 +268,7 @@ class PinocchioModel:
         returns this model itself (models never change; rebuilt, it would differ in the last
         bits).
         """
-        if not change.links and not change.payloads:
+        if change.empty:
             return self
         model = self._model.copy()
         links = dict(self._links)

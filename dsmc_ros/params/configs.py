@@ -92,10 +92,6 @@ def joint_vector(value: Sequence[Any], count: int, name: str, why: str = '') -> 
     return values
 
 
-def _model_error(where: str, error: RobotModelError) -> ConfigError:
-    return ConfigError(f'{where}: {error}')
-
-
 def plant_robot(values: Mapping[str, Any]) -> RobotModel | None:
     """Return the plant's URDF robot for (merged) values, or None for the closed form."""
     source = robot_source(values)

@@ -133,6 +133,7 @@ def test_the_general_payload_change_is_a_mass_change_of_any_robot(tmp_path):
     # 0 kg is no payload, and no change of masses
     empty = plant_config({'payload_frame': 'tool', 'payload_mass': 0.0})
     assert empty.scheduled_change.empty
+    assert plant.model.with_mass_change(MassChange()) is plant.model  # not rebuilt
 
 
 def test_event_values_give_the_change_back():
