@@ -46,15 +46,20 @@ FIGURES = (
 
 def add_arguments(parser: argparse.ArgumentParser, animation: bool,
                   viewer_bag: bool = False) -> None:
-    """Add --animation, --report (and, for dsmc_analyze, --viewer-bag) to a parser."""
-    parser.add_argument('--animation', action=argparse.BooleanOptionalAction, default=animation,
+    """Add --animation, --report (and, for dsmc_analyze, --viewer-bag) to a parser.
+
+    The animation and the viewer bag need the run's robot model: asked for on the command line
+    without one, that is an error (exit 1); on by default, a warning, and they are skipped.
+    """
+    parser.set_defaults(animation_default=animation, viewer_bag_default=viewer_bag)
+    parser.add_argument('--animation', action=argparse.BooleanOptionalAction, default=None,
                         help=f'write {ANIMATION_FILE}: the arm moving, with its tracking error '
                         f'(default: {"on" if animation else "off"})')
     parser.add_argument('--report', action=argparse.BooleanOptionalAction, default=True,
                         help='write report.html: the run, its warnings, metrics and figures '
                         '(default: on)')
     if viewer_bag:
-        parser.add_argument('--viewer-bag', action=argparse.BooleanOptionalAction, default=True,
+        parser.add_argument('--viewer-bag', action=argparse.BooleanOptionalAction, default=None,
                             help=f'write {VIEWER_BAG}/: /robot_description, /tf_static, /tf '
                             'for Foxglove and RViz (default: on)')
 
@@ -96,18 +101,25 @@ def write_visuals(prog: str, args: argparse.Namespace, output: Path, trajectory:
     from ..core.kinematics import Kinematics  # lazily: the options may ask for nothing
     code, notes = EXIT_OK, []
     kinematics = None
-    wants_kinematics = args.animation or getattr(args, 'viewer_bag', False)
-    if wants_kinematics:
+    given = {name: getattr(args, name, None) for name in ('animation', 'viewer_bag')}
+    animation = (given['animation'] if given['animation'] is not None
+                 else getattr(args, 'animation_default', False))
+    viewer_bag = (given['viewer_bag'] if given['viewer_bag'] is not None
+                  else getattr(args, 'viewer_bag_default', False))
+    if animation or viewer_bag:
         try:
             if model is None:
                 raise RobotModelError("the run's robot model is not known")
             kinematics = Kinematics.of(model)
         except RobotModelError as error:
-            print_error(prog, f'no animation or viewer bag: {error}')
-            code = EXIT_FAILED
-    if kinematics is not None and getattr(args, 'viewer_bag', False):
+            if True in given.values():  # asked for: a failure
+                print_error(prog, f'no animation or viewer bag: {error}')
+                code = EXIT_FAILED
+            else:
+                print(f'{prog}: warning: no animation or viewer bag: {error}', file=sys.stderr)
+    if kinematics is not None and viewer_bag:
         code = max(code, _viewer_bag(prog, output, trajectory, kinematics, notes))
-    if kinematics is not None and args.animation:
+    if kinematics is not None and animation:
         code = max(code, _animation(prog, output, trajectory, kinematics, title, quiet, notes))
     if args.report:
         from ..results.report import Figure, write_run_report
@@ -160,30 +172,28 @@ def recorded_run(bag: Path, run: Any,
                  params: Path | None) -> tuple[RobotModel | None, list[tuple[str, Any]]]:
     """Return the robot model of a recorded run and the report's rows of what the run was.
 
-    The model is the bag's /robot_description (a URDF under pinocchio) where the bag has one,
-    else the paper's arm in closed form with the plant's parameters (the nodes' declarations,
-    the params file, the defaults: `node_values`).
+    The model is the URDF the plant ran where the bag has one (its /robot_description, checked
+    against the plant's record: dsmc_ros.analysis.robot), else, for the paper's arm, the
+    closed form with the plant's parameters (the nodes' declarations, the params file, the
+    defaults: `node_values`).
     """
     from ..analysis.recorded import node_values
-    from ..bag import BagError, read_bag
-    from ..core.robot_model import load_urdf_model
-    from ..interface import ROBOT_DESCRIPTION
+    from ..analysis.robot import is_urdf_plant, plant_model, run_urdf
     from ..params import ConfigError, controller_config, plant_config
     from ..results.report import scenario_facts
     plant_values, controller_values = node_values(run, params)
+    model: RobotModel | None = None
+    if is_urdf_plant(plant_values) or run.robot_descriptions:  # a bag of any robot: its own
+        text = run_urdf(run, plant_values)
+        model = None if text is None else plant_model(text, plant_values)
     try:
-        plant, controller = plant_config(plant_values), controller_config(controller_values)
-    except (ConfigError, ValueError) as error:
-        return None, [('params file', str(params)), ('parameters', f'unusable: {error}')]
+        plant = plant_config(plant_values)
+        controller = controller_config(controller_values, plant_robot=plant.model)
+    except (ConfigError, ValueError, RobotModelError) as error:
+        return model, [('params file', str(params)), ('parameters', f'unusable: {error}')]
     mode = f'{plant.mode} through ROS, recorded in {bag}'
-    model: RobotModel | None = plant.model
-    try:
-        descriptions = read_bag(bag, [ROBOT_DESCRIPTION.absolute]).get(
-            ROBOT_DESCRIPTION.absolute, [])
-        if descriptions:
-            model = load_urdf_model(str(descriptions[-1][1].data))
-            plant = replace(plant, robot=model)
-    except (BagError, RobotModelError) as error:
-        print_error('dsmc_analyze', f"the bag's {ROBOT_DESCRIPTION.absolute} is not usable "
-                    f"({error}); the paper's arm is drawn")
+    if model is None and not is_urdf_plant(plant_values):
+        model = plant.model
+    elif model is not None:
+        plant = replace(plant, robot=model)
     return model, scenario_facts(plant, controller, params, mode)

@@ -155,22 +155,22 @@ def simulate_batch(
         raise ValueError(f'divergence_bound must be finite and > 0, got {divergence_bound!r}')
     sample_counts = np.array([p.sample_count for p in plants], dtype=np.int64)
     total = int(sample_counts.max())
-    per_sample = 4 * len(plants[0].joints)  # q, dq, tau, sigma
-    if record and total * per_sample * count > MAX_RECORDED_VALUES:
-        raise ValueError(f'recording {count} scenarios of {total} samples needs '
-                         f'{total * per_sample * count:,} values, more than '
-                         f'{MAX_RECORDED_VALUES:,}: record fewer scenarios or shorter runs')
     changes = np.array([NO_CHANGE if p.mass_change_sample is None else p.mass_change_sample
                         for p in plants], dtype=np.int64)
     models = _models([p.robot if p.robot is not None else (p.arm, p.joints) for p in plants])
-    if len({m.joint_count for m in models}) != 1:
+    joints = models[0].joint_count
+    if any(m.joint_count != joints for m in models):
         raise ValueError('a batch runs arms of one joint count, got '
                          f'{sorted({m.joint_count for m in models})}')
-    joints = models[0].joint_count
-    rows_e, rows_sigma, rows_u = sample_rows(joints)
+    width = 4 * joints  # q, dq, tau, sigma per sample
+    if record and total * width * count > MAX_RECORDED_VALUES:
+        raise ValueError(f'recording {count} scenarios of {total} samples needs '
+                         f'{total * width * count:,} values, more than {MAX_RECORDED_VALUES:,}: '
+                         'record fewer scenarios or shorter runs')
     before = stack_models(models)
     after = stack_models([m if k == NO_CHANGE else m.with_mass_change(p.scheduled_change)
                           for m, k, p in zip(models, changes, plants)])
+    errors, sigmas, torques = sample_rows(joints)
     with np.errstate(all='ignore'):
         loop = _BatchLoop(plants, controllers, sample_time, total)
         accumulator = StudyMetricsAccumulator(
@@ -178,10 +178,10 @@ def simulate_batch(
             divergence_bound, window_samples)
         step = before.where(changes <= 0, after).make_plant_step(sample_time, substeps)
         change_samples = {int(k) for k in changes if 0 < k < total}
-        recorded = np.empty((total, 4 * joints, count)) if record else None
+        recorded = np.empty((total, width, count)) if record else None
         # The samples of the current block, rows e, sigma, u (n each): the loop writes each
-        # sample's rows in place, the metrics read them, and the divergence check searches the
-        # block's rows.
+        # sample's rows in place, the metrics read them, and the divergence check searches
+        # the block's rows.
         block = np.zeros((METRIC_BLOCK, 3 * joints, count))
         for first in range(0, total, METRIC_BLOCK):
             length = min(METRIC_BLOCK, total - first)
@@ -191,13 +191,13 @@ def simulate_batch(
                     step.set_dynamics(before.where(changes <= sample, after))
                 values = block[row]
                 loop.control(sample, values)
-                torque = values[rows_u]
-                accumulator.add_sample(sample, values[rows_e], values[rows_sigma], torque,
+                torque = values[torques]
+                accumulator.add_sample(sample, values[errors], values[sigmas], torque,
                                        sample * sample_time)
                 if recorded is not None:
-                    recorded[sample, :2 * joints] = loop.state
+                    recorded[sample, 0:2 * joints] = loop.state
                     recorded[sample, 2 * joints:3 * joints] = torque
-                    recorded[sample, 3 * joints:] = values[rows_sigma]
+                    recorded[sample, 3 * joints:] = values[sigmas]
                 step(loop.state, torque)
             accumulator.check_divergence(
                 block[:length], first, np.arange(first, first + length) * sample_time)
@@ -225,6 +225,7 @@ class _BatchLoop:
         self.state = np.array([(*p.initial_position, *p.initial_velocity) for p in plants],
                               dtype=np.float64).T.copy()
         joints = self.joints = len(self.state) // 2
+        self._rows = sample_rows(joints)
         gains = [c.gains for c in controllers]
         laws = [g.law for g in gains]
         expanded = [g.per_joint(joints) for g in gains]
@@ -291,13 +292,13 @@ class _BatchLoop:
         reference = self._next_reference
         self._next_reference = self.reference(sample + 1)
         q = self.state[:self.joints]
-        rows_e, rows_sigma, rows_u = sample_rows(self.joints)
-        error = row[rows_e]
-        sigma = row[rows_sigma]
+        errors, sigmas, torques = self._rows
+        error = row[errors]
+        sigma = row[sigmas]
         np.subtract(q, reference, out=error)
         np.multiply(self.lambdas, self.previous_error, out=sigma)
         np.add(error, sigma, out=sigma)
-        torque = row[rows_u] if self.ideal else self._torque
+        torque = row[torques] if self.ideal else self._torque
         switching = batch_switching_torque(sigma, self.gain, self.epsilon)
         if self.any_model:
             equivalent = batch_equivalent_control(
@@ -317,7 +318,7 @@ class _BatchLoop:
             np.maximum(torque, self.negative_limit, out=torque)
         self.previous_error = error  # a view of this sample's row, read before it is reused
         if not self.ideal:
-            self._delay(sample, torque, row[rows_u])
+            self._delay(sample, torque, row[torques])
 
     def _delay(self, sample: int, answer: FloatArray, applied: FloatArray) -> None:
         """u(k) = tau(k - d) if k >= d and m(k) is false, else u(k - 1); u(-1) = 0."""
@@ -337,10 +338,10 @@ class _BatchLoop:
 def _trajectory(plant: PlantConfig, controller: ControllerConfig,
                 recorded: FloatArray) -> Trajectory:
     """Build one scenario's Trajectory as `simulate` does, from its rows (total, 4n)."""
-    n = recorded.shape[1] // 4
     sample_time = plant.sample_time
     total = plant.sample_count
     data = recorded[:total]
+    n = data.shape[1] // 4
     times = np.arange(-1, total + 1) * sample_time
     reference, _, _ = controller.reference.evaluate(times)
     model = plant.model
@@ -351,7 +352,7 @@ def _trajectory(plant: PlantConfig, controller: ControllerConfig,
                                  model.with_mass_change(plant.scheduled_change), 'scheduled',
                                  plant.scheduled_change))
     return Trajectory(
-        t=times[1:total + 1], q=data[:, :n].copy(), dq=data[:, n:2 * n].copy(),
+        t=times[1:total + 1], q=data[:, 0:n].copy(), dq=data[:, n:2 * n].copy(),
         qd=reference[1:total + 1], tau=data[:, 2 * n:3 * n].copy(),
         sigma=data[:, 3 * n:].copy(),
         joints=plant.joints, sample_time=sample_time, epsilon=controller.gains.layer_width,
