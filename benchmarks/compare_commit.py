@@ -42,7 +42,7 @@ MODULES = {'plant': ('dsmc_ros.nodes.plant', 'dsmc_ros.plant_node'),
 
 
 def environment(tree: Path, domain: int) -> dict[str, str]:
-    """A child's environment: `tree` importable first, its own DDS domain on localhost."""
+    """Return a child's environment: `tree` importable first, its own DDS domain on localhost."""
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1', PYTHONPATH=str(tree))
