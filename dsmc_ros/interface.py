@@ -96,10 +96,14 @@ DIAGNOSTICS: Final = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'
 """Plant, controller: status and counters, 1 Hz."""
 PARAMETER_EVENTS: Final = Topic('/parameter_events', 'rcl_interfaces/msg/ParameterEvent')
 """Every node: parameter declarations and changes."""
+ROBOT_DESCRIPTION: Final = Topic('robot_description', 'std_msgs/msg/String')
+"""Plant: the arm's URDF text, once at start (reliable, transient local, depth 1: as Jazzy's
+robot_state_publisher publishes it); the controller may take its nominal model from it. Its
+SHA-256 is in the plant's signed parameter record (`robot_description_sha256`)."""
 
 LOOP_TOPICS: Final = (JOINT_STATES, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
                       PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS, PLANT_PARAMETER_CHANGES,
-                      CONTROLLER_PARAMETER_CHANGES)
+                      CONTROLLER_PARAMETER_CHANGES, ROBOT_DESCRIPTION)
 """What the recorder records by default, in this order."""
 STAMPED_TOPICS: Final = frozenset({JOINT_STATES.name, JOINT_COMMANDS.name, REFERENCE.name,
                                    SLIDING_SURFACE.name, CLOCK.name})
@@ -117,7 +121,8 @@ CONTROLLER_LOOP_CONFIG: Final = Topic('dsmc_controller/loop_config',
                                       'diagnostic_msgs/msg/DiagnosticArray', '~/loop_config')
 """Controller: the same for the plant to check (sample_time, joints, torque limit)."""
 TRANSIENT_LOCAL_TOPICS: Final = frozenset({MASS_CHANGE.name, PLANT_PARAMETER_CHANGES.name,
-                                           CONTROLLER_PARAMETER_CHANGES.name})
+                                           CONTROLLER_PARAMETER_CHANGES.name,
+                                           ROBOT_DESCRIPTION.name})
 """Topics whose publishers are transient local (a late subscriber still gets their history)."""
 TOPIC_TYPES: Final = {topic.name: topic.msgtype for topic in LOOP_TOPICS}
 
@@ -133,7 +138,11 @@ node that signs them. /diagnostics carries tags too, of either role (each node s
 status); /clock and /parameter_events cannot carry one."""
 
 APPLY_MASS_CHANGE_SERVICE: Final = '~/apply_mass_change'
-"""Plant service (std_srvs/srv/Trigger): apply mass_change_m1, mass_change_m2 now."""
+"""Plant service (std_srvs/srv/Trigger): apply the configured payload change now (the paper's
+arm: mass_change_m1, mass_change_m2)."""
+ROBOT_DESCRIPTION_SHA256: Final = 'robot_description_sha256'
+"""The value of the plant's initial parameter record that holds the SHA-256 (hex, as JSON text)
+of the text it publishes on `robot_description`."""
 
 # Exit codes of the nodes (docs/exit-codes.md).
 EXIT_OK: Final = 0

@@ -90,7 +90,13 @@ class ArmPlant:
 
     def change_mass(self, change: MassChange) -> None:
         """Apply a mass change from the current sample on (RobotModelError leaves it as is)."""
-        model = self.model.with_mass_change(change)
+        self.use_model(self.model.with_mass_change(change))
+
+    def use_model(self, model: RobotModel) -> None:
+        """Run `model` (the same joints) from the current sample on, with its own step."""
+        if model.joint_names != self.model.joint_names:
+            raise ValueError(f'the new model\'s joints ({", ".join(model.joint_names)}) are not '
+                             f'the plant\'s ({", ".join(self.model.joint_names)})')
         step = model.make_plant_step(self.config.sample_time, self.config.substeps)
         self.model, self._step = model, step
 

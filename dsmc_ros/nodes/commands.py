@@ -12,10 +12,13 @@ Two interfaces (plant parameter `command_interface`):
   and a stranger's command can only be told apart by its publisher.
 
 Either way, only the bound controller's commands count (dsmc_ros.nodes.binding), and a command
-is checked (lengths and names, finite) before anything uses it; rejections are counted on
-/diagnostics by reason. A command beyond the plant's `torque_limit` is saturated to it and
-counted (`command_saturated`), as an actuator saturates: never rejected, so the arm is never
-left on zero torque because a controller allows itself more.
+is checked before anything uses it: one effort per joint of the plant, n in all (a
+`joint_commands` message names exactly the plant's joints, in any order: a missing or repeated
+name is `command_names`, another joint count `command_length`), every effort finite.
+Rejections are counted on /diagnostics by reason. A joint's effort beyond its `torque_limit`
+(one for every joint, or one per joint) is saturated to it and counted (`command_saturated`),
+as an actuator saturates: never rejected, so the arm is never left on zero torque because a
+controller allows itself more.
 
 With a run key (dsmc_ros.nodes.authentication) a command counts only if its tag is right
 (`command_auth` otherwise), checked right after deserialization, so only the run's controller
@@ -54,7 +57,7 @@ class Answer:
     """A valid command: the answer to state `sample`."""
 
     sample: int
-    torque: tuple[float, float]
+    torque: tuple[float, ...]
     received: float
     """Wall time it was taken [s, time.monotonic]."""
     gid: bytes | None
@@ -70,7 +73,8 @@ class CommandInput:
         controller_name: The node whose commands count ('' = the first valid publisher).
         sample_time: Ts [s], to read stamps.
         diagnostics: The plant's counters.
-        torque_limit: A callable giving the current limit [N m] (a live parameter).
+        torque_limit: A callable giving the current limit of each joint [N m], in `joints`
+            order (a live parameter).
         key: The plant's run key (without one every tag check passes).
 
     """
@@ -148,22 +152,30 @@ class CommandInput:
         reject = self._diagnostics.reject
         stamp = message.header.stamp if self.stamped else None
         if self.stamped:
-            indices = self._matcher.indices(message.name)
+            names = message.name
+            indices = self._matcher.indices(names)
             if isinstance(indices, str):
                 reject('command_names', f'joint_commands {indices}')
                 return None
-            if len(message.effort) != len(message.name):
-                reject('command_length', f'joint_commands has {len(message.effort)} efforts '
-                       f'for {len(message.name)} names')
+            effort = message.effort
+            if len(effort) != len(names):
+                reject('command_length', f'joint_commands has {len(effort)} efforts '
+                       f'for {len(names)} names')
                 return None
-            torque = (float(message.effort[indices[0]]), float(message.effort[indices[1]]))
+            if len(names) != len(self._joints):
+                unknown = [name for name in names if name not in self._joints]
+                reject('command_length', f'joint_commands has {len(names)} joints, the plant '
+                       f'{len(self._joints)} ({", ".join(self._joints)}): not its joints '
+                       f'{", ".join(unknown)}')
+                return None
+            torque = tuple([float(effort[index]) for index in indices])
         else:
             data = message.data
             if len(data) != len(self._joints):
                 reject('command_length', f'effort command has {len(data)} values, expected '
                        f'{len(self._joints)} ({", ".join(self._joints)})')
                 return None
-            torque = (float(data[0]), float(data[1]))
+            torque = tuple([float(value) for value in data])
             sample = published
             if self._key.enabled:  # its label names the state it answers (and is checked)
                 sec, nanosec = effort_command_stamp(message) or (0, 0)
@@ -174,17 +186,18 @@ class CommandInput:
                 reject('command_stamp', f'command stamped {stamp.sec}.{stamp.nanosec:09d} s '
                        f'answers no published state (last published sample {published})')
                 return None
-        if not (math.isfinite(torque[0]) and math.isfinite(torque[1])):
+        if not all(math.isfinite(value) for value in torque):
             reject('command_non_finite', f'non-finite effort {torque}')
             return None
-        limit = self._torque_limit()
-        if abs(torque[0]) > limit or abs(torque[1]) > limit:
+        limits = self._torque_limit()
+        if any(abs(value) > limit for value, limit in zip(torque, limits)):
             # Saturated, as an actuator saturates: the arm gets the nearest torque it can
             # have, never zero (a controller with a larger limit still drives the arm).
             self._diagnostics.note(
-                'command_saturated', f'effort {torque} beyond torque_limit {limit:g} N m',
-                'saturated ')
-            torque = (min(max(torque[0], -limit), limit), min(max(torque[1], -limit), limit))
+                'command_saturated', f'effort {torque} beyond torque_limit '
+                f'{_limits_text(limits)} N m', 'saturated ')
+            torque = tuple([min(max(value, -limit), limit)
+                            for value, limit in zip(torque, limits)])
         if sample <= answered:
             # A second answer to an answered state (the controller resends its answer to a
             # re-published state, and the first one may still arrive): the first one counts.
@@ -199,3 +212,10 @@ class CommandInput:
         """Free the taker's buffer (before the subscription is destroyed)."""
         if self._take is not None:
             self._take.close()
+
+
+def _limits_text(limits: tuple[float, ...]) -> str:
+    """Return one limit as '200', per-joint ones as '(150, 150, 28)'."""
+    if all(limit == limits[0] for limit in limits):
+        return f'{limits[0]:g}'
+    return '(' + ', '.join(f'{limit:g}' for limit in limits) + ')'

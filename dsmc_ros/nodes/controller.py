@@ -1,16 +1,17 @@
 """`controller_node` (node `dsmc_controller`): the paper's DSMC as a live, tunable ROS 2 node.
 
-Subscribes `joint_states` (sensor_msgs/JointState, matched by joint name), computes tau(k) with
-the law of the `law` parameter (eq. (28) by default, or (16), (13)) through
+Subscribes `joint_states` (sensor_msgs/JointState, its n `joints` matched by name), computes
+tau(k) with the law of the `law` parameter (eq. (28) by default, or (16), (13)) through
 dsmc_ros.core.laws.DiscreteSlidingModeController, and publishes per answered state k, each
-stamped with state k's stamp:
+stamped with state k's stamp (dsmc_ros.nodes.controller_outputs): `joint_commands` (the plant
+applies it to that state only), `effort_controller/commands` (the ros2_control convention),
+`~/reference` and `~/sliding_surface`, n joints each.
 
-- `joint_commands` (sensor_msgs/JointState): effort = tau(k) [N m] by joint name; the stamp
-  names the state it answers, and the plant applies it to that state only;
-- `effort_controller/commands` (std_msgs/Float64MultiArray): tau(k) in `joints` order, the
-  ros2_control convention (unstamped; published only while something subscribes);
-- `~/reference` (JointState): qd(k) [rad], dqd(k) [rad/s], ddqd(k) [rad/s^2];
-- `~/sliding_surface` (JointState): position = sigma(k) [rad] per joint.
+The nominal model of laws (13) and (16) (`nominal_model`): the closed form of eq. (29) from
+`nominal_m1` ... `nominal_g`, a URDF of the controller's own (`robot_description(_file)`), or
+the plant's `robot_description` topic (dsmc_ros.nodes.robot_description: the first text from
+the plant, a later different one refused). Until that text has come the controller answers
+law (28), which needs no model, and no state of laws (13) and (16).
 
 Which states it answers, from which plant, and how it catches up behind a realtime plant:
 dsmc_ros.nodes.state_input. Plant and controller check each other's settings (sample_time,
@@ -23,23 +24,21 @@ Gains are ROS parameters, validated on set and applied from the next sample on.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 import math
 import time
 from typing import Any, Final
 
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.event_handler import PublisherEventCallbacks, QoSPublisherMatchedInfo
-from rclpy.parameter import Parameter
+from rclpy.event_handler import QoSPublisherMatchedInfo
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .authentication import (
-    COMMAND, CONTROLLER_PARAMETERS as PARAMETERS_PREFIX, CONTROLLER_STATUS, EFFORT_COMMAND,
-    NodeKey, REFERENCE_OUT, SIGMA_OUT, STATE)
+    CONTROLLER_PARAMETERS as PARAMETERS_PREFIX, CONTROLLER_STATUS, NodeKey, STATE)
+from .controller_nominal import MODEL_LAWS, nominal_source, NominalModel
+from .controller_outputs import AnswerOutput
+from .controller_parameters import ControllerParameters
 from .glue import (
-    check_parameters, CountedParametersNode, Diagnostics, plain_value, sample_of, stream_qos,
-    wait_for_acknowledgements)
+    CountedParametersNode, Diagnostics, sample_of, shown_per_joint, wait_for_acknowledgements)
 from .handshake import Handshake, LoopSettings
 from .parameter_record import ParameterRecord
 from .presence import Presence
@@ -50,18 +49,16 @@ from .state_input import StateInput
 from .waitset import WaitSet
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
+from ..core.robot_model import RobotModel
+from ..core.scenario import ControllerConfig
 from ..core.simulation import make_controller
 from ..interface import (
-    CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, EFFORT_COMMANDS,
-    EXIT_OK, EXIT_PEER_MISMATCH, format_controller_done_line, JOINT_COMMANDS, PLANT_LOOP_CONFIG,
-    REFERENCE, SLIDING_SURFACE)
-from ..params import (
-    controller_config, controller_gains, CONTROLLER_PARAMETERS, nominal_from, reference_from)
+    CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, EXIT_OK,
+    EXIT_PEER_MISMATCH, format_controller_done_line, PLANT_LOOP_CONFIG)
+from ..params import controller_config, CONTROLLER_PARAMETERS
 
-_GAIN_NAMES: Final = {'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'}
-_REFERENCE_NAMES: Final = {'reference_offset', 'reference_amplitude', 'reference_frequency',
-                           'reference_phase'}
-_NOMINAL_NAMES: Final = {'nominal_m1', 'nominal_m2', 'nominal_l1', 'nominal_l2', 'nominal_g'}
+ROBOT_PARAMETERS: Final = ('joints', 'torque_limit')
+"""The controller's parameters whose defaults may come from its robot (declared once known)."""
 COUNTERS: Final = (
     'joint_states_empty', 'joint_states_length', 'joint_states_names',
     'joint_states_non_finite', 'joint_states_stamp', 'joint_states_publisher',
@@ -72,48 +69,48 @@ ACK_TIMEOUT: Final = 5.0
 """Longest wait at the end for subscribers to acknowledge the last answers [s]."""
 
 
-class DsmcController(CountedParametersNode):
+class DsmcController(ControllerParameters, CountedParametersNode):
     """The controller node: one answer (command, reference, sigma) per accepted state."""
 
     def __init__(self, **node_options: Any) -> None:
-        super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, COUNTERS, **node_options)
+        super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, COUNTERS,
+                         late=ROBOT_PARAMETERS, **node_options)
         self.key = NodeKey.from_parameter(self._values['key_file'])
-        config = controller_config(self._values)
+        given = self.given_values()
+        joints = given.get('joints', self._specs['joints'].default)
+        self.nominal = NominalModel(self, self._nominal_source(self._values), joints,
+                                    self._values, self._configure, self.key, self.diagnostics)
+        # built from what the params give, as dsmc_sim builds it
+        config = self._configure(given, plant_robot=self.nominal.pending)
         self.joints = config.joints
+        self.joint_count = len(self.joints)
+        self.declare_late({'joints': list(config.joints), 'torque_limit': shown_per_joint(
+            config.gains.per_joint(self.joint_count).torque_limit)})
         self.sample_time = config.sample_time
         self.state_timeout = config.state_timeout
         self.reference = config.reference
+        if self.reference.joint_count != self.joint_count:
+            raise ValueError(f'the reference has {self.reference.joint_count} joints, the '
+                             f'controller {self.joint_count} ({", ".join(self.joints)})')
         self.reference_table = ReferenceTable(config.reference, config.sample_time)
         self.controller: DiscreteSlidingModeController = make_controller(config)
         self.realtime = apply_realtime(self._values['realtime_priority'],
                                        self._values['lock_memory'])
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._command_matches = 0  # command subscriptions matched so far (DDS total count)
         self._matches_answered = 0  # ... when the last state was answered
-        stream = stream_qos(self._values['publish_history'])
-        self._joint_command_publisher = self.create_publisher(
-            JointState, JOINT_COMMANDS.name, stream,
-            event_callbacks=PublisherEventCallbacks(matched=self._on_command_matched))
-        self._effort_publisher = self.create_publisher(
-            Float64MultiArray, EFFORT_COMMANDS.name, stream)
-        self._reference_publisher = self.create_publisher(
-            JointState, REFERENCE.published_as, stream)
-        self._sigma_publisher = self.create_publisher(
-            JointState, SLIDING_SURFACE.published_as, stream)
+        self.outputs = AnswerOutput(self, self.joints, self._values['publish_history'],
+                                    self.key, self._on_command_matched)
+        self._joint_command_publisher = self.outputs.command_publisher
+        self._effort_publisher = self.outputs.effort_publisher
+        self._reference_publisher = self.outputs.reference_publisher
+        self._sigma_publisher = self.outputs.sigma_publisher
         self.states = StateInput(self, self.joints, self.sample_time, self._values['plant_name'],
                                  self.diagnostics, lambda: self._values['max_sample_gap'],
                                  lambda: self.realtime_plant, self._authentic,
                                  refuse_two=not self.key.enabled)
         self._subscription = self.states.subscription
         self._binding = self.states.binding
-        self._command = JointState(name=list(self.joints), effort=[0.0, 0.0])
-        self._effort = Float64MultiArray()
-        if self.key.enabled:  # its first dimension's label carries the tag (dsmc_ros.runkey)
-            self._effort.layout.dim = [MultiArrayDimension(label='', size=2, stride=2)]
-        self._reference_message = JointState(name=list(self.joints))
-        self._sigma_message = JointState(name=list(self.joints))
         self._last_sample: int | None = None
         self._last_valid_wall = time.monotonic()
         self._stale = True  # nothing received yet: the first state starts the law
@@ -128,6 +125,8 @@ class DsmcController(CountedParametersNode):
         self._finish_message = ''
         self.handshake = Handshake(self, self._loop_settings(), CONTROLLER_LOOP_CONFIG,
                                    PLANT_LOOP_CONFIG, self._values['plant_name'])
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
         self.presence = Presence(self)
         self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
         self.diagnostics.before_publish = self._update_status
@@ -142,9 +141,35 @@ class DsmcController(CountedParametersNode):
         self._wait_set = WaitSet(self.context, [self.states.handle], self)
         self.get_logger().info(
             f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
-            f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}; '
+            f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}, nominal model '
+            f'{self.nominal.source}; '
             f'{self.realtime.describe(self._values["realtime_priority"])}; '
             f'{self.key.describe()}')
+        self._take_model()
+
+    def _configure(self, values: Mapping[str, Any],
+                   plant_robot: RobotModel | None = None) -> ControllerConfig:
+        """Return the configuration from parameter values (the loader's controller_config).
+
+        `plant_robot`: the plant's robot, for `nominal_model: robot_description` without a URDF
+        of the controller's own (dsmc_ros.nodes.controller_nominal).
+        """
+        if plant_robot is None:
+            return controller_config(values)
+        return controller_config(values, plant_robot=plant_robot)  # type: ignore[call-arg]
+
+    def _nominal_source(self, values: Mapping[str, Any]) -> str:
+        """Return where the nominal model comes from: 'closed_form', 'parameter' or 'topic'."""
+        return nominal_source(values)
+
+    def _take_model(self) -> None:
+        """Use the plant's robot_description as the nominal model once it has come."""
+        model = self.nominal.poll()
+        if model is not None:
+            self.controller.set_nominal(model)
+            self.get_logger().info(
+                f"nominal model: the plant's robot_description ({model!r}, SHA-256 "
+                f'{self.nominal.input.sha256[:16]}...): laws (13) and (16) can answer')
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -172,7 +197,7 @@ class DsmcController(CountedParametersNode):
     def _loop_settings(self) -> LoopSettings:
         """Return what the plant must agree with (dsmc_ros.nodes.handshake)."""
         return LoopSettings('controller', self.sample_time, tuple(self.joints),
-                            (float(self._values['torque_limit']),) * len(self.joints))
+                            self.controller.gains.per_joint(self.joint_count).torque_limit)
 
     def serve(self, timeout_ns: int) -> tuple[bool, bool]:
         """Answer every queued state (waiting up to timeout_ns for one).
@@ -200,9 +225,10 @@ class DsmcController(CountedParametersNode):
         if self.exit_code == EXIT_PEER_MISMATCH:
             self.handshake.linger()
         self.diagnostics.publish()
-        wait_for_acknowledgements(self, (self._joint_command_publisher, self._reference_publisher,
-                                  self._sigma_publisher, self._effort_publisher), ACK_TIMEOUT)
+        wait_for_acknowledgements(self, self.outputs.publishers, ACK_TIMEOUT)
         self.states.close()
+        if self.nominal.input is not None:
+            self.nominal.input.close()
         self.handshake.close()
         self.presence.close()
         rejected = sum(self.diagnostics.counts[name] for name in COUNTERS
@@ -217,56 +243,12 @@ class DsmcController(CountedParametersNode):
                                f'({self.resent} answers resent), counters '
                                f'{dict(self.diagnostics.counts)}')
 
-    # -- parameters -------------------------------------------------------------------------
-
-    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        result = check_parameters(self._specs, parameters)
-        for parameter in parameters:
-            refusal = (self.handshake.torque_limit_refusal(parameter.value)
-                       if result.successful and parameter.name == 'torque_limit' else None)
-            if refusal:
-                result = SetParametersResult(successful=False, reason=refusal)
-        if result.successful:
-            proposed = dict(self._values)
-            proposed.update({p.name: plain_value(p.value) for p in parameters})
-            try:  # cross-field checks, exactly as the next sample will use them
-                controller_gains(proposed)
-                reference_from(proposed)
-                nominal_from(proposed)
-            except ValueError as error:
-                result = SetParametersResult(successful=False, reason=str(error))
-        return result
-
-    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
-        names = {p.name for p in parameters}
-        self._values.update({p.name: plain_value(p.value) for p in parameters
-                             if p.name in self._specs})
-        if names & _GAIN_NAMES:
-            self.controller.gains = controller_gains(self._values)
-        if names & _REFERENCE_NAMES:
-            self.reference = reference_from(self._values)
-            self.reference_table = ReferenceTable(self.reference, self.sample_time)
-        if names & _NOMINAL_NAMES:
-            self.controller.set_nominal(nominal_from(self._values))
-        if 'state_timeout' in names:
-            self.state_timeout = float(self._values['state_timeout'])
-        if 'torque_limit' in names:
-            self.handshake.publish(self._loop_settings())
-        self.parameter_record.changed(
-            names, 0 if self._last_sample is None else self._last_sample + 1)
-        changed = ', '.join(f'{p.name} = {plain_value(p.value)}' for p in parameters)
-        self.get_logger().info(f'parameters changed: {changed} (from the next sample on)')
-
     # -- state input ------------------------------------------------------------------------
 
     def _outputs_ready(self) -> bool:
         """Return True once the plant (and a recorder, if awaited) have matched our outputs."""
         wanted = self._start_subscribers
-        self._outputs_matched = (
-            self._joint_command_publisher.get_subscription_count()
-            + self._effort_publisher.get_subscription_count() >= wanted
-            and self._reference_publisher.get_subscription_count() >= wanted - 1
-            and self._sigma_publisher.get_subscription_count() >= wanted - 1)
+        self._outputs_matched = self.outputs.matched(wanted)
         if not self._outputs_matched:
             self.get_logger().info(
                 f'waiting for {wanted} subscriber(s) of the command topics before answering',
@@ -284,6 +266,16 @@ class DsmcController(CountedParametersNode):
     def _on_state(self, message: JointState, gid: bytes | None) -> None:
         if not self._outputs_matched and not self._outputs_ready():
             return  # unanswered: the lockstep plant re-publishes this state after its timeout
+        if not self.nominal.ready and self.controller.gains.law.value in MODEL_LAWS:
+            self._take_model()
+            if not self.nominal.ready:  # unanswered, as above, until the model has come
+                self.diagnostics.set_status(
+                    Diagnostics.WARN_LEVEL, "waiting for the plant's robot_description: law "
+                    f'{self.controller.gains.law.value} needs the nominal model')
+                self.get_logger().warning(
+                    "no nominal model yet (the plant's robot_description has not come): "
+                    'the state is not answered', throttle_duration_sec=2.0)
+                return
         state = self.states.read(message)
         if isinstance(state[0], str):
             self.diagnostics.reject(*state)
@@ -326,16 +318,15 @@ class DsmcController(CountedParametersNode):
         controller = self.controller
         kept = (controller.previous_q, controller.previous_error)
         table = self.reference_table
+        count = self.joint_count
         if restart:
-            controller.start(q, dq, table.at(sample - 1)[:2])
-        qd1, qd2, dqd1, dqd2, ddqd1, ddqd2 = table.at(sample)
-        next_qd1, next_qd2 = table.at(sample + 1)[:2]
-        tau1, tau2, sigma1, sigma2 = controller.update(q[0], q[1], qd1, qd2,
-                                                       next_qd1, next_qd2)
-        if not all(math.isfinite(v) for v in (tau1, tau2, sigma1, sigma2)):
+            controller.start(q, dq, table.at(sample - 1)[:count])
+        row = table.at(sample)  # qd(k), dqd(k), ddqd(k)
+        answer = controller.update(*q, *row[:count], *table.at(sample + 1)[:count])
+        if not all(map(math.isfinite, answer)):
             # as for every rejection, the law's state stays that of the last answer
             controller.previous_q, controller.previous_error = kept
-            self.diagnostics.reject('non_finite_output', f'law gave tau = ({tau1}, {tau2}): '
+            self.diagnostics.reject('non_finite_output', f'law gave tau = {answer[:count]}: '
                                     'not published; state kept')
             return
         if self._binding.confirm(gid):
@@ -349,38 +340,12 @@ class DsmcController(CountedParametersNode):
         self._last_sample = sample
         self._last_valid_wall = time.monotonic()
         self._matches_answered = self._command_matches
-        stamp = message.header.stamp
-        key = self.key
-        command = self._command
-        command.header.stamp = stamp
-        command.effort[0], command.effort[1] = tau1, tau2
-        key.sign(COMMAND, command)
-        self._joint_command_publisher.publish(command)
-        if self._effort_publisher.get_subscription_count():
-            self._effort.data = [tau1, tau2]
-            key.sign(EFFORT_COMMAND, self._effort, (stamp.sec, stamp.nanosec))
-            self._effort_publisher.publish(self._effort)
-        # Nobody listening (no recorder, no plot): skip the serialisation of the two topics
-        # analysis uses; a volatile late subscriber would not get old samples anyway.
-        if self._reference_publisher.get_subscription_count():
-            reference = self._reference_message
-            reference.header.stamp = stamp
-            reference.position = [qd1, qd2]
-            reference.velocity = [dqd1, dqd2]
-            reference.effort = [ddqd1, ddqd2]
-            key.sign(REFERENCE_OUT, reference)
-            self._reference_publisher.publish(reference)
-        if self._sigma_publisher.get_subscription_count():
-            sigma = self._sigma_message
-            sigma.header.stamp = stamp
-            sigma.position = [sigma1, sigma2]
-            key.sign(SIGMA_OUT, sigma)
-            self._sigma_publisher.publish(sigma)
+        self.outputs.publish(message.header.stamp, answer, row)
         self.answered += 1
-        error = max(abs(q[0] - qd1), abs(q[1] - qd2))
+        error = max([abs(a - b) for a, b in zip(q, row)])
         if error > self._window_error:
             self._window_error = error
-        sigma_norm = math.hypot(sigma1, sigma2)
+        sigma_norm = math.hypot(*answer[count:])
         if sigma_norm > self._window_sigma:
             self._window_sigma = sigma_norm
 
@@ -388,9 +353,7 @@ class DsmcController(CountedParametersNode):
         """Send the answer to the last answered state again (it was re-published)."""
         self.diagnostics.counts['republished_states'] += 1
         self._last_valid_wall = time.monotonic()
-        self._joint_command_publisher.publish(self._command)
-        if self._effort_publisher.get_subscription_count():
-            self._effort_publisher.publish(self._effort)
+        self.outputs.resend()
         self.resent += 1
 
     def _on_command_matched(self, info: QoSPublisherMatchedInfo) -> None:
@@ -401,6 +364,7 @@ class DsmcController(CountedParametersNode):
     def _watch(self) -> None:
         """Go stale (and release the plant) when joint_states have stopped coming."""
         self._binding.check_graph()
+        self._take_model()
         mismatch = self.handshake.check()
         if mismatch is not None and self._exit_code == EXIT_OK:
             self._exit_code = EXIT_PEER_MISMATCH

@@ -8,7 +8,7 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 import math
 import time
-from typing import Any
+from typing import Any, Final
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -59,21 +59,49 @@ _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'float': ParameterType.PARAMETER
           'int': ParameterType.PARAMETER_INTEGER, 'str': ParameterType.PARAMETER_STRING,
           'float_list': ParameterType.PARAMETER_DOUBLE_ARRAY,
           'str_list': ParameterType.PARAMETER_STRING_ARRAY}
+PER_JOINT: Final = 'per_joint'
+"""The spec kind of a parameter that is one double for every joint or a list of one per joint
+(docs/ros-interface.md): declared with dynamic typing, its value checked by the spec and its
+length by the node, which knows the joint count."""
+
+
+def _kind(spec: ParameterSpec) -> str | None:
+    """Return the spec's kind, or None where the default alone cannot tell (an empty list)."""
+    try:
+        return spec.kind
+    except IndexError:
+        return None
+
+
+def _dynamic(spec: ParameterSpec) -> bool:
+    """Return True for a parameter rclpy must not type by its default.
+
+    A per-joint parameter takes a double or a double array; and rclpy types an empty list
+    default as a byte array, which would refuse every list a params file gives it.
+    """
+    return _kind(spec) in (PER_JOINT, None) or (isinstance(spec.default, (list, tuple))
+                                                and not spec.default)
 
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     """Return the descriptor of a spec: description with unit and range, read_only, ranges."""
+    kind = _kind(spec)
     text = spec.description
-    if spec.kind != 'str_list':
+    if kind != 'str_list':
         text = f'{text}; range: {spec.range_text()}'
     if spec.read_only:
         text = f'{text} (read-only: fixed at start-up)'
-    result = ParameterDescriptor(name=spec.name, type=_TYPES[spec.kind], description=text,
-                                 read_only=spec.read_only)
-    if spec.kind == 'float' and spec.minimum is not None and spec.maximum is not None:
+    if _dynamic(spec):  # typed on set by the spec's check (check_parameters)
+        result = ParameterDescriptor(name=spec.name, description=text,
+                                     read_only=spec.read_only, dynamic_typing=True)
+    else:
+        result = ParameterDescriptor(name=spec.name, type=_TYPES[kind], description=text,
+                                     read_only=spec.read_only)
+    if kind in ('float', PER_JOINT) and spec.minimum is not None and spec.maximum is not None:
+        # rclpy applies it to a double; a per-joint list is checked element by element
         result.floating_point_range = [FloatingPointRange(
             from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
-    elif spec.kind == 'int' and spec.minimum is not None and spec.maximum is not None:
+    elif kind == 'int' and spec.minimum is not None and spec.maximum is not None:
         result.integer_range = [IntegerRange(
             from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)]
     if spec.choices:
@@ -81,13 +109,40 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     return result
 
 
-def declare_parameters(node: Node, specs: Iterable[ParameterSpec]) -> dict[str, Any]:
-    """Declare every spec'd parameter (overrides from --params-file apply); return values."""
+def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
+                       defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Declare every spec'd parameter (overrides from --params-file apply); return values.
+
+    `defaults` replaces the table's default of some parameters (a robot's joints, say).
+    """
     values = {}
     for spec in specs:
-        parameter = node.declare_parameter(spec.name, spec.default, descriptor(spec))
+        default = spec.default if defaults is None else defaults.get(spec.name, spec.default)
+        parameter = node.declare_parameter(spec.name, default, descriptor(spec))
         values[spec.name] = parameter.value
     return values
+
+
+def per_joint(value: float | Sequence[float], count: int, name: str) -> tuple[float, ...]:
+    """Return a per-joint parameter's value for `count` joints: one double means every joint.
+
+    Raises:
+        ValueError: A list of another length than `count`.
+
+    """
+    if isinstance(value, (int, float)):
+        return (float(value),) * count
+    values = tuple(float(v) for v in value)
+    if len(values) != count:
+        raise ValueError(f'{name} needs one value or {count} (one per joint), got '
+                         f'{len(values)}')
+    return values
+
+
+def shown_per_joint(values: Sequence[float]) -> float | list[float]:
+    """Return per-joint values as a per-joint parameter shows them: one value if all agree."""
+    values = [float(v) for v in values]
+    return values[0] if values and all(v == values[0] for v in values) else values
 
 
 def check_parameters(
@@ -139,9 +194,11 @@ def coerce_integer(specs: Mapping[str, ParameterSpec], parameter: Parameter) -> 
     spec = specs.get(parameter.name)
     if spec is None:
         return parameter
-    if spec.kind == 'float' and parameter.type_ == Parameter.Type.INTEGER:
+    kind = _kind(spec)
+    if kind in ('float', PER_JOINT) and parameter.type_ == Parameter.Type.INTEGER:
         return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
-    if spec.kind == 'float_list' and parameter.type_ == Parameter.Type.INTEGER_ARRAY:
+    # (kind None: an empty list by default; integers are numbers there, or refused as such)
+    if kind in ('float_list', PER_JOINT, None) and parameter.type_ == Parameter.Type.INTEGER_ARRAY:
         return Parameter(parameter.name, Parameter.Type.DOUBLE_ARRAY,
                          [float(value) for value in parameter.value])
     return parameter
@@ -175,15 +232,22 @@ class CountedParametersNode(Node):
     read_only) before the node's on-set callback runs; counting here, where `ros2 param set`
     (the parameter service) and in-process callers both arrive, sees every refusal once.
 
+    The parameters named in `late` wait for `declare_late`: their defaults depend on the robot
+    (a URDF's joints and effort limits), which the node knows only once it has built its
+    configuration from `given_values`.
+
     Args:
         node_name: The node's name.
         specs: Its parameters.
+        counters: Its /diagnostics counters besides `parameters`.
+        late: Parameters declared by `declare_late`, not here.
         node_options: Passed to rclpy's Node (context, cli_args, parameter_overrides, ...).
 
     """
 
     def __init__(self, node_name: str, specs: Iterable[ParameterSpec],
-                 counters: Iterable[str] = (), **node_options: Any) -> None:
+                 counters: Iterable[str] = (), late: Iterable[str] = (),
+                 **node_options: Any) -> None:
         super().__init__(node_name, **node_options)
         self.diagnostics = Diagnostics(self, node_name, ('parameters', *counters))
         specs = tuple(specs)
@@ -192,8 +256,39 @@ class CountedParametersNode(Node):
         self._parameter_overrides = {
             name: coerce_integer(self._specs, parameter)
             for name, parameter in self._parameter_overrides.items()}
-        self._values = {name: plain_value(value)
-                        for name, value in declare_parameters(self, specs).items()}
+        self._late = [spec for spec in specs if spec.name in set(late)]
+        self._values = {name: plain_value(value) for name, value in declare_parameters(
+            self, [spec for spec in specs if spec not in self._late]).items()}
+
+    def given_values(self) -> dict[str, Any]:
+        """Return the values the overrides give (params files, -p), as plain Python.
+
+        What the params-file loader gives dsmc_sim for this node: the configuration built from
+        them is the offline tools' (a default the robot decides stays absent).
+        """
+        return {name: plain_value(parameter.value)
+                for name, parameter in self._parameter_overrides.items() if name in self._specs}
+
+    def declare_late(self, defaults: Mapping[str, Any]) -> None:
+        """Declare the `late` parameters, with `defaults` for those the overrides do not give.
+
+        A default whose type the spec's descriptor does not take (a list for a double) is left
+        at the table's default.
+        """
+        usable = {}
+        for spec in self._late:
+            value = defaults.get(spec.name)
+            if value is None:
+                continue
+            if _dynamic(spec) or isinstance(value, (list, tuple)) == isinstance(
+                    spec.default, (list, tuple)):
+                usable[spec.name] = list(value) if isinstance(value, tuple) else value
+        late = {name: plain_value(value)
+                for name, value in declare_parameters(self, self._late, usable).items()}
+        merged = {**self._values, **late}
+        self._values.clear()  # in place, in the table's order, as if declared at once
+        self._values.update((name, merged[name]) for name in self._specs if name in merged)
+        self._late = []
 
     def set_parameters(self, parameter_list: list[Parameter]) -> list[SetParametersResult]:
         """Set each parameter; count and log the refused ones."""

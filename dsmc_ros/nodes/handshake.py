@@ -172,27 +172,34 @@ class Handshake:
         array.header.stamp = self._node.get_clock().now().to_msg()
         self._publisher.publish(array)
 
-    def torque_limit_refusal(self, value: float) -> str | None:
-        """Return why this node may not set its torque_limit to `value` now (None: it may).
+    def torque_limit_refusal(self, limits: Sequence[float]) -> str | None:
+        """Return why this node may not set its torque limits to `limits` now (None: it may).
 
-        A controller's limit above the plant's would have its commands saturated, a plant's
-        below the controller's likewise: refused while the peer's settings are known.
+        `limits` are per joint, in this node's `joints` order. A controller's limit above the
+        plant's would have its commands saturated, a plant's below the controller's likewise:
+        refused while the peer's settings are known.
         """
         peer = self.peer
         if peer is None:
             return None
+        theirs = peer.limits_by_joint()
+        mine = dict(zip(self.mine.joints, limits))
         if self.mine.role == 'controller':
-            limits = [f'{joint} {limit:g} N m' for joint, limit in peer.limits_by_joint().items()
-                      if limit < value]
+            wrong = [joint for joint, limit in theirs.items() if limit < mine.get(joint, 0.0)]
             where = "above the plant's"
         else:
-            limits = [f'{joint} {limit:g} N m' for joint, limit in peer.limits_by_joint().items()
-                      if limit > value]
+            wrong = [joint for joint, limit in theirs.items()
+                     if limit > mine.get(joint, math.inf)]
             where = "below the controller's"
-        if not limits:
+        if not wrong:
             return None
-        return (f'torque_limit {value:g} N m is {where} torque_limit ({", ".join(limits)}): '
-                'its commands would be saturated')
+        if all(limit == limits[0] for limit in limits):
+            value = f'{limits[0]:g} N m'
+        else:
+            value = ', '.join(f'{joint} {mine[joint]:g} N m' for joint in wrong if joint in mine)
+        shown = ', '.join(f'{joint} {theirs[joint]:g} N m' for joint in wrong)
+        return (f'torque_limit {value} is {where} torque_limit ({shown}): its commands would be '
+                'saturated')
 
     def linger(self, timeout: float = LINGER) -> None:
         """Before exiting on a disagreement: stay in the graph until the peer knows.

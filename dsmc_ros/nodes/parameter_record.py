@@ -3,7 +3,8 @@
 /parameter_events cannot carry a tag (rclpy publishes it, and anyone may publish on it), so the
 plant and the controller also publish their own record on `~/parameter_changes`
 (diagnostic_msgs/DiagnosticArray, reliable, transient local; dsmc_ros.interface): one message
-with every parameter of the node's table at the start (status message 'initial'), and one per
+with every parameter of the node's table at the start (status message 'initial'; the plant's
+also holds `robot_description_sha256`, the SHA-256 of its robot_description), and one per
 accepted change ('changed') with the changed parameters only. The header's stamp is the
 simulation time from which the values are in force (the sample in the value `sample`); each
 value is JSON text. With a run key the message is signed (dsmc_ros.nodes.authentication), and
@@ -44,18 +45,21 @@ class ParameterRecord:
         sample_time: Ts [s], to stamp a sample.
         values: The node's parameter values (name -> plain value, kept up to date by the
             node): published at once, as in force from sample 0 on.
+        facts: Further values of the initial record only (the plant's
+            `robot_description_sha256`).
 
     """
 
     def __init__(self, node: Node, topic: Topic, key: NodeKey, prefix: bytes,
-                 sample_time: float, values: Mapping[str, Any]) -> None:
+                 sample_time: float, values: Mapping[str, Any],
+                 facts: Mapping[str, Any] | None = None) -> None:
         self._name = f'{node.get_name()}/parameters'
         self._key = key
         self._prefix = prefix
         self._sample_time = sample_time
         self._values = values
         self.publisher = node.create_publisher(DiagnosticArray, topic.published_as, RECORD_QOS)
-        self.publish(values, 0, INITIAL)
+        self.publish({**values, **(facts or {})}, 0, INITIAL)
 
     def changed(self, names: Iterable[str], sample: int) -> None:
         """Publish the current values of `names` as in force from `sample` on."""

@@ -1,12 +1,16 @@
-"""`plant_node` (node `dsmc_plant`): the simulated two-link arm of eq. (29) as a ROS 2 node.
+"""`plant_node` (node `dsmc_plant`): a simulated arm of n joints as a ROS 2 node.
 
-Publishes `/clock` (rosgraph_msgs/Clock) and `joint_states` (sensor_msgs/JointState, stamp =
-simulation time t_k, effort = the torque held over [t_k-1, t_k)) for each sample k, takes the
-controller's answers (dsmc_ros.nodes.commands: stamped `joint_commands` by default) and advances
-with dsmc_ros.core.simulation.ArmPlant, the RK4 step `dsmc_sim` uses. Which answer is held over
-[t_k, t_k+1) is decided by the delay model of dsmc_ros.core.delay, as in `dsmc_sim`: the answer
-to state k - `command_delay`, or the last torque when that answer is missing (a modelled miss,
-or a real one in realtime mode).
+The arm is the robot of its configuration (`plant_config` of its parameters, as `dsmc_sim`
+builds it): the paper's two-link arm of eq. (29) in closed form, or a URDF robot under
+pinocchio. Publishes `/clock` (rosgraph_msgs/Clock) and `joint_states` (sensor_msgs/JointState,
+its `joints`, stamp = simulation time t_k, effort = the torque held over [t_k-1, t_k)) for each
+sample k (dsmc_ros.nodes.plant_state), takes the controller's answers (dsmc_ros.nodes.commands:
+stamped `joint_commands` by default, one effort per joint, each saturated to its torque limit)
+and advances with dsmc_ros.core.simulation.ArmPlant, the RK4 step `dsmc_sim` uses. Its URDF
+goes out once on `robot_description` (dsmc_ros.nodes.robot_description), its SHA-256 into the
+signed parameter record. Which answer is held over [t_k, t_k+1) is decided by the delay model
+of dsmc_ros.core.delay, as in `dsmc_sim`: the answer to state k - `command_delay`, or the last
+torque when that answer is missing (a modelled miss, or a real one in realtime mode).
 
 Modes (parameter `mode`):
 
@@ -30,47 +34,51 @@ Modes (parameter `mode`):
 The tick schedule, the timing figures (on /diagnostics and in the final line) and the fallback
 record: dsmc_ros.nodes.plant_timing.
 
-Payload changes (live m1, m2, the `~/apply_mass_change` service, the schedule):
-dsmc_ros.nodes.payload. The loop settings plant and controller check each other against
-(sample_time, joints, torque limits; a disagreement stops both): dsmc_ros.nodes.handshake.
+Payload changes (the configured `MassChange` by the `~/apply_mass_change` service and the
+schedule; the paper's arm's live m1, m2): dsmc_ros.nodes.payload. Live parameters:
+dsmc_ros.nodes.plant_parameters. The loop settings plant and controller check each other
+against (sample_time, joints, torque limits; a disagreement stops both):
+dsmc_ros.nodes.handshake.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 import math
 import time
 from typing import Any, Final
 
-from rcl_interfaces.msg import SetParametersResult
-from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from .authentication import NodeKey, PLANT_PARAMETERS as PARAMETERS_PREFIX, PLANT_STATUS, STATE
+from .authentication import NodeKey, PLANT_PARAMETERS as PARAMETERS_PREFIX, PLANT_STATUS
 from .backpressure import ACK_CHECK_PERIOD, Backpressure
 from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
-from .glue import (
-    check_parameters, CountedParametersNode, Diagnostics, plain_value, seconds_to_stamp,
-    stream_qos, wait_for_acknowledgements)
+from .glue import CountedParametersNode, Diagnostics, per_joint, wait_for_acknowledgements
 from .handshake import Handshake, LoopSettings
 from .parameter_record import ParameterRecord
 from .payload import Payload
+from .plant_parameters import PlantParameters
+from .plant_state import (
+    diverged, DIVERGENCE_VELOCITY, robot_defaults, ROBOT_PARAMETERS, StateOutput)
 from .plant_timing import FallbackRecord, PlantTiming
 from .plant_watchdog import PlantWatchdog
 from .presence import Presence
 from .process import apply_realtime
+from .robot_description import DESCRIPTION_QOS, description_sha256, plant_description_text
 from .runner import run_node
 from .waitset import WaitSet
 from ..core.delay import Applied, CommandPipeline
+from ..core.robot_model import MassChange
+from ..core.scenario import PlantConfig
 from ..core.simulation import ArmPlant
 from ..interface import (
-    APPLY_MASS_CHANGE_SERVICE, CLOCK, CONTROLLER_LOOP_CONFIG, EXIT_DIVERGED, EXIT_OK,
+    APPLY_MASS_CHANGE_SERVICE, CONTROLLER_LOOP_CONFIG, EXIT_DIVERGED, EXIT_OK,
     EXIT_PEER_MISMATCH, EXIT_START_TIMEOUT, format_done_line, format_progress_line,
-    JOINT_STATES, PLANT_LOOP_CONFIG, PLANT_NODE, PLANT_PARAMETER_CHANGES)
+    PLANT_LOOP_CONFIG, PLANT_NODE, PLANT_PARAMETER_CHANGES, ROBOT_DESCRIPTION,
+    ROBOT_DESCRIPTION_SHA256)
 from ..params import plant_config, PLANT_PARAMETERS
 
-DIVERGENCE_VELOCITY: Final = 1e4
-"""|dq| [rad/s] beyond which the simulation is declared diverged and the plant stops."""
+__all__ = ['DIVERGENCE_VELOCITY', 'DsmcPlant', 'main']
 COUNTERS: Final = COMMAND_COUNTERS + (
     'late_answers', 'deadline_misses', 'injected_misses', 'overruns', 'command_timeouts',
     'republished_states', 'diverged')
@@ -81,48 +89,56 @@ START_REPUBLISH_PERIOD: Final = 0.5
 """realtime: re-publish state 0 this often [s] until it is answered."""
 
 
-class DsmcPlant(CountedParametersNode):
+class DsmcPlant(PlantParameters, CountedParametersNode):
     """The plant node; `finished` and `exit_code` tell how its run ended."""
 
     def __init__(self, **node_options: Any) -> None:
-        super().__init__(PLANT_NODE, PLANT_PARAMETERS, COUNTERS, **node_options)
+        super().__init__(PLANT_NODE, PLANT_PARAMETERS, COUNTERS, late=ROBOT_PARAMETERS,
+                         **node_options)
         self.key = NodeKey.from_parameter(self._values['key_file'])
-        self.config = plant_config(self._values)
+        # built from what the params give, as dsmc_sim builds it: the robot decides the rest
+        self.config = self._configure(self.given_values())
+        self.declare_late(robot_defaults(self.config))
         self.plant = ArmPlant(self.config)
-        self.pipeline = CommandPipeline(self.config.delay)
+        self.joint_count = count = self.plant.model.joint_count
+        self.torque_limits = per_joint(self.config.torque_limit, count, 'torque_limit')
+        """The live torque limit of each joint [N m or N]."""
+        self.pipeline = CommandPipeline(self.config.delay, count)
         self._apply_realtime()
         self.lockstep = self.config.mode == 'lockstep'
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
 
-        stream = stream_qos(self._values['publish_history'])
-        self._clock_publisher = self.create_publisher(Clock, CLOCK.name, stream)
-        self._state_publisher = self.create_publisher(JointState, JOINT_STATES.name, stream)
-        self.payload = Payload(self, self.plant, self._values, self.key)
+        self.output = StateOutput(self, self.config.joints, self._values['publish_history'],
+                                  self.key)
+        self.mass_change: MassChange = self.config.scheduled_change
+        """The configured change the schedule and the service apply."""
+        self.payload = Payload(self, self.plant, self._values, lambda: self.mass_change,
+                               self.key)
         self.commands = CommandInput(
             self, self._values['command_interface'], self.config.joints,
             self._values['controller_name'], self.config.sample_time, self.diagnostics,
-            lambda: self._values['torque_limit'], self.key)
+            lambda: self.torque_limits, self.key)
         self.diagnostics.sign = lambda array: self.key.sign(PLANT_STATUS, array)
-        self.parameter_record = ParameterRecord(self, PLANT_PARAMETER_CHANGES, self.key,
-                                                PARAMETERS_PREFIX, self.config.sample_time,
-                                                self._values)
+        description = self._describe(self._values)
+        self.parameter_record = ParameterRecord(
+            self, PLANT_PARAMETER_CHANGES, self.key, PARAMETERS_PREFIX, self.config.sample_time,
+            self._values, {ROBOT_DESCRIPTION_SHA256: description_sha256(description)})
+        self._description_publisher = self.create_publisher(String, ROBOT_DESCRIPTION.name,
+                                                            DESCRIPTION_QOS)
+        self._description_publisher.publish(String(data=description))
         self.watchdog = PlantWatchdog(self, self.diagnostics, self.commands.binding,
                                       lambda: self._values['command_timeout'])
         self._service = self.create_service(Trigger, APPLY_MASS_CHANGE_SERVICE,
                                             self.payload.on_apply_mass_change)
 
-        self._state_message = JointState(name=list(self.config.joints), position=[0.0, 0.0],
-                                         velocity=[0.0, 0.0], effort=[0.0, 0.0])
-        self._clock_message = Clock()
         self._phase = 'waiting'  # waiting -> (starting ->) running -> finished
         self._exit_code = EXIT_OK
         self._finish_message = ''
         self._answered = -1  # the last sample an answer was received for
         self._awaiting_since = 0.0  # wall time state k was last (re)published
         self._last_answer_wall = 0.0
-        self.backpressure = Backpressure((self._state_publisher, self._clock_publisher),
-                                         self.get_logger(), self._values['publish_history'])
+        self.backpressure = Backpressure(
+            (self.output.state_publisher, self.output.clock_publisher), self.get_logger(),
+            self._values['publish_history'])
         self._start_wall = self._progress_wall = time.monotonic()
         self._progress_sample = 0
         self._start_deadline = math.inf
@@ -133,6 +149,8 @@ class DsmcPlant(CountedParametersNode):
         self.payload.publish_event('initial')
         self.handshake = Handshake(self, self._loop_settings(), PLANT_LOOP_CONFIG,
                                    CONTROLLER_LOOP_CONFIG, self._values['controller_name'])
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self.presence = Presence(self)
         self._start_timer = self.create_timer(0.02, self._try_start)
@@ -143,13 +161,22 @@ class DsmcPlant(CountedParametersNode):
         self._wait_set = WaitSet(self.context, [self.commands.handle], self)
         self._command_wait_set = WaitSet(self.context, [self.commands.handle])
         self.get_logger().info(
-            f'{self.config.mode} mode, Ts = {self.config.sample_time:g} s, duration '
+            f'{self.config.mode} mode, joints {", ".join(self.config.joints)}, '
+            f'Ts = {self.config.sample_time:g} s, duration '
             f'{self.config.duration:g} s ({self.config.sample_count} samples), command delay '
             f'{self.config.delay.delay} samples, miss probability '
             f'{self.config.delay.miss_probability:g}; '
             f'{self.realtime.describe(self._values["realtime_priority"])}; '
             f'{self.key.describe()}; waiting for '
             f'{self.config.start_subscribers} joint_states subscriber(s) and a controller')
+
+    def _configure(self, values: Mapping[str, Any]) -> PlantConfig:
+        """Return the plant's configuration from parameter values (the loader's plant_config)."""
+        return plant_config(values)
+
+    def _describe(self, values: Mapping[str, Any]) -> str:
+        """Return the URDF text the plant publishes on robot_description."""
+        return plant_description_text(values, self.torque_limits)
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -270,26 +297,26 @@ class DsmcPlant(CountedParametersNode):
         silent = now - self._last_answer_wall
         zero_torque = silent > self._values['command_timeout']
         if zero_torque:
-            torque = (0.0, 0.0)
+            torque = (0.0,) * self.joint_count
             self.watchdog.zero_torque(silent)
         self.fallback.applied(missed or zero_torque, zero_torque, now)
         if self._advance(torque):
             self.timing.ticked(time.monotonic())
             self._publish_state()
 
-    def _advance(self, torque: tuple[float, float]) -> bool:
+    def _advance(self, torque: tuple[float, ...]) -> bool:
         """Integrate one sample with `torque`; False (and finished) once the run has ended."""
         if self.plant.mass_change_due:
-            self.payload.change(self.config.mass_change_m1, self.config.mass_change_m2,
-                                'scheduled')
-        q1, q2, dq1, dq2 = self.plant.advance(*torque)
-        self._state_message.effort[0], self._state_message.effort[1] = torque
-        if not (math.isfinite(q1) and math.isfinite(q2) and abs(dq1) < DIVERGENCE_VELOCITY
-                and abs(dq2) < DIVERGENCE_VELOCITY):
+            self.payload.apply('scheduled')
+        state = self.plant.advance(*torque)
+        self.output.hold(torque)
+        count = self.joint_count
+        if diverged(state, count):
             self.diagnostics.counts['diverged'] += 1
             self.diagnostics.set_status(Diagnostics.ERROR_LEVEL, 'state diverged')
             self._finish(EXIT_DIVERGED, f'state diverged at sample {self.plant.sample} '
-                         f'(q = ({q1}, {q2}), dq = ({dq1}, {dq2})); stopped, nothing published')
+                         f'(q = {state[:count]}, dq = {state[count:]}); stopped, nothing '
+                         'published')
             return False
         if self.plant.finished:
             self._publish_state()
@@ -304,9 +331,9 @@ class DsmcPlant(CountedParametersNode):
         """Start once the controller (and a recorder, if awaited) have matched."""
         wanted = self.config.start_subscribers
         others = wanted - 1
-        if (self._state_publisher.get_subscription_count() < wanted
+        if (self.output.state_publisher.get_subscription_count() < wanted
                 or self.commands.subscription.get_publisher_count() < 1
-                or self._clock_publisher.get_subscription_count() < others
+                or self.output.clock_publisher.get_subscription_count() < others
                 or self.payload.publisher.get_subscription_count() < others):
             return
         self._start_timer.cancel()
@@ -351,10 +378,8 @@ class DsmcPlant(CountedParametersNode):
 
     def _loop_settings(self) -> LoopSettings:
         """Return what a controller must agree with (dsmc_ros.nodes.handshake)."""
-        joints = self.config.joints
-        return LoopSettings('plant', self.config.sample_time, tuple(joints),
-                            (float(self._values['torque_limit']),) * len(joints),
-                            self.config.mode)
+        return LoopSettings('plant', self.config.sample_time, tuple(self.config.joints),
+                            self.torque_limits, self.config.mode)
 
     def wrap_up(self, reason: str) -> None:
         """Publish the final status, wait for the last states to be acknowledged, report."""
@@ -364,8 +389,8 @@ class DsmcPlant(CountedParametersNode):
             self._finish(EXIT_OK, f'{reason} at sample {self.plant.sample}')
         self.diagnostics.publish()
         wait_for_acknowledgements(
-            self, (self._state_publisher, self._clock_publisher, self.payload.publisher),
-            ACK_TIMEOUT)
+            self, (self.output.state_publisher, self.output.clock_publisher,
+                   self.payload.publisher, self._description_publisher), ACK_TIMEOUT)
         self.commands.close()
         self.handshake.close()
         self.presence.close()
@@ -384,23 +409,12 @@ class DsmcPlant(CountedParametersNode):
 
     def _publish_state(self) -> None:
         """Publish /clock and joint_states for the current sample k."""
-        q1, q2, dq1, dq2 = self.plant.state
-        stamp = seconds_to_stamp(self.plant.time)
-        if self._clock_publisher.get_subscription_count():  # else nobody needs the time
-            self._clock_message.clock = stamp
-            self._clock_publisher.publish(self._clock_message)
-        message = self._state_message
-        message.header.stamp = stamp
-        # in place: the arrays exist (set in __init__), writing items skips a conversion
-        position, velocity = message.position, message.velocity
-        position[0], position[1] = q1, q2
-        velocity[0], velocity[1] = dq1, dq2
-        self.key.sign(STATE, message)
+        message = self.output.prepare(self.plant.time, self.plant.state)
         now = time.monotonic()
         self._awaiting_since = now
         if self.timing.published(self.plant.sample, now):
             self.states_published += 1
-        self._state_publisher.publish(message)
+        self.output.state_publisher.publish(message)
 
     def _watch(self) -> None:
         """Watchdog: the lockstep answer that does not come, the realtime start that does not."""
@@ -440,30 +454,9 @@ class DsmcPlant(CountedParametersNode):
         state['latency_histogram'] = self.timing.latency.to_text()
         state['jitter_histogram'] = self.timing.jitter.to_text()
         state['sample'] = str(self.plant.sample)
-        speed = max(abs(self.plant.state[2]), abs(self.plant.state[3]))
+        speed = max([abs(v) for v in self.plant.state[self.joint_count:]])
         self.watchdog.update_status(self._phase == 'running', speed,
                                     self._values['velocity_warn_bound'])
-
-    # -- parameters -------------------------------------------------------------------------
-
-    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        result = check_parameters(self._specs, parameters)
-        for parameter in parameters:
-            refusal = (self.handshake.torque_limit_refusal(parameter.value)
-                       if result.successful and parameter.name == 'torque_limit' else None)
-            if refusal:
-                result = SetParametersResult(successful=False, reason=refusal)
-        return result
-
-    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
-        self._values.update({p.name: plain_value(p.value) for p in parameters
-                             if p.name in self._specs})
-        names = {p.name for p in parameters}
-        self.parameter_record.changed(names, self.plant.sample)
-        if names & {'m1', 'm2'}:
-            self.payload.changed()
-        if 'torque_limit' in names:
-            self.handshake.publish(self._loop_settings())
 
 
 def main(args: list[str] | None = None) -> int:

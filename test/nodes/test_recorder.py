@@ -1,18 +1,22 @@
 """The dsmc_recorder node in this process: topics, late joiners, parameters, QoS in the bag."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from dsmc_ros import bag
-from dsmc_ros.interface import parse_recorded_line, RecordedTopic
+from dsmc_ros.core.robot_model import load_urdf_model
+from dsmc_ros.interface import parse_recorded_line, RecordedTopic, ROBOT_DESCRIPTION_SHA256
 from dsmc_ros.nodes import recorder as recorder_node
 from dsmc_ros.nodes.authentication import PLANT_STATUS, STATE
+from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.nodes.recorder import Recorder
+from dsmc_ros.nodes.robot_description import description_sha256
 from dsmc_ros.runkey import Tagger, write_key_file
-from harness.ros import joint_state, PUBLISHER_QOS, ros_context
+from harness.ros import joint_state, params_file_args, PUBLISHER_QOS, ros_context
 import pytest
 from rclpy.context import Context
 from rclpy.node import Node
@@ -100,6 +104,34 @@ def test_late_recorder_gets_the_transient_local_mass_change(
     info = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
     (topic,) = info['rosbag2_bagfile_information']['topics_with_message_count']
     assert topic['topic_metadata']['offered_qos_profiles'][0]['durability'] == 'transient_local'
+
+
+def test_a_late_recorder_records_the_plants_robot_description_by_default(
+        tmp_path: Path, fresh_domain_id: int) -> None:
+    with ros_context(fresh_domain_id) as context:
+        plant = DsmcPlant(context=context, cli_args=params_file_args())  # publishes at once
+        recorder = None
+        try:
+            recorder = make_recorder(context, bag_path=str(tmp_path / 'bag'))
+            assert record_until(
+                recorder, lambda: recorder.message_counts['/robot_description'] == 1
+                and recorder.message_counts['/dsmc_plant/parameter_changes'] == 1)
+        finally:
+            if recorder is not None:
+                recorder.close()
+                recorder.destroy_node()
+            plant.destroy_node()
+    recorded = bag.read_bag(tmp_path / 'bag')
+    ((_, description),) = recorded['/robot_description']
+    ((_, record),) = recorded['/dsmc_plant/parameter_changes']
+    values = {kv.key: kv.value for kv in record.status[0].values}
+    assert json.loads(values[ROBOT_DESCRIPTION_SHA256]) == description_sha256(description.data)
+    assert load_urdf_model(description.data).joint_names == ('joint1', 'joint2')
+    info = yaml.safe_load((tmp_path / 'bag' / 'metadata.yaml').read_text())
+    qos = {topic['topic_metadata']['name']: topic['topic_metadata']['offered_qos_profiles'][0]
+           for topic in info['rosbag2_bagfile_information']['topics_with_message_count']}
+    assert qos['/robot_description']['durability'] == 'transient_local'
+    assert qos['/robot_description']['reliability'] == 'reliable'
 
 
 def test_with_a_key_the_recorder_writes_everything_and_counts_only_signed_messages(

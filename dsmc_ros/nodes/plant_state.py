@@ -1,0 +1,90 @@
+"""The plant's per-sample output and the robot facts it starts with, for n joints.
+
+`StateOutput` publishes `/clock` and `joint_states` (sensor_msgs/JointState: the plant's
+`joints` in its order, position q(k) [rad or m], velocity dq(k), effort the torque held over
+[t_k-1, t_k)), signed with the run key. The message is made once and written in place every
+sample: filling its arrays item by item skips rclpy's conversion of a new list.
+
+`diverged` is the plant's divergence check over every joint; `robot_defaults` the values a
+robot gives the parameters whose defaults depend on it (a URDF's joints and effort limits).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+import math
+from typing import Any, Final
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .authentication import NodeKey, STATE
+from .glue import per_joint, seconds_to_stamp, shown_per_joint, stream_qos
+from ..core.scenario import PlantConfig
+from ..interface import CLOCK, JOINT_STATES
+
+DIVERGENCE_VELOCITY: Final = 1e4
+"""|dq| [rad/s] beyond which the simulation is declared diverged and the plant stops."""
+ROBOT_PARAMETERS: Final = ('joints', 'initial_position', 'initial_velocity', 'torque_limit')
+"""The plant's parameters whose defaults come from its robot (declared once it is built)."""
+
+
+def robot_defaults(config: PlantConfig) -> dict[str, Any]:
+    """Return the values the plant's robot gives `ROBOT_PARAMETERS` (what they default to)."""
+    count = len(config.joints)
+    return {'joints': list(config.joints), 'initial_position': list(config.initial_position),
+            'initial_velocity': list(config.initial_velocity),
+            'torque_limit': shown_per_joint(per_joint(config.torque_limit, count,
+                                                      'torque_limit'))}
+
+
+def diverged(state: Sequence[float], count: int) -> bool:
+    """Return True unless every q is finite and every |dq| below `DIVERGENCE_VELOCITY`."""
+    return not (all(map(math.isfinite, state[:count]))
+                and all(abs(v) < DIVERGENCE_VELOCITY for v in state[count:]))
+
+
+class StateOutput:
+    """`/clock` and `joint_states` of the plant.
+
+    Args:
+        node: The plant.
+        joints: Its joint names, in its order.
+        history: `publish_history` [samples].
+        key: Its run key (signs every state).
+
+    """
+
+    def __init__(self, node: Node, joints: Sequence[str], history: int, key: NodeKey) -> None:
+        stream = stream_qos(history)
+        self.clock_publisher = node.create_publisher(Clock, CLOCK.name, stream)
+        self.state_publisher = node.create_publisher(JointState, JOINT_STATES.name, stream)
+        count = len(joints)
+        self.message = JointState(name=list(joints), position=[0.0] * count,
+                                  velocity=[0.0] * count, effort=[0.0] * count)
+        self._clock = Clock()
+        self._key = key
+        self._count = count
+
+    def hold(self, torque: Sequence[float]) -> None:
+        """Put the torque held over the sample just integrated into the next state's effort."""
+        effort = self.message.effort
+        for index, value in enumerate(torque):
+            effort[index] = value
+
+    def prepare(self, sim_time: float, state: Sequence[float]) -> JointState:
+        """Publish /clock (if anyone listens) and return state k, filled and signed."""
+        stamp = seconds_to_stamp(sim_time)
+        if self.clock_publisher.get_subscription_count():  # else nobody needs the time
+            self._clock.clock = stamp
+            self.clock_publisher.publish(self._clock)
+        message = self.message
+        message.header.stamp = stamp
+        # in place: the arrays exist (made in __init__), writing items skips a conversion
+        position, velocity = message.position, message.velocity
+        count = self._count
+        for index in range(count):
+            position[index] = state[index]
+            velocity[index] = state[count + index]
+        self._key.sign(STATE, message)
+        return message
