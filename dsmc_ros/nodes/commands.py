@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import operator
 import time
 from typing import Any, Final
 
@@ -168,14 +169,16 @@ class CommandInput:
                        f'{len(self._joints)} ({", ".join(self._joints)}): not its joints '
                        f'{", ".join(unknown)}')
                 return None
-            torque = tuple([float(effort[index]) for index in indices])
+            torque = (float(effort[indices[0]]), float(effort[indices[1]])) if len(
+                indices) == 2 else tuple([float(effort[index]) for index in indices])
         else:
             data = message.data
             if len(data) != len(self._joints):
                 reject('command_length', f'effort command has {len(data)} values, expected '
                        f'{len(self._joints)} ({", ".join(self._joints)})')
                 return None
-            torque = tuple([float(value) for value in data])
+            torque = tuple(data.tolist()) if hasattr(data, 'tolist') else tuple(
+                [float(value) for value in data])
             sample = published
             if self._key.enabled:  # its label names the state it answers (and is checked)
                 sec, nanosec = effort_command_stamp(message) or (0, 0)
@@ -186,11 +189,11 @@ class CommandInput:
                 reject('command_stamp', f'command stamped {stamp.sec}.{stamp.nanosec:09d} s '
                        f'answers no published state (last published sample {published})')
                 return None
-        if not all(math.isfinite(value) for value in torque):
+        if not all(map(math.isfinite, torque)):
             reject('command_non_finite', f'non-finite effort {torque}')
             return None
         limits = self._torque_limit()
-        if any(abs(value) > limit for value, limit in zip(torque, limits)):
+        if any(map(operator.gt, map(abs, torque), limits)):
             # Saturated, as an actuator saturates: the arm gets the nearest torque it can
             # have, never zero (a controller with a larger limit still drives the arm).
             self._diagnostics.note(

@@ -322,7 +322,10 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         if restart:
             controller.start(q, dq, table.at(sample - 1)[:count])
         row = table.at(sample)  # qd(k), dqd(k), ddqd(k)
-        answer = controller.update(*q, *row[:count], *table.at(sample + 1)[:count])
+        if count == 2:  # the paper's arm: the unrolled law, no packing of arguments
+            answer = controller.update(q[0], q[1], row[0], row[1], *table.at(sample + 1)[:2])
+        else:
+            answer = controller.update(*q, *row[:count], *table.at(sample + 1)[:count])
         if not all(map(math.isfinite, answer)):
             # as for every rejection, the law's state stays that of the last answer
             controller.previous_q, controller.previous_error = kept
@@ -342,7 +345,8 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         self._matches_answered = self._command_matches
         self.outputs.publish(message.header.stamp, answer, row)
         self.answered += 1
-        error = max([abs(a - b) for a, b in zip(q, row)])
+        error = (max(abs(q[0] - row[0]), abs(q[1] - row[1])) if count == 2
+                 else max([abs(a - b) for a, b in zip(q, row)]))
         if error > self._window_error:
             self._window_error = error
         sigma_norm = math.hypot(*answer[count:])

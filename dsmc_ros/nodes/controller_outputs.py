@@ -87,8 +87,11 @@ class AnswerOutput:
         command = self.command
         command.header.stamp = stamp
         effort = command.effort
-        for index in range(count):
-            effort[index] = answer[index]
+        if count == 2:
+            effort[0], effort[1] = answer[0], answer[1]
+        else:
+            for index in range(count):
+                effort[index] = answer[index]
         key.sign(COMMAND, command)
         self.command_publisher.publish(command)
         if self.effort_publisher.get_subscription_count():

@@ -35,6 +35,7 @@ from std_srvs.srv import Trigger
 from .authentication import MASS_EVENT, NodeKey
 from .glue import CountedParametersNode, EVENT_QOS, seconds_to_stamp
 from ..core.robot_model import LinkMass, MassChange, RobotModel
+from ..core.scenario import PlantConfig
 from ..core.simulation import ArmPlant
 from ..core.two_link_arm import LINKS, TwoLinkArm
 from ..interface import MASS_CHANGE, PLANT_NODE
@@ -42,6 +43,17 @@ from ..interface import MASS_CHANGE, PLANT_NODE
 PAPER_MASS_PARAMETERS: Final = ('m1', 'm2', 'mass_change_m1', 'mass_change_m2')
 """The paper's arm's mass parameters: refused for any other robot."""
 _NO_CHANGE: Final = MassChange()
+
+
+def configured_change(config: PlantConfig, model: RobotModel) -> MassChange:
+    """Return the change a plant's configuration schedules for its robot.
+
+    The paper's mass_change_m1, mass_change_m2 are the closed form's: a URDF robot without a
+    configured `mass_change` has no change at all.
+    """
+    if config.mass_change is None and not isinstance(model, TwoLinkArm):
+        return _NO_CHANGE
+    return config.scheduled_change
 
 
 def change_text(change: MassChange) -> tuple[str, str]:
@@ -98,6 +110,9 @@ class Payload:
     def apply(self, source: str) -> SetParametersResult:
         """Apply the configured change (the schedule's and the service's one path)."""
         change = self._configured()
+        if change == _NO_CHANGE and not self.closed_form:
+            return SetParametersResult(successful=False, reason='no payload change is '
+                                       'configured (mass_change_links, payload_frame)')
         try:
             model = self._initial.with_mass_change(change)
         except ValueError as error:  # RobotModelError: nothing changes

@@ -56,7 +56,7 @@ from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
 from .glue import CountedParametersNode, Diagnostics, per_joint, wait_for_acknowledgements
 from .handshake import Handshake, LoopSettings
 from .parameter_record import ParameterRecord
-from .payload import Payload
+from .payload import configured_change, Payload
 from .plant_parameters import PlantParameters
 from .plant_state import (
     diverged, DIVERGENCE_VELOCITY, robot_defaults, ROBOT_PARAMETERS, StateOutput)
@@ -109,7 +109,7 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
 
         self.output = StateOutput(self, self.config.joints, self._values['publish_history'],
                                   self.key)
-        self.mass_change: MassChange = self.config.scheduled_change
+        self.mass_change: MassChange = configured_change(self.config, self.plant.model)
         """The configured change the schedule and the service apply."""
         self.payload = Payload(self, self.plant, self._values, lambda: self.mass_change,
                                self.key)

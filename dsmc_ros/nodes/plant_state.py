@@ -39,9 +39,19 @@ def robot_defaults(config: PlantConfig) -> dict[str, Any]:
 
 
 def diverged(state: Sequence[float], count: int) -> bool:
-    """Return True unless every q is finite and every |dq| below `DIVERGENCE_VELOCITY`."""
-    return not (all(map(math.isfinite, state[:count]))
-                and all(abs(v) < DIVERGENCE_VELOCITY for v in state[count:]))
+    """Return True unless every q is finite and every |dq| below `DIVERGENCE_VELOCITY`.
+
+    (A NaN |dq| is not below the bound.) Loops, not generators: this runs once per sample.
+    """
+    isfinite = math.isfinite
+    if count == 2:  # the paper's arm: unrolled
+        q1, q2, dq1, dq2 = state
+        return not (isfinite(q1) and isfinite(q2) and abs(dq1) < DIVERGENCE_VELOCITY
+                    and abs(dq2) < DIVERGENCE_VELOCITY)
+    for index in range(count):
+        if not (isfinite(state[index]) and abs(state[count + index]) < DIVERGENCE_VELOCITY):
+            return True
+    return False
 
 
 class StateOutput:
@@ -69,6 +79,9 @@ class StateOutput:
     def hold(self, torque: Sequence[float]) -> None:
         """Put the torque held over the sample just integrated into the next state's effort."""
         effort = self.message.effort
+        if self._count == 2:
+            effort[0], effort[1] = torque
+            return
         for index, value in enumerate(torque):
             effort[index] = value
 
@@ -83,8 +96,11 @@ class StateOutput:
         # in place: the arrays exist (made in __init__), writing items skips a conversion
         position, velocity = message.position, message.velocity
         count = self._count
-        for index in range(count):
-            position[index] = state[index]
-            velocity[index] = state[count + index]
+        if count == 2:  # the paper's arm
+            position[0], position[1], velocity[0], velocity[1] = state
+        else:
+            for index in range(count):
+                position[index] = state[index]
+                velocity[index] = state[count + index]
         self._key.sign(STATE, message)
         return message

@@ -10,6 +10,7 @@ URDF robots reach the nodes through their configuration builders (harness.robots
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 import json
 import math
 from typing import Any
@@ -25,6 +26,7 @@ from dsmc_ros.nodes.glue import declare_parameters, seconds_to_stamp, stamp_to_s
 from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.nodes.robot_description import DESCRIPTION_QOS, description_sha256
 from dsmc_ros.params import ParameterSpec
+from dsmc_ros.runkey import write_key_file
 from harness.robots import (
     FakePlantDescription, paper_arm_scenario, PAPER_ARM_TEXT, torques, ur5_scenario,
     UR5_TEXT, urdf_controller, urdf_plant)
@@ -209,6 +211,24 @@ def test_a_urdf_payload_change_by_service_and_schedule_is_applied_whole_once():
     assert len(expected[0]) == 2 * count
 
 
+def test_a_urdf_plant_without_a_configured_change_changes_nothing():
+    """The paper's mass_change_m1, mass_change_m2 are not a URDF robot's change."""
+    scenario = replace(ur5_scenario()[0], mass_change=None)
+    with ros_harness() as harness:
+        plant = ur5_plant(harness, scenario, mass_change_time=2 * UR5_TS)
+        driver = Driver(harness, plant)
+        model = plant.plant.model
+        client = driver.node.create_client(Trigger, 'dsmc_plant/apply_mass_change')
+        assert client.wait_for_service(timeout_sec=TIMEOUT)
+        response = harness.call(client.call_async(Trigger.Request()))
+        for k in range(4):
+            driver.step(torques(k, plant.torque_limits))
+        harness.spin_for(0.3)
+    assert not response.success and 'no payload change is configured' in response.message
+    assert plant.plant.model is model
+    assert [values_of(event)['source'] for event in driver.events] == ['initial']
+
+
 def test_commands_of_the_wrong_joint_count_are_refused():
     with ros_harness() as harness:
         plant = ur5_plant(harness)
@@ -367,21 +387,31 @@ def test_the_controller_refuses_bad_robot_descriptions_and_takes_the_first_good_
     assert counts['robot_description_invalid'] == 2 and counts['robot_description_auth'] == 1
 
 
-def test_lockstep_ur5_loop_reproduces_simulate_bit_for_bit():
+@pytest.mark.parametrize('keyed', [False, True], ids=['no key', 'run key'])
+def test_lockstep_ur5_loop_reproduces_simulate_bit_for_bit(keyed, tmp_path):
+    """With a run key every six-joint message is signed and checked, the record too."""
     duration = 0.3
     plant_config, controller_config = ur5_scenario(duration=duration, mass_change_time=0.15)
+    key = {}
+    if keyed:
+        write_key_file(tmp_path / 'run.key')
+        key = {'key_file': str(tmp_path / 'run.key')}
     with ros_harness() as harness:
         controller = harness.add(urdf_controller(controller_config)(
-            context=harness.context, parameter_overrides=ur5_controller_overrides(Law.DSMC)))
+            context=harness.context, parameter_overrides=ur5_controller_overrides(
+                Law.DSMC, **key)))
         tap = Tap(harness)
         plant = harness.add(urdf_plant(plant_config, UR5_TEXT)(
             context=harness.context, parameter_overrides=overrides(
                 sample_time=UR5_TS, duration=duration, mass_change_time=0.15,
-                start_subscribers=2)))
+                start_subscribers=2, **key)))
         assert harness.spin_until(lambda: plant.finished, timeout=120.0)
         assert plant.exit_code == 0
         harness.spin_for(0.2)  # the tap's last messages
     assert controller.nominal.ready  # from the plant's robot_description
+    assert controller.diagnostics.counts['robot_description_auth'] == 0
+    assert plant.diagnostics.counts['command_auth'] == 0
+    assert controller.diagnostics.counts['joint_states_auth'] == 0
     trajectory = simulate(plant_config, controller_config).trajectory
     samples = len(trajectory.t)
     states = unique_states(tap.states)
