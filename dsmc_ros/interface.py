@@ -98,8 +98,19 @@ PARAMETER_EVENTS: Final = Topic('/parameter_events', 'rcl_interfaces/msg/Paramet
 """Every node: parameter declarations and changes."""
 ROBOT_DESCRIPTION: Final = Topic('robot_description', 'std_msgs/msg/String')
 """Plant: the arm's URDF text, once at start (reliable, transient local, depth 1: as Jazzy's
-robot_state_publisher publishes it); the controller may take its nominal model from it. Its
-SHA-256 is in the plant's signed parameter record (`robot_description_sha256`)."""
+robot_state_publisher publishes it, a name relative to the node's namespace as its is); the
+controller may take its nominal model from it, and a viewer draws the arm from it (a bag holds
+it as '/robot_description'). Its SHA-256 is in the plant's signed parameter record
+(`robot_description_sha256`)."""
+
+# Viewer topics (docs/visualisation.md): what RViz and Foxglove draw the arm from, with
+# ROBOT_DESCRIPTION.
+TF: Final = Topic('/tf', 'tf2_msgs/msg/TFMessage')
+"""The moving joints' parent -> child transforms at the joint states, at a viewer's rate."""
+TF_STATIC: Final = Topic('/tf_static', 'tf2_msgs/msg/TFMessage')
+"""The fixed (and locked) joints' transforms, once; transient local."""
+VIEWER_TRACKING: Final = Topic('/dsmc_viewer/tracking', 'sensor_msgs/msg/JointState')
+"""Viewer bag: e(k) = q(k) - qd(k) as position [rad], tau(k) as effort [N m], per joint."""
 
 LOOP_TOPICS: Final = (JOINT_STATES, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
                       PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS, PLANT_PARAMETER_CHANGES,

@@ -21,6 +21,7 @@ parent bodies), with locked joints removed by `pin.buildReducedModel`.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import cached_property
 import math
 
 import numpy as np
@@ -203,6 +204,22 @@ class PinocchioModel:
         """The checked URDF the model was built from."""
         return self._urdf
 
+    def link_frames(self, q: ArrayLike) -> dict[str, FloatArray]:
+        """Return each URDF link's placement in the root link's frame at q, as 4x4 matrices.
+
+        Forward kinematics with pinocchio's `framesForwardKinematics`: every link is a body
+        frame of the model (fixed and locked joints' links too), so the tf tree and the tool
+        frame come from the same model as the dynamics (dsmc_ros.core.kinematics).
+        """
+        data = self._data
+        pin.framesForwardKinematics(self._model, data, self._configuration(self._vector(q, 'q')))
+        return {name: data.oMf[index].homogeneous for name, index in self._body_frames}
+
+    @cached_property
+    def _body_frames(self) -> tuple[tuple[str, int], ...]:
+        return tuple((frame.name, index) for index, frame in enumerate(self._model.frames)
+                     if frame.type == pin.FrameType.BODY)
+
     def _vector(self, values: ArrayLike, name: str) -> FloatArray:
         """Return a vector of our joint order in pinocchio's velocity order."""
         array = np.array(values, dtype=np.float64)
@@ -264,8 +281,12 @@ class PinocchioModel:
         Changes add up: a model changed twice has both. Each joint's body inertia is rebuilt
         from its links (at their body frames' placements) and payloads, in a copy of
         pinocchio's model. Raises RobotModelError naming an unknown or immovable link or
-        frame, or a change that leaves a joint moving no mass.
+        frame, or a change that leaves a joint moving no mass. A change that changes nothing
+        returns this model itself (models never change; rebuilt, it would differ in the last
+        bits).
         """
+        if change.empty:
+            return self
         model = self._model.copy()
         links = dict(self._links)
         for link in change.links:
@@ -382,6 +403,6 @@ class PinocchioModel:
 
     @classmethod
     def stack(cls, models: Sequence[RobotModel]) -> BatchDynamics:
-        """Not yet: batch rigid-body dynamics across scenarios are issue 19's."""
-        raise RobotModelError('the batch simulator runs the closed form of eq. (29) only; batch '
-                              'dynamics of URDF models are not implemented yet')
+        """Return N models of one URDF as one `urdf_batch.UrdfBatchDynamics` (batch ABA/RNEA)."""
+        from .urdf_batch import stack_pinocchio_models
+        return stack_pinocchio_models(models)
