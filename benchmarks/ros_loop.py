@@ -4,7 +4,6 @@
     python benchmarks/ros_loop.py [--samples 20000] [--record] [--full]
     python benchmarks/ros_loop.py --key [--pairs 3] [--samples 20000]
     python benchmarks/ros_loop.py --params config/ur5.yaml [--pairs 3] [--samples 20000]
-    python benchmarks/ros_loop.py --ur5 [--law dsmc] [--pairs 3] [--samples 20000]
 
 1. The bare two-process rclpy ping-pong of benchmarks/pingpong.py (JointState out,
    Float64MultiArray back, the same message types as our loop) for --samples round trips, in
@@ -18,12 +17,9 @@
    `key_file` (every state and command signed and checked), --pairs times in turn, and the
    difference per sample of each pair.
 5. --params FILE (alone): part 2 with FILE (a URDF robot: config/ur5.yaml) beside part 2 with
-   config/paper.yaml, --pairs times in turn: samples/s of each and their ratio (issue 16's
-   target for the UR5: at least 0.8 times the two-link loop's samples/s).
-6. --ur5 (alone): the same comparison for the UR5 scenario of test/harness/robots.py (six
-   joints on sinusoids, per-joint gains, --law, 2 kg at tool0 halfway, Ts = 1 ms), its robot
-   given to the nodes' configuration builders in Python: for a tree whose parameter table does
-   not know robot_description yet. The nodes run as `run_node` runs them, in two processes.
+   config/paper.yaml, --pairs times in turn: samples/s of each, their ratio (issue 16's
+   target for the UR5: at least 0.8 times the two-link loop's samples/s), and the CPU time of
+   both node processes per sample (start-up included).
 
 Each part runs on its own ROS_DOMAIN_ID with localhost discovery; every process is stopped.
 """
@@ -64,30 +60,18 @@ def run_pingpong(samples: int, domain: int) -> str:
 
 
 def run_loop(samples: int, domain: int, key_file: Path | None = None,
-             params_file: Path = PAPER, law: str | None = None) -> tuple[int, float]:
-    """plant_node + controller_node for `samples` samples; return (samples, wall s).
-
-    `law` (--ur5): run the Python-given UR5 of `ur5_node` with that law instead of the
-    executables with `params_file`.
-    """
+             params_file: Path = PAPER) -> tuple[int, float]:
+    """plant_node + controller_node for `samples` samples; return (samples, wall s)."""
     env = environment(domain)
-    if law is None:
-        params = ['--ros-args', '--params-file', str(params_file)]
-        sample_time = sample_time_of(params_file)
-        plant_command = [sys.executable, '-m', 'dsmc_ros.nodes.plant']
-        controller_command = [sys.executable, '-m', 'dsmc_ros.nodes.controller']
-    else:
-        params = ['--ros-args', '-p', f'sample_time:={UR5_SAMPLE_TIME!r}']
-        sample_time = UR5_SAMPLE_TIME
-        plant_command = [sys.executable, __file__, '--node', 'plant', '--law', law]
-        controller_command = [sys.executable, __file__, '--node', 'controller', '--law', law]
+    params = ['--ros-args', '--params-file', str(params_file)]
     if key_file is not None:
         params += ['-p', f'key_file:={key_file}']
-    controller = subprocess.Popen(controller_command + params, env=env,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    controller = subprocess.Popen([sys.executable, '-m', 'dsmc_ros.nodes.controller'] + params,
+                                  env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         completed = subprocess.run(
-            plant_command + params + ['-p', f'duration:={samples * sample_time!r}'],
+            [sys.executable, '-m', 'dsmc_ros.nodes.plant'] + params
+            + ['-p', f'duration:={samples * sample_time_of(params_file)!r}'],
             env=env, capture_output=True, text=True, timeout=1200)
     finally:
         controller.send_signal(2)
@@ -109,45 +93,16 @@ def sample_time_of(params_file: Path) -> float:
     return load_scenario(params_file)[0].sample_time
 
 
-UR5_SAMPLE_TIME = 1e-3
-"""Ts of --ur5 [s]."""
-
-
-def ur5_node(role: str, law: str, argv: list[str]) -> int:
-    """Run the plant or the controller of the Python-given UR5 scenario, as run_node runs it.
-
-    The nodes of test/harness/robots.py: their configuration builders put the robot, its
-    joints, initial state, limits, gains and reference in; the controller's nominal model is
-    the scenario's (the robot without the payload), the plant publishes the URDF it runs.
-    """
-    sys.path[:0] = [str(ROOT), str(ROOT / 'test')]
-    from dsmc_ros.core.laws import Law
-    from dsmc_ros.interface import CONTROLLER_NODE, PLANT_NODE
-    from dsmc_ros.nodes.runner import run_node
-    from harness.robots import ur5_scenario, UR5_TEXT, urdf_controller, urdf_plant
-    duration = float(next((a.split(':=')[1] for a in argv if a.startswith('duration:=')),
-                          '1.0'))  # (the controller's is not given: it runs until stopped)
-    plant, controller = ur5_scenario(Law(law), UR5_SAMPLE_TIME, duration, duration / 2)
-    if role == 'plant':
-        return run_node(urdf_plant(plant, UR5_TEXT), PLANT_NODE,
-                        ['plant', *argv, '-p', f'mass_change_time:={duration / 2!r}'])
-    return run_node(urdf_controller(controller, 'parameter'), CONTROLLER_NODE,
-                    ['controller', *argv, '-p', f'law:={law}'])
-
-
-def compare_loops(samples: int, pairs: int, domain: int, params_file: Path | None,
-                  law: str | None) -> int:
+def compare_loops(samples: int, pairs: int, domain: int, params_file: Path) -> int:
     """Print the URDF robot's lockstep loop beside the two-link loop's, `pairs` times in turn."""
     ratios = []
-    name = params_file.name if params_file is not None else f'the UR5 (law {law}, Python)'
+    name = params_file.name
     for pair in range(pairs):  # in turn, the first of each pair alternating: drift cancels
         runs = {}
         for robot in ((False, True) if pair % 2 == 0 else (True, False)):
-            domain_id = domain + 1 + 2 * pair + robot
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
-            count, wall = (run_loop(samples, domain_id) if not robot else
-                           run_loop(samples, domain_id, params_file=params_file or PAPER,
-                                    law=None if params_file is not None else law))
+            count, wall = run_loop(samples, domain + 1 + 2 * pair + robot,
+                                   params_file=params_file if robot else PAPER)
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu = (after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
             runs[robot] = (count / wall, 1e6 * cpu / count)
@@ -229,24 +184,15 @@ def main() -> int:
     parser.add_argument('--key', action='store_true',
                         help='only: the loop without and with a run key, in turn')
     parser.add_argument('--pairs', type=int, default=3, help='runs of each for --key, '
-                        '--params, --ur5')
+                        '--params')
     parser.add_argument('--params', type=Path,
                         help='only: this params file (a URDF robot) beside config/paper.yaml')
-    parser.add_argument('--ur5', action='store_true',
-                        help='only: the Python-given UR5 beside config/paper.yaml')
-    parser.add_argument('--law', default='dsmc', help='the law of --ur5')
-    parser.add_argument('--node', choices=('plant', 'controller'), help=argparse.SUPPRESS)
     parser.add_argument('--domain', type=int, default=70 + os.getpid() % 20)
-    args, node_arguments = parser.parse_known_args()
-    if args.node:  # a child of --ur5
-        return ur5_node(args.node, args.law, node_arguments)
-    if node_arguments:
-        parser.error(f'unrecognized arguments: {" ".join(node_arguments)}')
+    args = parser.parse_args()
     if args.key:
         return compare_key(args.samples, args.pairs, args.domain)
-    if args.params or args.ur5:
-        return compare_loops(args.samples, args.pairs, args.domain, args.params,
-                             None if args.params else args.law)
+    if args.params:
+        return compare_loops(args.samples, args.pairs, args.domain, args.params)
 
     print(f'bare ping-pong, {args.samples} round trips:')
     print('  ' + run_pingpong(args.samples, args.domain).replace('\n', '\n  '))

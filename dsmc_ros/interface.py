@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+import hashlib
 import os
 import re
 import stat
@@ -153,7 +154,13 @@ APPLY_MASS_CHANGE_SERVICE: Final = '~/apply_mass_change'
 arm: mass_change_m1, mass_change_m2)."""
 ROBOT_DESCRIPTION_SHA256: Final = 'robot_description_sha256'
 """The value of the plant's initial parameter record that holds the SHA-256 (hex, as JSON text)
-of the text it publishes on `robot_description`."""
+of the text it publishes on `robot_description` (`description_sha256`)."""
+
+
+def description_sha256(text: str) -> str:
+    """Return the SHA-256 of a robot_description text (its UTF-8 bytes), as hex."""
+    return hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()
+
 
 # Exit codes of the nodes (docs/exit-codes.md).
 EXIT_OK: Final = 0

@@ -34,11 +34,10 @@ from sensor_msgs.msg import JointState
 
 from .authentication import (
     CONTROLLER_PARAMETERS as PARAMETERS_PREFIX, CONTROLLER_STATUS, NodeKey, STATE)
-from .controller_nominal import MODEL_LAWS, nominal_source, NominalModel
+from .controller_nominal import nominal_source, NominalModel
 from .controller_outputs import AnswerOutput
 from .controller_parameters import ControllerParameters
-from .glue import (
-    CountedParametersNode, Diagnostics, sample_of, shown_per_joint, wait_for_acknowledgements)
+from .glue import CountedParametersNode, Diagnostics, sample_of, wait_for_acknowledgements
 from .handshake import Handshake, LoopSettings
 from .parameter_record import ParameterRecord
 from .presence import Presence
@@ -49,15 +48,15 @@ from .state_input import StateInput
 from .waitset import WaitSet
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
-from ..core.robot_model import RobotModel
+from ..core.robot_model import as_robot_model, RobotModel
 from ..core.scenario import ControllerConfig
 from ..core.simulation import make_controller
 from ..interface import (
     CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, EXIT_OK,
     EXIT_PEER_MISMATCH, format_controller_done_line, PLANT_LOOP_CONFIG)
-from ..params import controller_config, CONTROLLER_PARAMETERS
+from ..params import controller_config, CONTROLLER_PARAMETERS, robot_defaults
 
-ROBOT_PARAMETERS: Final = ('joints', 'torque_limit')
+ROBOT_PARAMETERS: Final = ('joints', 'torque_limit', 'lambda')
 """The controller's parameters whose defaults may come from its robot (declared once known)."""
 COUNTERS: Final = (
     'joint_states_empty', 'joint_states_length', 'joint_states_names',
@@ -67,38 +66,71 @@ COUNTERS: Final = (
 """Every counter of the controller's /diagnostics status, zeros included."""
 ACK_TIMEOUT: Final = 5.0
 """Longest wait at the end for subscribers to acknowledge the last answers [s]."""
+IDLE_WAIT: Final = 0.02
+"""Longest wait of `serve` before the loop is configured [s]."""
 
 
 class DsmcController(ControllerParameters, CountedParametersNode):
-    """The controller node: one answer (command, reference, sigma) per accepted state."""
+    """The controller node: one answer (command, reference, sigma) per accepted state.
+
+    `configured` is False while it waits for the plant's robot_description (its robot gives
+    the joints; dsmc_ros.nodes.controller_nominal); everything of the loop exists from then on.
+    """
 
     def __init__(self, **node_options: Any) -> None:
         super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, COUNTERS,
                          late=ROBOT_PARAMETERS, **node_options)
         self.key = NodeKey.from_parameter(self._values['key_file'])
-        given = self.given_values()
-        joints = given.get('joints', self._specs['joints'].default)
-        self.nominal = NominalModel(self, self._nominal_source(self._values), joints,
-                                    self._values, self._configure, self.key, self.diagnostics)
-        # built from what the params give, as dsmc_sim builds it
-        config = self._configure(given, plant_robot=self.nominal.pending)
-        self.joints = config.joints
-        self.joint_count = len(self.joints)
-        self.declare_late({'joints': list(config.joints), 'torque_limit': shown_per_joint(
-            config.gains.per_joint(self.joint_count).torque_limit)})
-        self.sample_time = config.sample_time
-        self.state_timeout = config.state_timeout
-        self.reference = config.reference
-        if self.reference.joint_count != self.joint_count:
-            raise ValueError(f'the reference has {self.reference.joint_count} joints, the '
-                             f'controller {self.joint_count} ({", ".join(self.joints)})')
-        self.reference_table = ReferenceTable(config.reference, config.sample_time)
-        self.controller: DiscreteSlidingModeController = make_controller(config)
+        self._given = self.given_values()
+        self.configured = False
         self.realtime = apply_realtime(self._values['realtime_priority'],
                                        self._values['lock_memory'])
-
+        self.state_timeout = float(self._values['state_timeout'])
         self._command_matches = 0  # command subscriptions matched so far (DDS total count)
         self._matches_answered = 0  # ... when the last state was answered
+        self._last_sample: int | None = None
+        self._last_valid_wall = time.monotonic()
+        self._stale = True  # nothing received yet: the first state starts the law
+        self.answered = 0
+        self.resent = 0
+        self._window_error = 0.0
+        self._window_sigma = 0.0
+        self._foreign_reported = 0
+        self._outputs_matched = False
+        self._exit_code = EXIT_OK
+        self._finish_message = ''
+        self.diagnostics.sign = lambda array: self.key.sign(CONTROLLER_STATUS, array)
+        self.diagnostics.state['realtime'] = self.realtime.describe(
+            self._values['realtime_priority'])
+        self.nominal = NominalModel(self, nominal_source(self._values), self._config_values,
+                                    self._configure, self.key, self.diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self.presence = Presence(self)
+        self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
+        self.diagnostics.before_publish = self._update_status
+        if self.nominal.source == 'topic':
+            self.diagnostics.set_status(Diagnostics.OK_LEVEL,
+                                        "waiting for the plant's robot_description")
+            self._idle_wait_set = WaitSet(self.context, [], self)  # services and timers
+            self.get_logger().info(
+                "nominal model from the plant's robot_description: waiting for it (from "
+                f"{self._values['plant_name'] or 'any node'}) before answering; "
+                f'{self.key.describe()}')
+            self._take_model()
+        else:  # built from what the params give, as dsmc_sim builds it
+            self._start(self._configure(self._given))
+
+    def _start(self, config: ControllerConfig) -> None:
+        """Configure the loop: joints, law, reference, inputs and outputs, settings, record."""
+        self.joints = config.joints
+        self.joint_count = len(self.joints)
+        robot = None if self.nominal.source == 'closed_form' else as_robot_model(config.nominal)
+        self.declare_late(robot_defaults(CONTROLLER_NODE, self._given, robot))
+        self.sample_time = config.sample_time
+        self.reference = config.reference
+        self.reference_table = ReferenceTable(config.reference, config.sample_time)
+        self.controller: DiscreteSlidingModeController = make_controller(config)
         self.outputs = AnswerOutput(self, self.joints, self._values['publish_history'],
                                     self.key, self._on_command_matched)
         self._joint_command_publisher = self.outputs.command_publisher
@@ -111,65 +143,44 @@ class DsmcController(ControllerParameters, CountedParametersNode):
                                  refuse_two=not self.key.enabled)
         self._subscription = self.states.subscription
         self._binding = self.states.binding
-        self._last_sample: int | None = None
-        self._last_valid_wall = time.monotonic()
-        self._stale = True  # nothing received yet: the first state starts the law
-        self.answered = 0
-        self.resent = 0
-        self._window_error = 0.0
-        self._window_sigma = 0.0
-        self._foreign_reported = 0
         self._start_subscribers = config.start_subscribers
-        self._outputs_matched = False
-        self._exit_code = EXIT_OK
-        self._finish_message = ''
         self.handshake = Handshake(self, self._loop_settings(), CONTROLLER_LOOP_CONFIG,
                                    PLANT_LOOP_CONFIG, self._values['plant_name'])
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
-        self.presence = Presence(self)
-        self._watchdog = self.create_timer(min(0.1, self.state_timeout / 4.0), self._watch)
-        self.diagnostics.before_publish = self._update_status
-        self.diagnostics.sign = lambda array: self.key.sign(CONTROLLER_STATUS, array)
         self.parameter_record = ParameterRecord(self, CONTROLLER_PARAMETER_CHANGES, self.key,
                                                 PARAMETERS_PREFIX, self.sample_time,
                                                 self._values)
-        self.diagnostics.state['realtime'] = self.realtime.describe(
-            self._values['realtime_priority'])
         self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'waiting for joint_states')
         # Every entity exists now: the wait set holds the subscription, services and timers.
         self._wait_set = WaitSet(self.context, [self.states.handle], self)
+        self.configured = True
         self.get_logger().info(
             f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
             f'Ts = {self.sample_time:g} s, joints {", ".join(self.joints)}, nominal model '
             f'{self.nominal.source}; '
             f'{self.realtime.describe(self._values["realtime_priority"])}; '
             f'{self.key.describe()}')
-        self._take_model()
 
-    def _configure(self, values: Mapping[str, Any],
-                   plant_robot: RobotModel | None = None) -> ControllerConfig:
+    def _configure(self, values: Mapping[str, Any], plant_robot: RobotModel | None = None,
+                   locked_joints: Mapping[str, float] | None = None) -> ControllerConfig:
         """Return the configuration from parameter values (the loader's controller_config).
 
-        `plant_robot`: the plant's robot, for `nominal_model: robot_description` without a URDF
-        of the controller's own (dsmc_ros.nodes.controller_nominal).
+        `plant_robot`, `locked_joints`: the plant's robot and the joints it locks, for
+        `nominal_model: robot_description` (dsmc_ros.nodes.controller_nominal).
         """
-        if plant_robot is None:
-            return controller_config(values)
-        return controller_config(values, plant_robot=plant_robot)  # type: ignore[call-arg]
+        return controller_config(values, plant_robot, locked_joints)
 
-    def _nominal_source(self, values: Mapping[str, Any]) -> str:
-        """Return where the nominal model comes from: 'closed_form', 'parameter' or 'topic'."""
-        return nominal_source(values)
+    def _config_values(self) -> dict[str, Any]:
+        """Return the values to configure with: the given ones, and the live ones so far."""
+        return {**self._given, **self._values}
 
     def _take_model(self) -> None:
-        """Use the plant's robot_description as the nominal model once it has come."""
-        model = self.nominal.poll()
-        if model is not None:
-            self.controller.set_nominal(model)
+        """Configure the loop once the plant's robot_description has come (topic)."""
+        config = self.nominal.poll()
+        if config is not None and not self.configured:
+            self._start(config)
             self.get_logger().info(
-                f"nominal model: the plant's robot_description ({model!r}, SHA-256 "
-                f'{self.nominal.input.sha256[:16]}...): laws (13) and (16) can answer')
+                f"nominal model: the plant's robot_description ({self.nominal.robot!r}, "
+                f'SHA-256 {self.nominal.input.sha256[:16]}...)')
 
     # -- the loop ---------------------------------------------------------------------------
 
@@ -191,6 +202,8 @@ class DsmcController(ControllerParameters, CountedParametersNode):
     @property
     def realtime_plant(self) -> bool:
         """True once the plant's settings say it runs on the wall clock (it may run ahead)."""
+        if not self.configured:
+            return False
         peer = self.handshake.peer
         return peer is not None and peer.mode == 'realtime'
 
@@ -206,6 +219,9 @@ class DsmcController(ControllerParameters, CountedParametersNode):
             (a message was handled, a service or timer is ready for the executor)
 
         """
+        if not self.configured:  # only services and timers (the watchdog takes the text)
+            busy = self._idle_wait_set.wait(min(timeout_ns, int(IDLE_WAIT * 1e9)))
+            return False, busy
         handled = self._take_all()
         busy = False
         if not handled and timeout_ns > 0:
@@ -222,14 +238,15 @@ class DsmcController(ControllerParameters, CountedParametersNode):
 
     def wrap_up(self, reason: str) -> None:
         """Publish the final status, wait for the last answers to be acknowledged, report."""
-        if self.exit_code == EXIT_PEER_MISMATCH:
+        if self.configured and self.exit_code == EXIT_PEER_MISMATCH:
             self.handshake.linger()
         self.diagnostics.publish()
-        wait_for_acknowledgements(self, self.outputs.publishers, ACK_TIMEOUT)
-        self.states.close()
+        if self.configured:
+            wait_for_acknowledgements(self, self.outputs.publishers, ACK_TIMEOUT)
+            self.states.close()
+            self.handshake.close()
         if self.nominal.input is not None:
             self.nominal.input.close()
-        self.handshake.close()
         self.presence.close()
         rejected = sum(self.diagnostics.counts[name] for name in COUNTERS
                        if name.startswith(('joint_states', 'non_finite')))
@@ -265,16 +282,6 @@ class DsmcController(ControllerParameters, CountedParametersNode):
     def _on_state(self, message: JointState, gid: bytes | None) -> None:
         if not self._outputs_matched and not self._outputs_ready():
             return  # unanswered: the lockstep plant re-publishes this state after its timeout
-        if not self.nominal.ready and self.controller.gains.law.value in MODEL_LAWS:
-            self._take_model()
-            if not self.nominal.ready:  # unanswered, as above, until the model has come
-                self.diagnostics.set_status(
-                    Diagnostics.WARN_LEVEL, "waiting for the plant's robot_description: law "
-                    f'{self.controller.gains.law.value} needs the nominal model')
-                self.get_logger().warning(
-                    "no nominal model yet (the plant's robot_description has not come): "
-                    'the state is not answered', throttle_duration_sec=2.0)
-                return
         state = self.states.read(message)
         if isinstance(state[0], str):
             self.diagnostics.reject(*state)
@@ -368,8 +375,10 @@ class DsmcController(ControllerParameters, CountedParametersNode):
 
     def _watch(self) -> None:
         """Go stale (and release the plant) when joint_states have stopped coming."""
-        self._binding.check_graph()
         self._take_model()
+        if not self.configured:
+            return
+        self._binding.check_graph()
         mismatch = self.handshake.check()
         if mismatch is not None and self._exit_code == EXIT_OK:
             self._exit_code = EXIT_PEER_MISMATCH
@@ -398,6 +407,8 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         state['answers_resent'] = str(self.resent)
         state['max_abs_error_last_period'] = f'{self._window_error:.6g}'
         state['max_sigma_norm_last_period'] = f'{self._window_sigma:.6g}'
+        if not self.configured:
+            return
         foreign = self.diagnostics.counts['joint_states_publisher'] - self._foreign_reported
         self._foreign_reported += foreign
         if not self._stale:

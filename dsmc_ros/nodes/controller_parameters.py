@@ -6,11 +6,13 @@ next sample will use it, so a refused value leaves the old one in force and says
 - the gains (`law`, `eta_eq`, `eta_sm`, `epsilon`, `lambda`, `torque_limit`): one value for
   every joint or one per joint (another count is refused, `ControllerGains.per_joint`); the
   torque limit not above the plant's while its settings are known (dsmc_ros.nodes.handshake);
-  law (13) or (16) not before the nominal model has come (dsmc_ros.nodes.controller_nominal);
 - the reference: n values each;
 - `nominal_m1` ... `nominal_g`: the closed form's only.
 
 Accepted changes take effect from the next sample and go into the signed parameter record.
+Before the controller is configured (it waits for the plant's robot_description, whose robot
+gives the joint count) a value is checked against the table only; the configuration checks
+them all once the robot has come.
 """
 from __future__ import annotations
 
@@ -21,9 +23,10 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
 from .controller_nominal import NOMINAL_NAMES
-from .glue import check_parameters, per_joint, plain_value
+from .glue import check_parameters, plain_value
 from ..core.reference import ReferenceTable
 from ..params import controller_gains, nominal_from, reference_from
+from ..params.configs import per_joint_tuple
 
 GAIN_NAMES: Final = frozenset({'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'})
 REFERENCE_NAMES: Final = frozenset({'reference_offset', 'reference_amplitude',
@@ -48,6 +51,8 @@ class ControllerParameters:
             refusal = self._refusal(parameter.name, proposed)
             if refusal:
                 return SetParametersResult(successful=False, reason=refusal)
+        if not node.configured:
+            return result
         try:  # cross-field checks, exactly as the next sample will use them
             controller_gains(proposed).per_joint(node.joint_count)
             reference = reference_from(proposed)
@@ -62,10 +67,10 @@ class ControllerParameters:
 
     def _refusal(self, name: str, proposed: Mapping[str, Any]) -> str | None:
         node: Any = self
-        refusal = node.nominal.refusal(name, proposed)
-        if refusal is None and name == 'torque_limit':
+        refusal = node.nominal.refusal(name)
+        if refusal is None and name == 'torque_limit' and node.configured:
             try:
-                limits = per_joint(proposed[name], node.joint_count, name)
+                limits = per_joint_tuple(proposed[name], node.joint_count, name)
             except ValueError as error:
                 return str(error)
             refusal = node.handshake.torque_limit_refusal(limits)
@@ -76,6 +81,8 @@ class ControllerParameters:
         names = {p.name for p in parameters}
         node._values.update({p.name: plain_value(p.value) for p in parameters
                              if p.name in node._specs})
+        if not node.configured:  # the configuration will take them
+            return
         if names & GAIN_NAMES:
             node.controller.gains = controller_gains(node._values)
         if names & REFERENCE_NAMES:

@@ -8,7 +8,7 @@ from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 import math
 import time
-from typing import Any, Final
+from typing import Any
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -59,18 +59,15 @@ _TYPES = {'bool': ParameterType.PARAMETER_BOOL, 'float': ParameterType.PARAMETER
           'int': ParameterType.PARAMETER_INTEGER, 'str': ParameterType.PARAMETER_STRING,
           'float_list': ParameterType.PARAMETER_DOUBLE_ARRAY,
           'str_list': ParameterType.PARAMETER_STRING_ARRAY}
-PER_JOINT: Final = 'per_joint'
-"""The spec kind of a parameter that is one double for every joint or a list of one per joint
-(docs/ros-interface.md): declared with dynamic typing, its value checked by the spec and its
-length by the node, which knows the joint count."""
 
 
-def _kind(spec: ParameterSpec) -> str | None:
-    """Return the spec's kind, or None where the default alone cannot tell (an empty list)."""
-    try:
-        return spec.kind
-    except IndexError:
-        return None
+def _per_joint(spec: ParameterSpec) -> bool:
+    """Return True for a per-joint parameter: one double for every joint, or one per joint.
+
+    Declared with dynamic typing, its value checked by the spec (`ParameterSpec.check`) and its
+    length by the node, which knows the joint count (docs/ros-interface.md).
+    """
+    return bool(getattr(spec, 'per_joint', False))
 
 
 def _dynamic(spec: ParameterSpec) -> bool:
@@ -79,13 +76,12 @@ def _dynamic(spec: ParameterSpec) -> bool:
     A per-joint parameter takes a double or a double array; and rclpy types an empty list
     default as a byte array, which would refuse every list a params file gives it.
     """
-    return _kind(spec) in (PER_JOINT, None) or (isinstance(spec.default, (list, tuple))
-                                                and not spec.default)
+    return _per_joint(spec) or (isinstance(spec.default, (list, tuple)) and not spec.default)
 
 
 def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     """Return the descriptor of a spec: description with unit and range, read_only, ranges."""
-    kind = _kind(spec)
+    kind = spec.kind
     text = spec.description
     if kind != 'str_list':
         text = f'{text}; range: {spec.range_text()}'
@@ -97,8 +93,9 @@ def descriptor(spec: ParameterSpec) -> ParameterDescriptor:
     else:
         result = ParameterDescriptor(name=spec.name, type=_TYPES[kind], description=text,
                                      read_only=spec.read_only)
-    if kind in ('float', PER_JOINT) and spec.minimum is not None and spec.maximum is not None:
-        # rclpy applies it to a double; a per-joint list is checked element by element
+    if (kind == 'float' or _per_joint(spec)) and spec.minimum is not None \
+            and spec.maximum is not None:
+        # rclpy applies it to a double; a per-joint list is checked by the spec
         result.floating_point_range = [FloatingPointRange(
             from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
     elif kind == 'int' and spec.minimum is not None and spec.maximum is not None:
@@ -121,28 +118,6 @@ def declare_parameters(node: Node, specs: Iterable[ParameterSpec],
         parameter = node.declare_parameter(spec.name, default, descriptor(spec))
         values[spec.name] = parameter.value
     return values
-
-
-def per_joint(value: float | Sequence[float], count: int, name: str) -> tuple[float, ...]:
-    """Return a per-joint parameter's value for `count` joints: one double means every joint.
-
-    Raises:
-        ValueError: A list of another length than `count`.
-
-    """
-    if isinstance(value, (int, float)):
-        return (float(value),) * count
-    values = tuple(float(v) for v in value)
-    if len(values) != count:
-        raise ValueError(f'{name} needs one value or {count} (one per joint), got '
-                         f'{len(values)}')
-    return values
-
-
-def shown_per_joint(values: Sequence[float]) -> float | list[float]:
-    """Return per-joint values as a per-joint parameter shows them: one value if all agree."""
-    values = [float(v) for v in values]
-    return values[0] if values and all(v == values[0] for v in values) else values
 
 
 def check_parameters(
@@ -194,11 +169,11 @@ def coerce_integer(specs: Mapping[str, ParameterSpec], parameter: Parameter) -> 
     spec = specs.get(parameter.name)
     if spec is None:
         return parameter
-    kind = _kind(spec)
-    if kind in ('float', PER_JOINT) and parameter.type_ == Parameter.Type.INTEGER:
+    per_joint = _per_joint(spec)
+    if (spec.kind == 'float' or per_joint) and parameter.type_ == Parameter.Type.INTEGER:
         return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
-    # (kind None: an empty list by default; integers are numbers there, or refused as such)
-    if kind in ('float_list', PER_JOINT, None) and parameter.type_ == Parameter.Type.INTEGER_ARRAY:
+    if (spec.kind == 'float_list' or per_joint) \
+            and parameter.type_ == Parameter.Type.INTEGER_ARRAY:
         return Parameter(parameter.name, Parameter.Type.DOUBLE_ARRAY,
                          [float(value) for value in parameter.value])
     return parameter

@@ -1,9 +1,10 @@
 """The payload of the plant's arm: its one configured mass change, applied through one path.
 
-The configured change (`PlantConfig.scheduled_change`, a `MassChange` of
-dsmc_ros.core.robot_model) is applied at `mass_change_time` and by `~/apply_mass_change`
-(std_srvs/Trigger), to the arm as it was configured at the start: applying it twice leaves the
-arm as once (the payload is picked up, not picked up again). The new model is built whole
+The configured change (the plant configuration's `MassChange`, dsmc_ros.core.robot_model;
+`configured_change`) is applied at `mass_change_time` and by `~/apply_mass_change`
+(std_srvs/Trigger) to the model in force, as `ArmPlant.change_mass` and `dsmc_sim` apply it:
+new link masses are set, a payload is added (each time the change is applied: calling the
+service twice adds a point payload twice). The new model is built whole
 (`RobotModel.with_mass_change`) and swapped in with its step at a sample boundary, so the loop
 never sees a half-changed arm; a change the model refuses leaves it as it is.
 
@@ -16,15 +17,13 @@ never sees a half-changed arm; a change the model refuses leaves it as it is.
 
 Every change is logged and published on `~/mass_change` (diagnostic_msgs/DiagnosticArray,
 stamp = simulation time), values: `m1`, `m2` [kg] for the paper's arm, and for any robot
-`links` and `payload`, JSON text of the change in force since the start: a list of
-{"link", "mass", "center_of_mass"} (LinkMass) and a list of {"frame", "mass", "offset"}
-(PointPayload); then `source` (initial, scheduled, service, parameter), `sample`, `sim_time`.
+`links` and `payload`, the change this event applied (`MassChange.to_values`: JSON lists of
+{"link", "mass", "center_of_mass"} and {"frame", "mass", "offset"}; the analysis replays them
+in order), then `source` (initial, scheduled, service, parameter), `sample`, `sim_time`.
 """
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import asdict
-import json
 from typing import Any, Final
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -42,24 +41,18 @@ from ..interface import MASS_CHANGE, PLANT_NODE
 
 PAPER_MASS_PARAMETERS: Final = ('m1', 'm2', 'mass_change_m1', 'mass_change_m2')
 """The paper's arm's mass parameters: refused for any other robot."""
-_NO_CHANGE: Final = MassChange()
+NO_CHANGE: Final = MassChange()
 
 
 def configured_change(config: PlantConfig, model: RobotModel) -> MassChange:
-    """Return the change a plant's configuration schedules for its robot.
+    """Return the change a plant's configuration applies to its robot (NO_CHANGE: none).
 
     The paper's mass_change_m1, mass_change_m2 are the closed form's: a URDF robot without a
     configured `mass_change` has no change at all.
     """
     if config.mass_change is None and not isinstance(model, TwoLinkArm):
-        return _NO_CHANGE
+        return NO_CHANGE
     return config.scheduled_change
-
-
-def change_text(change: MassChange) -> tuple[str, str]:
-    """Return a change's `links` and `payload` event values (JSON text)."""
-    return (json.dumps([asdict(link) for link in change.links]),
-            json.dumps([asdict(payload) for payload in change.payloads]))
 
 
 class Payload:
@@ -82,11 +75,10 @@ class Payload:
         self._plant = plant
         self._values = values
         self._configured = configured
-        self._initial: RobotModel = plant.model
         self.closed_form = isinstance(plant.model, TwoLinkArm)
         """True for the paper's arm: its masses are the parameters m1, m2."""
-        self.in_force = _NO_CHANGE
-        """The change in force since the start."""
+        self.applied = NO_CHANGE
+        """The change of the last event."""
         self._source = 'parameter'
         self.publisher = node.create_publisher(DiagnosticArray, MASS_CHANGE.published_as,
                                                EVENT_QOS)
@@ -95,7 +87,7 @@ class Payload:
 
     def check(self, change: MassChange) -> None:
         """Raise RobotModelError (a ValueError) if the robot refuses `change`."""
-        self._initial.with_mass_change(change)
+        self._plant.model.with_mass_change(change)
 
     def on_apply_mass_change(self, request: Trigger.Request,
                              response: Trigger.Response) -> Trigger.Response:
@@ -110,18 +102,19 @@ class Payload:
     def apply(self, source: str) -> SetParametersResult:
         """Apply the configured change (the schedule's and the service's one path)."""
         change = self._configured()
-        if change == _NO_CHANGE and not self.closed_form:
+        if change == NO_CHANGE and not self.closed_form:
             return SetParametersResult(successful=False, reason='no payload change is '
                                        'configured (mass_change_links, payload_frame)')
         try:
-            model = self._initial.with_mass_change(change)
+            model = self._plant.model.with_mass_change(change)
         except ValueError as error:  # RobotModelError: nothing changes
             self._node.get_logger().error(f'payload change ({source}) refused: {error}')
             return SetParametersResult(successful=False, reason=str(error))
         if self.closed_form:
-            return self.change(model.params.m1, model.params.m2, source)  # type: ignore
+            arm = model.params  # type: ignore[attr-defined]
+            return self.change(arm.m1, arm.m2, source)
         self._plant.use_model(model)
-        self.in_force = change
+        self.applied = change
         self._changed(source)
         return SetParametersResult(successful=True)
 
@@ -138,7 +131,7 @@ class Payload:
         """Give the paper's arm the m1, m2 just set; publish the event and log it."""
         m1, m2 = self._values['m1'], self._values['m2']
         self._plant.set_masses(m1, m2)
-        self.in_force = MassChange(links=(LinkMass(LINKS[0], m1), LinkMass(LINKS[1], m2)))
+        self.applied = MassChange(links=(LinkMass(LINKS[0], m1), LinkMass(LINKS[1], m2)))
         self._changed(self._source)
 
     def refusal(self, name: str) -> str | None:
@@ -149,11 +142,11 @@ class Payload:
         return None
 
     def describe(self) -> str:
-        """Return the payload now, for the service's answer and the log."""
+        """Return the payload now (the paper's arm) or the last change, for answers and logs."""
         arm = self._plant.arm
         if arm is not None:
             return f'm1 = {arm.m1:g} kg, m2 = {arm.m2:g} kg'
-        return self.in_force.describe()
+        return self.applied.describe()
 
     def _changed(self, source: str) -> None:
         self.publish_event(source)
@@ -164,11 +157,11 @@ class Payload:
     def publish_event(self, source: str) -> None:
         """Publish the current payload on `~/mass_change`, stamped with simulation time."""
         arm = self._plant.arm
-        links, payload = change_text(self.in_force)
         values = [] if arm is None else [KeyValue(key='m1', value=repr(arm.m1)),
                                          KeyValue(key='m2', value=repr(arm.m2))]
-        values += [KeyValue(key='links', value=links), KeyValue(key='payload', value=payload),
-                   KeyValue(key='source', value=source),
+        values += [KeyValue(key=key, value=value)
+                   for key, value in self.applied.to_values().items()]
+        values += [KeyValue(key='source', value=source),
                    KeyValue(key='sample', value=str(self._plant.sample)),
                    KeyValue(key='sim_time', value=repr(self._plant.time))]
         status = DiagnosticStatus(

@@ -53,18 +53,17 @@ from std_srvs.srv import Trigger
 from .authentication import NodeKey, PLANT_PARAMETERS as PARAMETERS_PREFIX, PLANT_STATUS
 from .backpressure import ACK_CHECK_PERIOD, Backpressure
 from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
-from .glue import CountedParametersNode, Diagnostics, per_joint, wait_for_acknowledgements
+from .glue import CountedParametersNode, Diagnostics, wait_for_acknowledgements
 from .handshake import Handshake, LoopSettings
 from .parameter_record import ParameterRecord
 from .payload import configured_change, Payload
 from .plant_parameters import PlantParameters
-from .plant_state import (
-    diverged, DIVERGENCE_VELOCITY, robot_defaults, ROBOT_PARAMETERS, StateOutput)
+from .plant_state import diverged, DIVERGENCE_VELOCITY, ROBOT_PARAMETERS, StateOutput
 from .plant_timing import FallbackRecord, PlantTiming
 from .plant_watchdog import PlantWatchdog
 from .presence import Presence
 from .process import apply_realtime
-from .robot_description import DESCRIPTION_QOS, description_sha256, plant_description_text
+from .robot_description import DESCRIPTION_QOS, description_sha256
 from .runner import run_node
 from .waitset import WaitSet
 from ..core.delay import Applied, CommandPipeline
@@ -76,7 +75,8 @@ from ..interface import (
     EXIT_PEER_MISMATCH, EXIT_START_TIMEOUT, format_done_line, format_progress_line,
     PLANT_LOOP_CONFIG, PLANT_NODE, PLANT_PARAMETER_CHANGES, ROBOT_DESCRIPTION,
     ROBOT_DESCRIPTION_SHA256)
-from ..params import plant_config, PLANT_PARAMETERS
+from ..params import plant_config, PLANT_PARAMETERS, robot_defaults, robot_description_text
+from ..params.configs import per_joint_tuple
 
 __all__ = ['DIVERGENCE_VELOCITY', 'DsmcPlant', 'main']
 COUNTERS: Final = COMMAND_COUNTERS + (
@@ -97,11 +97,12 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
                          **node_options)
         self.key = NodeKey.from_parameter(self._values['key_file'])
         # built from what the params give, as dsmc_sim builds it: the robot decides the rest
-        self.config = self._configure(self.given_values())
-        self.declare_late(robot_defaults(self.config))
+        given = self.given_values()
+        self.config = self._configure(given)
+        self.declare_late(robot_defaults(PLANT_NODE, given, self.config.robot))
         self.plant = ArmPlant(self.config)
         self.joint_count = count = self.plant.model.joint_count
-        self.torque_limits = per_joint(self.config.torque_limit, count, 'torque_limit')
+        self.torque_limits = per_joint_tuple(self.config.torque_limit, count, 'torque_limit')
         """The live torque limit of each joint [N m or N]."""
         self.pipeline = CommandPipeline(self.config.delay, count)
         self._apply_realtime()
@@ -176,7 +177,7 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
 
     def _describe(self, values: Mapping[str, Any]) -> str:
         """Return the URDF text the plant publishes on robot_description."""
-        return plant_description_text(values, self.torque_limits)
+        return robot_description_text(values)
 
     # -- the loop ---------------------------------------------------------------------------
 

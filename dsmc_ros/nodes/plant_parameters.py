@@ -7,8 +7,12 @@ plant:
   below the controller's limits while its settings are known (dsmc_ros.nodes.handshake). From
   the next command on it saturates each joint's effort, and the new settings are published.
 - `m1`, `m2`: the paper's arm's masses, changed together through one path
-  (dsmc_ros.nodes.payload); `mass_change_m1`, `mass_change_m2`: the configured change they make
-  is built and checked before it is accepted. On a URDF robot all four are refused.
+  (dsmc_ros.nodes.payload); on a URDF robot they are refused, as are `mass_change_m1`,
+  `mass_change_m2`.
+- The payload change (`mass_change_m1`, `mass_change_m2`, `mass_change_links`,
+  `mass_change_link_masses`, `payload_frame`, `payload_mass`, `payload_offset`): the
+  configured change they make is built as the params loader builds it and tried on the model
+  in force before it is accepted; the schedule and the service apply it from then on.
 - Every accepted change goes into the signed parameter record from the current sample on.
 """
 from __future__ import annotations
@@ -19,11 +23,15 @@ from typing import Any
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.parameter import Parameter
 
-from .glue import check_parameters, per_joint, plain_value
+from .glue import check_parameters, plain_value
+from .payload import configured_change
 from ..core.robot_model import MassChange
+from ..params.configs import per_joint_tuple
 
-MASS_CHANGE_PARAMETERS = ('mass_change_m1', 'mass_change_m2')
-"""The live parameters of the paper's arm's configured change."""
+MASS_CHANGE_PARAMETERS = ('mass_change_m1', 'mass_change_m2', 'mass_change_links',
+                          'mass_change_link_masses', 'payload_frame', 'payload_mass',
+                          'payload_offset')
+"""The live parameters of the configured payload change."""
 
 
 class PlantParameters:
@@ -54,13 +62,13 @@ class PlantParameters:
         refusal = node.payload.refusal(name)
         if refusal is None and name == 'torque_limit':
             try:
-                limits = per_joint(proposed[name], node.joint_count, name)
+                limits = per_joint_tuple(proposed[name], node.joint_count, name)
             except ValueError as error:
                 return str(error)
             refusal = node.handshake.torque_limit_refusal(limits)
         elif refusal is None and name in MASS_CHANGE_PARAMETERS:
             try:  # the change it makes, checked as the schedule will apply it
-                change = node._configure(proposed).scheduled_change
+                change = configured_change(node._configure(proposed), node.plant.model)
                 node.payload.check(change)
             except ValueError as error:
                 return str(error)
@@ -78,6 +86,6 @@ class PlantParameters:
         if names & set(MASS_CHANGE_PARAMETERS) and self._proposed_change is not None:
             node.mass_change = self._proposed_change
         if 'torque_limit' in names:
-            node.torque_limits = per_joint(node._values['torque_limit'], node.joint_count,
-                                           'torque_limit')
+            node.torque_limits = per_joint_tuple(node._values['torque_limit'],
+                                                 node.joint_count, 'torque_limit')
             node.handshake.publish(node._loop_settings())

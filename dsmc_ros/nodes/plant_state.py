@@ -5,37 +5,27 @@
 [t_k-1, t_k)), signed with the run key. The message is made once and written in place every
 sample: filling its arrays item by item skips rclpy's conversion of a new list.
 
-`diverged` is the plant's divergence check over every joint; `robot_defaults` the values a
-robot gives the parameters whose defaults depend on it (a URDF's joints and effort limits).
+`diverged` is the plant's divergence check over every joint; `ROBOT_PARAMETERS` the
+parameters whose defaults its robot gives (the params loader's `robot_defaults`).
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 import math
-from typing import Any, Final
+from typing import Final
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .authentication import NodeKey, STATE
-from .glue import per_joint, seconds_to_stamp, shown_per_joint, stream_qos
-from ..core.scenario import PlantConfig
+from .glue import seconds_to_stamp, stream_qos
 from ..interface import CLOCK, JOINT_STATES
 
 DIVERGENCE_VELOCITY: Final = 1e4
 """|dq| [rad/s] beyond which the simulation is declared diverged and the plant stops."""
 ROBOT_PARAMETERS: Final = ('joints', 'initial_position', 'initial_velocity', 'torque_limit')
 """The plant's parameters whose defaults come from its robot (declared once it is built)."""
-
-
-def robot_defaults(config: PlantConfig) -> dict[str, Any]:
-    """Return the values the plant's robot gives `ROBOT_PARAMETERS` (what they default to)."""
-    count = len(config.joints)
-    return {'joints': list(config.joints), 'initial_position': list(config.initial_position),
-            'initial_velocity': list(config.initial_velocity),
-            'torque_limit': shown_per_joint(per_joint(config.torque_limit, count,
-                                                      'torque_limit'))}
 
 
 def diverged(state: Sequence[float], count: int) -> bool:

@@ -4,36 +4,36 @@ The plant publishes the text of its robot once at start on `robot_description`
 (std_msgs/String, reliable, transient local, depth 1: as Jazzy's robot_state_publisher does,
 so RViz, Foxglove or a controller_manager that starts later still gets it), and puts its
 SHA-256 into its signed parameter record (`robot_description_sha256`,
-dsmc_ros.nodes.parameter_record). The text is `robot_description_text` of the plant's values:
-its `robot_description` / `robot_description_file`, or for the paper's closed form a URDF of the
-same arm (point masses at the link ends, as config/robots/paper_arm.urdf).
+dsmc_ros.nodes.parameter_record). The text is the params loader's `robot_description_text` of
+the plant's values: its `robot_description` / `robot_description_file`, or for the paper's
+closed form a URDF of the same arm (point masses at the link ends, as
+config/robots/paper_arm.urdf).
 
 A controller with `nominal_model: robot_description` and no URDF of its own takes its nominal
 model of laws (13) and (16) from the topic (`DescriptionInput`):
 
 - the first text from a publisher whose node is named like its plant (`plant_name`;
   dsmc_ros.nodes.binding): texts of other nodes are refused (`robot_description_publisher`);
-- the plant's robot exactly: the text, with the joints the plant locks and its gravity, both
-  from the plant's initial parameter record (`dsmc_plant/parameter_changes`), whose
-  `robot_description_sha256` the text must match. With a run key that record is signed, so
-  the text, which cannot carry a tag, is as authentic as the record. A text waits up to
-  `RECORD_WAIT` for the record that names it (a restarted plant's new one may come after
-  its text); then it is refused (`robot_description_auth`), unless there is no key and no
-  record at all (a plant that is not a dsmc_plant): then it is taken alone (no locked
-  joints, `nominal_g`);
-- a text the model loader refuses, larger than `MAX_DESCRIPTION_BYTES`, or whose model's joints
-  are not the controller's `joints` (in that order) is refused (`robot_description_invalid`);
+- the plant's robot exactly: the plant's parameters from its initial parameter record
+  (`dsmc_plant/parameter_changes`: the joints it locks, its g, or the closed form's m1, m2,
+  l1, l2), whose `robot_description_sha256` the text must match, with the text as its URDF.
+  With a run key that record is signed, so the text, which cannot carry a tag, is as
+  authentic as the record. A text waits up to `RECORD_WAIT` for the record that names it (a
+  restarted plant's new one may come after its text); then it is refused
+  (`robot_description_auth`), unless there is no key and no record at all (a plant that is
+  not a dsmc_plant): then it is taken alone;
+- a text the model loader refuses, larger than `MAX_DESCRIPTION_BYTES`, or whose robot does
+  not fit the controller's parameters (its `joints`, the length of its per-joint values) is
+  refused (`robot_description_invalid`);
 - once a model is taken, the same text again (a restarted plant) changes nothing, and a
   different one is refused, counted (`robot_description_changed`) and logged: the model is
   left as it is, never half-changed.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-import hashlib
 import json
-import math
 import time
 from typing import Any, Final
 
@@ -46,16 +46,11 @@ from std_msgs.msg import String
 from .authentication import NodeKey, PLANT_PARAMETERS
 from .binding import PeerBinding
 from .glue import Diagnostics
-from .parameter_record import INITIAL
+from .parameter_record import INITIAL, SAMPLE_KEY
 from .publisher_take import PublisherTake
 from .waitset import ManualCallbackGroup
-from ..core.robot_model import FloatArray, RobotModelError
-from ..interface import PLANT_PARAMETER_CHANGES, ROBOT_DESCRIPTION, ROBOT_DESCRIPTION_SHA256
-
-try:  # the params loader's (it knows robot_description and robot_description_file)
-    from ..params import robot_description_text  # type: ignore[attr-defined]
-except ImportError:  # until it does: the paper's closed form is the only plant
-    robot_description_text = None
+from ..interface import (
+    description_sha256, PLANT_PARAMETER_CHANGES, ROBOT_DESCRIPTION, ROBOT_DESCRIPTION_SHA256)
 
 DESCRIPTION_QOS: Final = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -75,148 +70,34 @@ COUNTERS: Final = ('robot_description_publisher', 'robot_description_invalid',
 """The controller's counters of refused robot_description texts."""
 
 
-def description_sha256(text: str) -> str:
-    """Return the SHA-256 of a robot_description text (its UTF-8 bytes), as hex."""
-    return hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()
-
-
-_PAPER_ARM: Final = """<?xml version="1.0"?>
-<!-- The paper's two-link arm of eq. (29) as dsmc_plant runs it in closed form (point masses at
-     the ends of massless links; angles from the downward vertical; config/robots/paper_arm.urdf
-     is the same arm for m1 = m2 = 1 kg, l1 = l2 = 1 m). -->
-<robot name="paper_arm">
-  <link name="base_link"/>
-  <joint name="{joint1}" type="continuous">
-    <parent link="base_link"/>
-    <child link="link1"/>
-    <origin xyz="0 0 0" rpy="0 0 0"/>
-    <axis xyz="0 1 0"/>
-    <limit effort="{effort1!r}" velocity="100"/>
-  </joint>
-  <link name="link1">
-    <inertial>
-      <origin xyz="0 0 {l1_end!r}" rpy="0 0 0"/>
-      <mass value="{m1!r}"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
-    </inertial>
-  </link>
-  <joint name="{joint2}" type="continuous">
-    <parent link="link1"/>
-    <child link="link2"/>
-    <origin xyz="0 0 {l1_end!r}" rpy="0 0 0"/>
-    <axis xyz="0 1 0"/>
-    <limit effort="{effort2!r}" velocity="100"/>
-  </joint>
-  <link name="link2">
-    <inertial>
-      <origin xyz="0 0 {l2_end!r}" rpy="0 0 0"/>
-      <mass value="{m2!r}"/>
-      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>
-    </inertial>
-  </link>
-  <joint name="tool_joint" type="fixed">
-    <parent link="link2"/>
-    <child link="tool"/>
-    <origin xyz="0 0 {l2_end!r}" rpy="0 0 0"/>
-  </joint>
-  <link name="tool"/>
-</robot>
-"""
-
-
-def paper_arm_text(values: Mapping[str, Any], torque_limits: Sequence[float]) -> str:
-    """Return the URDF of the paper's arm with the plant's m1, m2, l1, l2 and joint names.
-
-    Stands in for the params loader's `robot_description_text` while it does not exist: the
-    same text for the same values.
-    """
-    joint1, joint2 = values['joints']
-    return _PAPER_ARM.format(
-        joint1=joint1, joint2=joint2, m1=float(values['m1']), m2=float(values['m2']),
-        l1_end=-float(values['l1']), l2_end=-float(values['l2']),
-        effort1=float(torque_limits[0]), effort2=float(torque_limits[1]))
-
-
-def plant_description_text(values: Mapping[str, Any], torque_limits: Sequence[float]) -> str:
-    """Return the text the plant publishes on robot_description, from its parameter values."""
-    if robot_description_text is not None:
-        return robot_description_text(values)
-    return paper_arm_text(values, torque_limits)
-
-
-class PendingModel:
-    """The nominal model's place until robot_description has come: the joints, no dynamics.
-
-    Law (28) needs no model and runs with it; the controller answers no state of laws (13)
-    and (16) while it is pending (its inverse dynamics would give NaN, never published).
-    """
-
-    def __init__(self, joint_names: Sequence[str]) -> None:
-        self.joint_names = tuple(joint_names)
-
-    @property
-    def joint_count(self) -> int:
-        """n."""
-        return len(self.joint_names)
-
-    @property
-    def effort_limits(self) -> tuple[float, ...]:
-        """None known: inf."""
-        return (math.inf,) * self.joint_count
-
-    @property
-    def position_limits(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """None known."""
-        return (-math.inf,) * self.joint_count, (math.inf,) * self.joint_count
-
-    def make_inverse_dynamics(self) -> Callable[..., tuple[float, ...]]:
-        """Return NaN for every joint (the controller never publishes a non-finite torque)."""
-        nan = (math.nan,) * self.joint_count
-        return lambda *values: nan
-
-    def _pending(self, *arguments: object) -> FloatArray:
-        raise RobotModelError('no nominal model yet: waiting for robot_description')
-
-    mass_matrix = bias_forces = forward_dynamics = inverse_dynamics = _pending
-    mechanical_energy = with_mass_change = make_plant_step = _pending
-
-
 @dataclass(frozen=True)
 class PlantRecord:
-    """What the plant's initial parameter record says about its robot.
+    """The plant's initial parameter record: its parameter values and its text's SHA-256.
 
     Attributes:
         sha256: The SHA-256 of the text it publishes ('' if the record has none).
-        locked_joints: The joints it holds still, with their positions.
-        gravity: Its g [m/s^2], or None.
+        values: Its parameter values (the JSON of the record decoded), the SHA-256 left out.
 
     """
 
     sha256: str
-    locked_joints: Mapping[str, float]
-    gravity: float | None
+    values: Mapping[str, Any]
 
     @classmethod
     def from_message(cls, message: DiagnosticArray) -> PlantRecord | None:
-        """Return the robot facts of an initial record, or None if it is none (or malformed)."""
+        """Return the initial record in `message`, or None if it is none (or malformed)."""
         for status in message.status:
             if status.message != INITIAL:
                 continue
-            values = {str(kv.key): str(kv.value) for kv in status.values}
+            values: dict[str, Any] = {}
             try:
-                sha256 = json.loads(values.get(ROBOT_DESCRIPTION_SHA256, '""'))
-                names = json.loads(values.get('locked_joints', '[]'))
-                positions = json.loads(values.get('locked_positions', '[]'))
-                gravity = json.loads(values['g']) if 'g' in values else None
-                locked = {str(name): float(position)
-                          for name, position in zip(names, positions, strict=True)}
-                if gravity is not None:
-                    gravity = float(gravity)
-            except (TypeError, ValueError):
+                for pair in status.values:
+                    if pair.key != SAMPLE_KEY:
+                        values[str(pair.key)] = json.loads(pair.value)
+            except ValueError:  # json's JSONDecodeError
                 return None
-            if not isinstance(sha256, str):
-                return None
-            return cls(sha256, locked, gravity)
+            sha256 = values.pop(ROBOT_DESCRIPTION_SHA256, '')
+            return cls(sha256, values) if isinstance(sha256, str) else None
         return None
 
 
@@ -255,7 +136,7 @@ class DescriptionInput:
         self.record: PlantRecord | None = None
         """The plant's latest initial parameter record."""
         self.model: Any = None
-        """The nominal model taken, once there is one."""
+        """What `build` made of the text taken, once there is one."""
         self.sha256 = ''
         """The SHA-256 of the text it was built from."""
 

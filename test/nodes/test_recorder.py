@@ -9,12 +9,12 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from dsmc_ros import bag
 from dsmc_ros.core.robot_model import load_urdf_model
-from dsmc_ros.interface import parse_recorded_line, RecordedTopic, ROBOT_DESCRIPTION_SHA256
+from dsmc_ros.interface import (
+    description_sha256, parse_recorded_line, RecordedTopic, ROBOT_DESCRIPTION_SHA256)
 from dsmc_ros.nodes import recorder as recorder_node
 from dsmc_ros.nodes.authentication import PLANT_STATUS, STATE
 from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.nodes.recorder import Recorder
-from dsmc_ros.nodes.robot_description import description_sha256
 from dsmc_ros.runkey import Tagger, write_key_file
 from harness.ros import joint_state, params_file_args, PUBLISHER_QOS, ros_context
 import pytest

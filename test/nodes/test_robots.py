@@ -1,35 +1,34 @@
-"""URDF robots and n joints in the plant and controller nodes, in-process.
+"""URDF robots and n joints in the plant and controller nodes, in-process, from their parameters.
 
 The plant steps a URDF robot exactly as `ArmPlant` offline, publishes its robot_description
 (and its SHA-256 in the signed record), applies the configured payload change by service and
 schedule; the controller takes its nominal model from the plant's robot_description (the
-first from the plant, refusing bad and changed ones), answers no state of law (16) before,
-and then exactly as the law offline; the lockstep UR5 loop equals `simulate` bit for bit.
-URDF robots reach the nodes through their configuration builders (harness.robots).
+first from the plant, refusing bad and changed ones), answers nothing before, and then exactly
+as the law offline; the lockstep UR5 loop of config/ur5.yaml equals dsmc_sim bit for bit.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 import json
-import math
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from dsmc_ros.core.laws import DiscreteSlidingModeController, Law
-from dsmc_ros.core.robot_model import load_urdf_model
+from dsmc_ros.core.laws import DiscreteSlidingModeController
+from dsmc_ros.core.robot_model import load_urdf_model, MassChange, PointPayload
 from dsmc_ros.core.simulation import ArmPlant, simulate
 from dsmc_ros.core.two_link_arm import TwoLinkArm
-from dsmc_ros.interface import ROBOT_DESCRIPTION_SHA256
+from dsmc_ros.interface import (
+    CONTROLLER_NODE, description_sha256, PLANT_NODE, ROBOT_DESCRIPTION_SHA256)
 from dsmc_ros.nodes.controller import DsmcController
-from dsmc_ros.nodes.glue import declare_parameters, seconds_to_stamp, stamp_to_seconds, STATE_QOS
+from dsmc_ros.nodes.glue import seconds_to_stamp, stamp_to_seconds, STATE_QOS
 from dsmc_ros.nodes.plant import DsmcPlant
-from dsmc_ros.nodes.robot_description import DESCRIPTION_QOS, description_sha256
-from dsmc_ros.params import ParameterSpec
+from dsmc_ros.nodes.robot_description import DESCRIPTION_QOS
+from dsmc_ros.params import controller_config, load_scenario, plant_config
 from dsmc_ros.runkey import write_key_file
+from harness.paths import PAPER_ARM_URDF
 from harness.robots import (
-    FakePlantDescription, paper_arm_scenario, PAPER_ARM_TEXT, torques, ur5_scenario,
-    UR5_TEXT, urdf_controller, urdf_plant)
+    FakePlantDescription, PAPER_ARM_TEXT, torques, ur5_params, UR5_SAMPLE_TIME as UR5_TS,
+    ur5_section, UR5_TEXT)
 from harness.ros import EVENT_QOS, overrides, params_file_args, ros_harness, Tap, unique_states
 import numpy as np
 import pytest
@@ -41,7 +40,8 @@ from std_srvs.srv import Trigger
 
 TIMEOUT = 60.0
 """Longest wait for any one condition [s]: the machine is shared."""
-UR5_TS = 1e-3
+HELD = {'duration': 100.0, 'command_timeout': 600.0, 'mass_change_time': -1.0}
+"""A plant driven by hand: no end, no watchdog re-publication, no scheduled change."""
 
 
 def values_of(event: DiagnosticArray) -> dict[str, str]:
@@ -90,37 +90,44 @@ class Driver:
                      / self.plant.config.sample_time)
 
 
-def ur5_plant(harness: Any, scenario: Any = None, **parameters: Any) -> DsmcPlant:
-    plant_config = scenario or ur5_scenario()[0]
-    parameters = {'sample_time': UR5_TS, 'duration': 100.0, 'command_timeout': 600.0,
-                  'mass_change_time': -1.0, **parameters}
-    return harness.add(urdf_plant(plant_config, UR5_TEXT)(
-        context=harness.context, parameter_overrides=overrides(**parameters)))
+def ur5_plant_values(**parameters: Any) -> dict[str, Any]:
+    """Return the UR5 plant's values of config/ur5.yaml, held (`HELD`), with `parameters`."""
+    return {**ur5_section(PLANT_NODE), **HELD, **parameters}
+
+
+def ur5_plant(harness: Any, namespace: str = '', **parameters: Any) -> DsmcPlant:
+    return harness.add(DsmcPlant(context=harness.context, namespace=namespace,
+                                 parameter_overrides=overrides(**ur5_plant_values(
+                                     **parameters))))
+
+
+PAPER_ARM_PLANT = {'robot_description_file': str(PAPER_ARM_URDF), 'initial_position': [1.0, 0.8],
+                   'initial_velocity': [0.6283185307179586, 0.0], **HELD}
+"""The paper's arm from its URDF under pinocchio, at the paper's initial state."""
 
 
 @pytest.mark.parametrize('robot', ['paper_arm', 'ur5'])
 def test_a_urdf_plant_steps_exactly_as_arm_plant_offline(robot):
-    if robot == 'ur5':
-        scenario, text, parameters = ur5_scenario()[0], UR5_TEXT, {'sample_time': UR5_TS}
-    else:
-        scenario, text, parameters = paper_arm_scenario()[0], PAPER_ARM_TEXT, {}
+    values = ur5_plant_values() if robot == 'ur5' else PAPER_ARM_PLANT
+    text = UR5_TEXT if robot == 'ur5' else PAPER_ARM_TEXT
     with ros_harness() as harness:
-        plant = harness.add(urdf_plant(scenario, text)(
-            context=harness.context, parameter_overrides=overrides(
-                duration=100.0, command_timeout=600.0, mass_change_time=-1.0, **parameters)))
+        plant = harness.add(DsmcPlant(context=harness.context,
+                                      parameter_overrides=overrides(**values)))
         driver = Driver(harness, plant)
         limits = plant.torque_limits
         applied = [torques(k, limits) for k in range(25)]
         for tau in applied:
             driver.step(tau)
         states = unique_states(driver.states)
-    joints = scenario.robot.joint_names
-    assert plant.config.robot is scenario.robot and plant.config.joints == joints
-    assert plant.get_parameter('joints').value == list(joints)
-    assert list(plant.get_parameter('initial_position').value) == list(
-        scenario.initial_position)
-    assert limits == scenario.robot.effort_limits
-    twin = ArmPlant(plant.config)
+        declared = {name: plant.get_parameter(name).value
+                    for name in ('joints', 'initial_position', 'torque_limit')}
+    config = plant_config(values)  # as dsmc_sim builds it
+    joints = load_urdf_model(text).joint_names
+    assert config.joints == joints and plant.config.joints == joints
+    assert declared['joints'] == list(joints)  # the URDF's, as the node shows them
+    assert list(declared['initial_position']) == list(config.initial_position)
+    assert tuple(declared['torque_limit']) == limits == config.torque_limit
+    twin = ArmPlant(config)
     expected = [twin.state] + [twin.advance(*tau) for tau in applied]
     count = len(joints)
     assert len(states) == len(expected)
@@ -164,9 +171,8 @@ def test_the_plant_publishes_its_robot_description_and_signs_its_sha256():
                            atol=1e-12)
 
 
-def test_a_urdf_payload_change_by_service_and_schedule_is_applied_whole_once():
-    plant_config = ur5_scenario()[0]
-    change = plant_config.mass_change
+def test_a_urdf_payload_change_by_service_and_schedule_is_applied_whole():
+    change = MassChange(payloads=(PointPayload('tool0', 2.0),))  # config/ur5.yaml's
     with ros_harness() as harness:
         plant = ur5_plant(harness, mass_change_time=6 * UR5_TS)
         driver = Driver(harness, plant)
@@ -176,46 +182,49 @@ def test_a_urdf_payload_change_by_service_and_schedule_is_applied_whole_once():
         applied = [torques(k, plant.torque_limits) for k in range(9)]
         responses = []
         for k, tau in enumerate(applied):
-            if k in (2, 4):  # the service, twice: the payload is picked up once
+            if k in (2, 4):  # the service, twice: each call picks up the payload once more
                 responses.append(harness.call(client.call_async(Trigger.Request())))
             driver.step(tau)
         # the paper's masses are not this robot's: refused with the reason, nothing changes
         for name in ('m1', 'mass_change_m2'):
             result = plant.set_parameters([Parameter(name, value=2.0)])[0]
             assert not result.successful and 'URDF' in result.reason
-        assert harness.spin_until(lambda: len(driver.events) == 4, timeout=TIMEOUT)
+        # a live payload change on an unknown frame is refused, a good one applies next time
+        bad = plant.set_parameters([Parameter('payload_frame', value='no_such_frame')])[0]
+        assert not bad.successful and 'no_such_frame' in bad.reason
+        assert plant.set_parameters([Parameter('payload_mass', value=0.5)])[0].successful
+        response = harness.call(client.call_async(Trigger.Request()))
+        assert harness.spin_until(lambda: len(driver.events) == 5, timeout=TIMEOUT)
         states = unique_states(driver.states)
-    assert all(response.success for response in responses), responses
-    assert '2 kg at tool0' in responses[0].message
+        final = plant.plant.model
+    assert all(r.success for r in responses + [response]), responses + [response]
+    assert '2 kg at tool0' in responses[0].message and '0.5 kg at tool0' in response.message
     events = [values_of(event) for event in driver.events]
     assert [event['source'] for event in events] == ['initial', 'service', 'service',
-                                                     'scheduled']
-    assert [int(event['sample']) for event in events] == [0, 2, 4, 6]
+                                                     'scheduled', 'service']
+    assert [int(event['sample']) for event in events] == [0, 2, 4, 6, 9]
     assert 'm1' not in events[0]
-    assert json.loads(events[0]['payload']) == [] and json.loads(events[0]['links']) == []
-    assert json.loads(events[3]['payload']) == [
-        {'frame': 'tool0', 'mass': 2.0, 'offset': [0.0, 0.0, 0.0]}]
-    # the model in force: the robot as configured with the change, once (not 6 kg)
+    assert MassChange.from_values(events[0]) == MassChange()
+    assert [MassChange.from_values(event) for event in events[1:4]] == [change] * 3
+    # the analysis replays the events in order: the model in force is theirs
     twin = ArmPlant(plant.config)
-    changed = initial.with_mass_change(change)
-    q = np.array(states[-1].position)
-    assert np.array_equal(plant.plant.model.mass_matrix(q), changed.mass_matrix(q))
-    assert not np.array_equal(changed.mass_matrix(q), initial.mass_matrix(q))
     expected = [twin.state]
     for k, tau in enumerate(applied):
-        if k == 2:
-            twin.use_model(changed)
+        if k in (2, 4, 6):
+            twin.change_mass(change)
         expected.append(twin.advance(*tau))
-    count = twin.model.joint_count
     assert [tuple(s.position) + tuple(s.velocity) for s in states] == expected
-    assert len(expected[0]) == 2 * count
+    q = np.array(states[-1].position)
+    twin.change_mass(MassChange(payloads=(PointPayload('tool0', 0.5),)))
+    assert np.array_equal(final.mass_matrix(q), twin.model.mass_matrix(q))
+    assert not np.array_equal(final.mass_matrix(q), initial.mass_matrix(q))
 
 
 def test_a_urdf_plant_without_a_configured_change_changes_nothing():
     """The paper's mass_change_m1, mass_change_m2 are not a URDF robot's change."""
-    scenario = replace(ur5_scenario()[0], mass_change=None)
     with ros_harness() as harness:
-        plant = ur5_plant(harness, scenario, mass_change_time=2 * UR5_TS)
+        plant = ur5_plant(harness, payload_frame='', payload_mass=0.0,
+                          mass_change_time=2 * UR5_TS)
         driver = Driver(harness, plant)
         model = plant.plant.model
         client = driver.node.create_client(Trigger, 'dsmc_plant/apply_mass_change')
@@ -247,10 +256,8 @@ def test_commands_of_the_wrong_joint_count_are_refused():
         assert harness.spin_until(
             lambda: all(plant.diagnostics.counts[c] == n for c, n in expected.items()),
             timeout=TIMEOUT), dict(plant.diagnostics.counts)
-        effort = Driver(harness, harness.add(urdf_plant(ur5_scenario()[0], UR5_TEXT)(
-            context=harness.context, namespace='effort', parameter_overrides=overrides(
-                sample_time=UR5_TS, command_interface='effort_commands',
-                command_timeout=600.0))), 'effort_commands', 'effort')
+        effort_plant = ur5_plant(harness, 'effort', command_interface='effort_commands')
+        effort = Driver(harness, effort_plant, 'effort_commands', 'effort')
         for data in ([1.0, 2.0], [0.0] * 7):
             effort.publisher.publish(Float64MultiArray(data=data))
         # a six-joint command to the paper's two-joint plant
@@ -265,9 +272,9 @@ def test_commands_of_the_wrong_joint_count_are_refused():
         assert harness.spin_until(lambda: publisher.get_subscription_count(), timeout=TIMEOUT)
         publisher.publish(message)
         assert harness.spin_until(
-            lambda: effort.plant.diagnostics.counts['command_length'] == 2
+            lambda: effort_plant.diagnostics.counts['command_length'] == 2
             and paper.diagnostics.counts['command_length'] == 1, timeout=TIMEOUT)
-        for node in (plant, effort.plant, paper):
+        for node in (plant, effort_plant, paper):
             assert node.plant.sample == 0  # nothing moved any arm
             assert node.diagnostics.counts['command_saturated'] == 0
 
@@ -275,9 +282,9 @@ def test_commands_of_the_wrong_joint_count_are_refused():
 class StateFeeder:
     """A test plant (named dsmc_plant) that publishes six-joint states by hand."""
 
-    def __init__(self, harness: Any, controller: DsmcController) -> None:
+    def __init__(self, harness: Any, controller: DsmcController, node: Any) -> None:
         self.harness = harness
-        self.node = harness.node('dsmc_plant')
+        self.node = node
         self.publisher = self.node.create_publisher(JointState, 'joint_states', STATE_QOS)
         self.commands: list[list[float]] = []
         harness.subscribe(self.node, Float64MultiArray, 'effort_controller/commands',
@@ -293,55 +300,45 @@ class StateFeeder:
         self.publisher.publish(message)
 
 
-def ur5_controller(harness: Any, law: Law = Law.DSMC) -> DsmcController:
-    config = ur5_scenario(law=law)[1]
-    return harness.add(urdf_controller(config)(
-        context=harness.context, parameter_overrides=ur5_controller_overrides(
-            law, state_timeout=600.0)))
+def controller_values(**parameters: Any) -> dict[str, Any]:
+    """Return the UR5 controller's values of config/ur5.yaml (law (16)) with `parameters`."""
+    return {**ur5_section(CONTROLLER_NODE), 'law': 'dsmc', 'state_timeout': 600.0,
+            **parameters}
 
 
-def ur5_controller_overrides(law: Law, **parameters: Any) -> list[Parameter]:
-    """Return the parameters a six-joint controller starts with: joints, lambdas, reference.
-
-    (Its gains and reference come from the scenario; these make its live checks, which
-    rebuild them from the parameters, see six joints.)
-    """
-    config = ur5_scenario()[1]
-    reference = config.reference
-    return overrides(sample_time=UR5_TS, law=law.value, joints=list(config.joints),
-                     reference_offset=list(reference.offset),
-                     reference_amplitude=list(reference.amplitude),
-                     reference_frequency=list(reference.frequency),
-                     reference_phase=list(reference.phase), **{'lambda': [-0.7] * 6},
-                     **parameters)
+def ur5_controller(harness: Any, **parameters: Any) -> DsmcController:
+    return harness.add(DsmcController(context=harness.context, parameter_overrides=overrides(
+        **controller_values(**parameters))))
 
 
 def test_the_controller_takes_its_nominal_model_from_the_plant_and_answers_as_the_law():
-    plant_config, config = ur5_scenario()
-    joints = config.joints
+    values = controller_values()
+    offline = controller_config(values, load_urdf_model(UR5_TEXT))  # dsmc_sim's
+    joints = offline.joints
+    start = np.array(ur5_section(PLANT_NODE)['initial_position'])
     rng = np.random.default_rng(16)
-    states = [(plant_config.initial_position + 0.01 * rng.standard_normal(6),
-               plant_config.initial_velocity + 0.1 * rng.standard_normal(6))
+    states = [(start + 0.01 * rng.standard_normal(6), 0.1 * rng.standard_normal(6))
               for _ in range(12)]
     with ros_harness() as harness:
         controller = ur5_controller(harness)
-        feeder = StateFeeder(harness, controller)
-        feeder.send(0, *states[0], joints)
-        harness.spin_for(1.0)  # no model yet: law (16) answers nothing
-        assert feeder.commands == [] and controller.answered == 0
-        assert controller.diagnostics.level == controller.diagnostics.WARN_LEVEL
+        feeder = harness.node('dsmc_plant')
+        harness.spin_for(1.0)  # no robot_description: nothing to answer with, not even joints
+        assert not controller.configured and not controller.has_parameter('joints')
         refused = controller.set_parameters([Parameter('nominal_m1', value=2.0)])[0]
         assert not refused.successful and 'robot_description' in refused.reason
-        FakePlantDescription(feeder.node, UR5_TEXT)
-        assert harness.spin_until(lambda: controller.nominal.ready, timeout=TIMEOUT)
-        model = controller.controller.nominal
-        feeder.send(0, *states[0], joints)
-        assert harness.spin_until(lambda: len(feeder.commands) == 1, timeout=TIMEOUT)
-        for k in range(1, 6):
-            feeder.send(k, *states[k], joints)
-            assert harness.spin_until(lambda: len(feeder.commands) == k + 1, timeout=TIMEOUT)
+        FakePlantDescription(feeder, UR5_TEXT)
+        assert harness.spin_until(lambda: controller.configured, timeout=TIMEOUT)
+        # the robot's defaults, declared as the controller's parameters
+        assert controller.get_parameter('joints').value == list(joints)
+        assert list(controller.get_parameter('torque_limit').value) == [150.0] * 3 + [28.0] * 3
+        feeder_states = StateFeeder(harness, controller, feeder)
+        nominal = controller.controller.nominal
+        for k in range(6):
+            feeder_states.send(k, *states[k], joints)
+            assert harness.spin_until(lambda: len(feeder_states.commands) == k + 1,
+                                      timeout=TIMEOUT)
         # another text from the plant, and one from a stranger: refused, the model stays
-        FakePlantDescription(feeder.node, PAPER_ARM_TEXT).publish(PAPER_ARM_TEXT)
+        FakePlantDescription(feeder, PAPER_ARM_TEXT).publish(PAPER_ARM_TEXT)
         stranger = harness.node('stranger')
         stranger.create_publisher(String, 'robot_description', DESCRIPTION_QOS).publish(
             String(data=UR5_TEXT.replace('8.393', '80.393')))
@@ -349,108 +346,92 @@ def test_the_controller_takes_its_nominal_model_from_the_plant_and_answers_as_th
         assert harness.spin_until(lambda: counts['robot_description_changed'] >= 1
                                   and counts['robot_description_publisher'] >= 1,
                                   timeout=TIMEOUT), dict(counts)
-        assert controller.controller.nominal is model
+        assert controller.controller.nominal is nominal
         for k in range(6, 12):
-            feeder.send(k, *states[k], joints)
-            assert harness.spin_until(lambda: len(feeder.commands) == k + 1, timeout=TIMEOUT)
-    twin = DiscreteSlidingModeController(config.gains, load_urdf_model(UR5_TEXT), UR5_TS)
-    reference, _, _ = config.reference.evaluate(np.arange(-1, 14) * UR5_TS)
+            feeder_states.send(k, *states[k], joints)
+            assert harness.spin_until(lambda: len(feeder_states.commands) == k + 1,
+                                      timeout=TIMEOUT)
+    twin = DiscreteSlidingModeController(offline.gains, offline.nominal, UR5_TS)
+    reference, _, _ = offline.reference.evaluate(np.arange(-1, 14) * UR5_TS)
     twin.start(states[0][0].tolist(), states[0][1].tolist(), reference[0].tolist())
     expected = [list(twin.update(*q.tolist(), *reference[k + 1].tolist(),
                                  *reference[k + 2].tolist())[:6])
                 for k, (q, _) in enumerate(states)]
-    assert feeder.commands == expected  # bit for bit
+    assert feeder_states.commands == expected  # bit for bit
 
 
 def test_the_controller_refuses_bad_robot_descriptions_and_takes_the_first_good_one():
     with ros_harness() as harness:
-        controller = ur5_controller(harness, Law.MODEL_FREE_DSMC)
+        controller = ur5_controller(harness)
         feeder = harness.node('dsmc_plant')
         counts = controller.diagnostics.counts
         steps = [  # (text, record's SHA-256, counter)
             ('<robot name="broken"><link', None, 'robot_description_invalid'),
-            (PAPER_ARM_TEXT, None, 'robot_description_invalid'),  # two joints, not six
+            (PAPER_ARM_TEXT, None, 'robot_description_invalid'),  # two joints: six per array
             (UR5_TEXT, description_sha256(PAPER_ARM_TEXT), 'robot_description_auth')]
         for text, sha256, counter in steps:
             before = counts[counter]
             FakePlantDescription(feeder, text, record_sha256=sha256)
             assert harness.spin_until(lambda: counts[counter] == before + 1,
                                       timeout=TIMEOUT), dict(counts)
-            assert not controller.nominal.ready
-        # law (16) needs the model: refused while there is none; law (28) runs without
-        refused = controller.set_parameters([Parameter('law', value='dsmc')])[0]
-        assert not refused.successful and 'robot_description' in refused.reason
+            assert not controller.configured
         FakePlantDescription(feeder, UR5_TEXT)
-        assert harness.spin_until(lambda: controller.nominal.ready, timeout=TIMEOUT)
-        assert controller.set_parameters([Parameter('law', value='dsmc')])[0].successful
+        assert harness.spin_until(lambda: controller.configured, timeout=TIMEOUT)
         assert controller.controller.nominal.joint_names == controller.joints
     assert counts['robot_description_invalid'] == 2 and counts['robot_description_auth'] == 1
 
 
 @pytest.mark.parametrize('keyed', [False, True], ids=['no key', 'run key'])
-def test_lockstep_ur5_loop_reproduces_simulate_bit_for_bit(keyed, tmp_path):
-    """With a run key every six-joint message is signed and checked, the record too."""
-    duration = 0.3
-    plant_config, controller_config = ur5_scenario(duration=duration, mass_change_time=0.15)
+def test_lockstep_ur5_loop_reproduces_dsmc_sim(keyed, tmp_path):
+    """config/ur5.yaml under law (16), 0.3 s, 2 kg picked up at 0.15 s; with a run key too."""
     key = {}
     if keyed:
         write_key_file(tmp_path / 'run.key')
         key = {'key_file': str(tmp_path / 'run.key')}
+    params = ur5_params(tmp_path)
     with ros_harness() as harness:
-        controller = harness.add(urdf_controller(controller_config)(
-            context=harness.context, parameter_overrides=ur5_controller_overrides(
-                Law.DSMC, **key)))
+        controller = harness.add(DsmcController(
+            context=harness.context, cli_args=params_file_args(params),
+            parameter_overrides=overrides(**key)))
         tap = Tap(harness)
-        plant = harness.add(urdf_plant(plant_config, UR5_TEXT)(
-            context=harness.context, parameter_overrides=overrides(
-                sample_time=UR5_TS, duration=duration, mass_change_time=0.15,
-                start_subscribers=2, **key)))
+        plant = harness.add(DsmcPlant(
+            context=harness.context, cli_args=params_file_args(params),
+            parameter_overrides=overrides(start_subscribers=2, **key)))
         assert harness.spin_until(lambda: plant.finished, timeout=120.0)
         assert plant.exit_code == 0
         harness.spin_for(0.2)  # the tap's last messages
-    assert controller.nominal.ready  # from the plant's robot_description
-    assert controller.diagnostics.counts['robot_description_auth'] == 0
-    assert plant.diagnostics.counts['command_auth'] == 0
-    assert controller.diagnostics.counts['joint_states_auth'] == 0
+    assert controller.configured and controller.nominal.source == 'topic'  # from the plant's
+    assert controller.controller.gains.law.value == 'dsmc'  # law (16): the nominal model acts
+    for node, counter in ((controller, 'robot_description_auth'), (plant, 'command_auth'),
+                          (controller, 'joint_states_auth')):
+        assert node.diagnostics.counts[counter] == 0
+    plant_config, controller_config = load_scenario(params)
     trajectory = simulate(plant_config, controller_config).trajectory
     samples = len(trajectory.t)
     states = unique_states(tap.states)
-    assert len(states) == samples + 1
+    assert samples == 300 and len(states) == samples + 1
     assert np.array_equal(np.array([list(s.position) for s in states[:samples]]), trajectory.q)
     assert np.array_equal(np.array([list(s.velocity) for s in states[:samples]]),
                           trajectory.dq)
     assert np.array_equal(np.array(tap.commands[:samples]), trajectory.tau)
     assert [values_of(e)['source'] for e in tap.mass_events] == ['initial', 'scheduled']
-    assert np.abs(trajectory.q - trajectory.qd).max() < 0.05  # it tracks (measured 0.008 rad)
+    assert np.abs(trajectory.q - trajectory.qd).max() < 0.05  # it tracks
 
 
-class PerJointSpec(ParameterSpec):
-    """A spec of the params loader's coming kind: one double, or one per joint."""
-
-    @property
-    def kind(self) -> str:
-        return 'per_joint'
-
-    def check(self, value: Any) -> str | None:
-        values = value if isinstance(value, list) else [value]
-        if not all(isinstance(v, float) and math.isfinite(v) and v > 0 for v in values):
-            return f'{self.name} must be numbers > 0, got {value!r}'
-        return None
-
-
-def test_per_joint_and_empty_list_parameters_are_declared_and_typed_on_set():
-    specs = (PerJointSpec('torque_limit', 200.0, 'limit [N m]', minimum=0.0, maximum=1e6),
-             ParameterSpec('locked_joints', [], 'joints held still', read_only=True))
+def test_per_joint_and_locked_joint_parameters_of_a_urdf_plant():
     with ros_harness() as harness:
-        node = harness.add(rclpy.create_node(
-            'typed', context=harness.context, parameter_overrides=overrides(
-                locked_joints=['finger_joint'])))
-        values = declare_parameters(node, specs)
-        assert values['torque_limit'] == 200.0
-        assert list(values['locked_joints']) == ['finger_joint']
-        descriptor = node.describe_parameter('torque_limit')
+        plant = ur5_plant(harness, locked_joints=['wrist_3_joint'], locked_positions=[0],
+                          initial_position=[0.0] * 5, initial_velocity=[0.0] * 5)
+        descriptor = plant.describe_parameter('torque_limit')
         assert descriptor.dynamic_typing and descriptor.floating_point_range
-        for value in (30.0, [30.0, 30.0, 20.0, 10.0, 10.0, 5.0]):
-            assert node.set_parameters([Parameter('torque_limit', value=value)])[0].successful
-            assert list(np.atleast_1d(node.get_parameter('torque_limit').value)) == list(
-                np.atleast_1d(value))
+        results = {value if isinstance(value, float) else len(value):
+                   plant.set_parameters([Parameter('torque_limit', value=value)])[0]
+                   for value in (30.0, [100, 100, 100, 20, 20], [30.0] * 6)}
+        assert results[30.0].successful and results[5].successful  # integers are doubles
+        assert not results[6].successful and '5 (one per joint)' in results[6].reason
+        limits = plant.torque_limits
+        joints = plant.get_parameter('joints').value
+    assert joints == ['shoulder_pan_joint', 'shoulder_lift_joint', 'elbow_joint',
+                      'wrist_1_joint', 'wrist_2_joint']
+    assert limits == (100.0, 100.0, 100.0, 20.0, 20.0)
+    assert plant.config.locked_joints == (('wrist_3_joint', 0.0),)
