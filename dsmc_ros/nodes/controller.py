@@ -104,6 +104,13 @@ class DsmcController(ControllerParameters, CountedParametersNode):
             self._values['realtime_priority'])
         self.nominal = NominalModel(self, nominal_source(self._values), self._config_values,
                                     self._configure, self.key, self.diagnostics)
+        # the answers' publishers from the start: they are matched when the first state comes
+        self.outputs = AnswerOutput(self, self._values['publish_history'], self.key,
+                                    self._on_command_matched)
+        self._joint_command_publisher = self.outputs.command_publisher
+        self._effort_publisher = self.outputs.effort_publisher
+        self._reference_publisher = self.outputs.reference_publisher
+        self._sigma_publisher = self.outputs.sigma_publisher
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self.presence = Presence(self)
@@ -131,12 +138,7 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         self.reference = config.reference
         self.reference_table = ReferenceTable(config.reference, config.sample_time)
         self.controller: DiscreteSlidingModeController = make_controller(config)
-        self.outputs = AnswerOutput(self, self.joints, self._values['publish_history'],
-                                    self.key, self._on_command_matched)
-        self._joint_command_publisher = self.outputs.command_publisher
-        self._effort_publisher = self.outputs.effort_publisher
-        self._reference_publisher = self.outputs.reference_publisher
-        self._sigma_publisher = self.outputs.sigma_publisher
+        self.outputs.set_joints(self.joints)
         self.states = StateInput(self, self.joints, self.sample_time, self._values['plant_name'],
                                  self.diagnostics, lambda: self._values['max_sample_gap'],
                                  lambda: self.realtime_plant, self._authentic,
@@ -241,8 +243,8 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         if self.configured and self.exit_code == EXIT_PEER_MISMATCH:
             self.handshake.linger()
         self.diagnostics.publish()
+        wait_for_acknowledgements(self, self.outputs.publishers, ACK_TIMEOUT)
         if self.configured:
-            wait_for_acknowledgements(self, self.outputs.publishers, ACK_TIMEOUT)
             self.states.close()
             self.handshake.close()
         if self.nominal.input is not None:

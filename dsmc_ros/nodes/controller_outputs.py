@@ -11,7 +11,10 @@ Per answered state k, each stamped with state k's stamp (dsmc_ros.interface):
 - `~/sliding_surface` (JointState): position = sigma(k) per joint.
 
 The command message is made once and written in place (item by item: no conversion of a new
-list); the other three are filled only while something subscribes to them.
+list); the other three are filled only while something subscribes to them. The publishers
+exist from the start; the messages once the joints are known (`set_joints`: a controller that
+waits for the plant's robot_description learns them from it), so subscribers such as a
+recorder have matched them by the time the first state is answered.
 """
 from __future__ import annotations
 
@@ -34,7 +37,6 @@ class AnswerOutput:
 
     Args:
         node: The controller.
-        joints: Its joint names, in the order of its math.
         history: `publish_history` [samples].
         key: Its run key.
         on_command_matched: Called with rclpy's matched info when the command publisher's
@@ -42,7 +44,7 @@ class AnswerOutput:
 
     """
 
-    def __init__(self, node: Node, joints: Sequence[str], history: int, key: NodeKey,
+    def __init__(self, node: Node, history: int, key: NodeKey,
                  on_command_matched: Callable[[Any], None]) -> None:
         stream = stream_qos(history)
         self.command_publisher = node.create_publisher(
@@ -54,9 +56,14 @@ class AnswerOutput:
             JointState, REFERENCE.published_as, stream)
         self.sigma_publisher = node.create_publisher(
             JointState, SLIDING_SURFACE.published_as, stream)
-        count = len(joints)
-        self._count = count
         self._key = key
+        self.set_joints(())
+
+    def set_joints(self, joints: Sequence[str]) -> None:
+        """Make the messages of these joints (in the order of the controller's math)."""
+        count = len(joints)
+        key = self._key
+        self._count = count
         self.command = JointState(name=list(joints), effort=[0.0] * count)
         self.effort = Float64MultiArray()
         if key.enabled:  # its first dimension's label carries the tag (dsmc_ros.runkey)
