@@ -3,6 +3,7 @@
 
     python benchmarks/ros_loop.py [--samples 20000] [--record] [--full]
     python benchmarks/ros_loop.py --key [--pairs 3] [--samples 20000]
+    python benchmarks/ros_loop.py --params config/ur5.yaml [--pairs 3] [--samples 20000]
 
 1. The bare two-process rclpy ping-pong of benchmarks/pingpong.py (JointState out,
    Float64MultiArray back, the same message types as our loop) for --samples round trips, in
@@ -15,6 +16,10 @@
 4. --key (alone): the cost of the run key (dsmc_ros.runkey): part 2 without and with
    `key_file` (every state and command signed and checked), --pairs times in turn, and the
    difference per sample of each pair.
+5. --params FILE (alone): part 2 with FILE (a URDF robot: config/ur5.yaml) beside part 2 with
+   config/paper.yaml, --pairs times in turn: samples/s of each, their ratio (issue 16's
+   target for the UR5: at least 0.8 times the two-link loop's samples/s), and the CPU time of
+   both node processes per sample (start-up included).
 
 Each part runs on its own ROS_DOMAIN_ID with localhost discovery; every process is stopped.
 """
@@ -24,6 +29,7 @@ import argparse
 import os
 from pathlib import Path
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -53,10 +59,11 @@ def run_pingpong(samples: int, domain: int) -> str:
     return completed.stdout.strip() or completed.stderr.strip()[-2000:]
 
 
-def run_loop(samples: int, domain: int, key_file: Path | None = None) -> tuple[int, float]:
+def run_loop(samples: int, domain: int, key_file: Path | None = None,
+             params_file: Path = PAPER) -> tuple[int, float]:
     """plant_node + controller_node for `samples` samples; return (samples, wall s)."""
     env = environment(domain)
-    params = ['--ros-args', '--params-file', str(PAPER)]
+    params = ['--ros-args', '--params-file', str(params_file)]
     if key_file is not None:
         params += ['-p', f'key_file:={key_file}']
     controller = subprocess.Popen([sys.executable, '-m', 'dsmc_ros.nodes.controller'] + params,
@@ -64,7 +71,7 @@ def run_loop(samples: int, domain: int, key_file: Path | None = None) -> tuple[i
     try:
         completed = subprocess.run(
             [sys.executable, '-m', 'dsmc_ros.nodes.plant'] + params
-            + ['-p', f'duration:={samples * 1e-4!r}'],
+            + ['-p', f'duration:={samples * sample_time_of(params_file)!r}'],
             env=env, capture_output=True, text=True, timeout=1200)
     finally:
         controller.send_signal(2)
@@ -77,6 +84,38 @@ def run_loop(samples: int, domain: int, key_file: Path | None = None) -> tuple[i
     if completed.returncode != 0 or match is None:
         raise RuntimeError(f'plant failed ({completed.returncode}): {completed.stderr[-2000:]}')
     return int(match.group(2)), float(match.group(3))
+
+
+def sample_time_of(params_file: Path) -> float:
+    """Return the plant's sample time in a params file (as dsmc_sim reads it)."""
+    sys.path.insert(0, str(ROOT))
+    from dsmc_ros.params import load_scenario
+    return load_scenario(params_file)[0].sample_time
+
+
+def compare_loops(samples: int, pairs: int, domain: int, params_file: Path) -> int:
+    """Print the URDF robot's lockstep loop beside the two-link loop's, `pairs` times in turn."""
+    ratios = []
+    name = params_file.name
+    for pair in range(pairs):  # in turn, the first of each pair alternating: drift cancels
+        runs = {}
+        for robot in ((False, True) if pair % 2 == 0 else (True, False)):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            count, wall = run_loop(samples, domain + 1 + 2 * pair + robot,
+                                   params_file=params_file if robot else PAPER)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+            runs[robot] = (count / wall, 1e6 * cpu / count)
+        (rate, cpu), (robot_rate, robot_cpu) = runs[False], runs[True]
+        ratios.append(robot_rate / rate)
+        print(f'pair {pair + 1}: two-link loop (config/paper.yaml) {rate:.0f} samples/s '
+              f'({cpu:.0f} us CPU/sample, both nodes), {name} {robot_rate:.0f} samples/s '
+              f'({robot_cpu:.0f} us CPU/sample): ratio {ratios[-1]:.2f}')
+    ordered = sorted(ratios)
+    print(f'{name} against the two-link loop, lockstep, {samples} samples each: ratio median '
+          f'{ordered[len(ordered) // 2]:.2f}, min {ordered[0]:.2f}, max {ordered[-1]:.2f} '
+          '(target >= 0.8)')
+    return 0
 
 
 def run_bringup(duration: float, domain: int, output: Path) -> tuple[int, float, float]:
@@ -144,11 +183,16 @@ def main() -> int:
                         help='also the full paper scenario, compared with dsmc_sim')
     parser.add_argument('--key', action='store_true',
                         help='only: the loop without and with a run key, in turn')
-    parser.add_argument('--pairs', type=int, default=3, help='runs of each for --key')
+    parser.add_argument('--pairs', type=int, default=3, help='runs of each for --key, '
+                        '--params')
+    parser.add_argument('--params', type=Path,
+                        help='only: this params file (a URDF robot) beside config/paper.yaml')
     parser.add_argument('--domain', type=int, default=70 + os.getpid() % 20)
     args = parser.parse_args()
     if args.key:
         return compare_key(args.samples, args.pairs, args.domain)
+    if args.params:
+        return compare_loops(args.samples, args.pairs, args.domain, args.params)
 
     print(f'bare ping-pong, {args.samples} round trips:')
     print('  ' + run_pingpong(args.samples, args.domain).replace('\n', '\n  '))
