@@ -88,3 +88,15 @@ def _test_process_keeps_normal_scheduling():
     if policy != os.SCHED_OTHER:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         pytest.fail(f'the test left the test process with scheduling policy {policy}')
+
+
+@pytest.fixture(scope='session')
+def realtime_rate(tmp_path_factory):
+    """Return config/realtime.yaml at the Ts this machine keeps (harness.realtime_rate)."""
+    from harness.realtime_rate import find_realtime_rate
+
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str((_DOMAIN_BASE + 50) % 101)  # outside fresh_domain_id's 40
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    return find_realtime_rate(tmp_path_factory.mktemp('realtime_rate'), env)

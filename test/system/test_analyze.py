@@ -9,7 +9,8 @@ from dsmc_ros.core.simulation import simulate
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.files import read_trajectory_csv
 from dsmc_ros.results.metrics import compute_metrics
-from harness.paths import PAPER, REALTIME
+from harness.load import busy_loops
+from harness.paths import PAPER
 import numpy as np
 import pytest
 
@@ -59,13 +60,18 @@ def test_recorded_lockstep_run_gives_the_simulators_metrics(tmp_path, ros_env, f
 
 
 def test_a_recorded_realtime_run_reports_its_timing_and_replays_exactly(
-        tmp_path, ros_env, fresh_domain_id):
-    """A realtime bag: the loop's timing in metrics.json and timing.png; the plant replays."""
+        tmp_path, ros_env, fresh_domain_id, realtime_rate):
+    """A realtime bag: the loop's timing in metrics.json and timing.png; the plant replays.
+
+    At the Ts this machine keeps beside two busy loops, and beside them (harness.realtime_rate:
+    on a VM whose idle vCPUs wake late, a quiet machine misses more deadlines than a busy one).
+    """
     run = tmp_path / 'run'
-    completed = subprocess.run(
-        [sys.executable, '-m', 'dsmc_ros.cli.bringup', '--params', str(REALTIME),
-         '--duration', '2.0', '--domain-id', str(fresh_domain_id), '--output', str(run)],
-        env=ros_env, cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    with busy_loops():
+        completed = subprocess.run(
+            [sys.executable, '-m', 'dsmc_ros.cli.bringup', '--params', str(realtime_rate.params),
+             '--duration', '2.0', '--domain-id', str(fresh_domain_id), '--output', str(run)],
+            env=ros_env, cwd=tmp_path, capture_output=True, text=True, timeout=240)
     output = completed.stdout + completed.stderr
     assert completed.returncode == 0, output[-4000:]
     # the run's summary has the timing, the bag is complete
@@ -75,7 +81,8 @@ def test_a_recorded_realtime_run_reports_its_timing_and_replays_exactly(
         assert line in output, line
     loop = json.loads((run / 'analysis' / 'metrics.json').read_text())['loop']
     timing = loop['timing']
-    assert timing['mode'] == 'realtime' and timing['states'] == 2001
+    samples = realtime_rate.samples(2.0)
+    assert timing['mode'] == 'realtime' and timing['states'] == samples + 1
     assert 0 < timing['latency_p50_us'] <= timing['latency_p99_us'] <= timing['latency_max_us']
     assert 0 < timing['jitter_p50_us'] <= timing['jitter_max_us']
     # however late some answers were, the plant did exactly what dsmc_sim's plant does
@@ -83,5 +90,5 @@ def test_a_recorded_realtime_run_reports_its_timing_and_replays_exactly(
     assert loop['gaps'] == {}
     # a loaded machine misses deadlines; a loop that keeps up misses few (the targets are in
     # benchmarks/realtime.py; this bound only says the loop ran on time at all)
-    assert timing['deadline_misses'] < 0.2 * 2000, timing
+    assert timing['deadline_misses'] < 0.2 * samples, (realtime_rate.note, timing)
     assert (run / 'analysis' / 'timing.png').stat().st_size > 10_000

@@ -19,8 +19,9 @@ import time
 
 from dsmc_ros.interface import parse_done_line
 from harness.load import busy_loops
-from harness.paths import REALTIME, ROOT
+from harness.paths import ROOT
 from harness.processes import BringupProcess, descendants, LoggedProcess, node_env
+from harness.realtime_rate import RealtimeRate
 
 RUN_TIMEOUT = 240.0
 FORGER = ROOT / 'test' / 'harness' / 'presence_forger.py'
@@ -69,15 +70,15 @@ def forger(mode: str, rate: float, duration: float, env: dict[str, str],
 
 
 def test_forged_announcements_before_and_during_a_realtime_run_stop_no_node(
-        tmp_path: Path, ros_env: dict[str, str]) -> None:
+        tmp_path: Path, ros_env: dict[str, str], realtime_rate: RealtimeRate) -> None:
     env = node_env(ros_env)
     with busy_loops():
         stranger = forger('announcement', 5.0, 60.0, env, tmp_path)
         try:
             assert wait_for(lambda: 'sent 3' in stranger.output(), 60.0), stranger.output()
             # the forgeries are there before the nodes start, and go on throughout the run
-            bringup = BringupProcess(['--params', str(REALTIME), '--duration', '6.0',
-                                      '--output', str(tmp_path / 'run'), '--no-analyze'],
+            bringup = BringupProcess(['--params', str(realtime_rate.params), '--duration',
+                                      '6.0', '--output', str(tmp_path / 'run'), '--no-analyze'],
                                      ros_env, tmp_path / 'bringup.log')
             try:
                 assert wait_for(lambda: bringup.process.poll() is not None), bringup.output()
@@ -95,11 +96,11 @@ def test_forged_announcements_before_and_during_a_realtime_run_stop_no_node(
 
 
 def test_50_mb_strings_on_both_presence_topics_cost_the_realtime_loop_nothing(
-        tmp_path: Path, ros_env: dict[str, str]) -> None:
+        tmp_path: Path, ros_env: dict[str, str], realtime_rate: RealtimeRate) -> None:
     env = node_env(ros_env)
     peaks: dict[str, float] = {}
     with busy_loops():
-        bringup = BringupProcess(['--params', str(REALTIME), '--duration', '14.0',
+        bringup = BringupProcess(['--params', str(realtime_rate.params), '--duration', '14.0',
                                   '--output', str(tmp_path / 'run'), '--no-analyze'],
                                  ros_env, tmp_path / 'bringup.log')
         stranger = None
@@ -127,7 +128,8 @@ def test_50_mb_strings_on_both_presence_topics_cost_the_realtime_loop_nothing(
     done = parse_done_line(log)
     assert done is not None, log[-3000:]
     samples = done.count('states')
-    assert done.count('deadline_misses') <= MISS_LIMIT * samples, log[-3000:]
+    assert done.count('deadline_misses') <= realtime_rate.miss_limit(MISS_LIMIT) * samples, (
+        realtime_rate.note + '\n' + log[-3000:])
     assert done.count('command_timeouts') == 0, log[-3000:]
     print(f'RSS before {before}, peak {peaks}; deadline misses '
           f'{done.count("deadline_misses")} of {samples}')

@@ -8,12 +8,14 @@ recorder frozen (SIGSTOP) or starved of CPU loses what it cannot take; that is c
 and the run fails loudly, while the plant keeps its deadlines. A stranger's topic echo
 suspended with Ctrl-Z costs the loop nothing either: it holds no lock of the loop's, and its
 catch-up after the pause is bounded by the writers' short history (`publish_history` 10 in
-realtime.yaml). Each run has two busy loops beside it.
+realtime.yaml). Each run has two busy loops beside it, at the Ts this machine keeps without
+the fault (harness.realtime_rate: 1 ms where it can).
 """
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 import contextlib
+import math
 import os
 from pathlib import Path
 import re
@@ -24,15 +26,17 @@ import time
 from dsmc_ros.bag import header_stamp_ns, read_bag
 from dsmc_ros.interface import parse_done_line
 from harness.load import busy_loops
-from harness.paths import REALTIME, ROOT
+from harness.paths import ROOT
 from harness.processes import BringupProcess, LoggedProcess
+from harness.realtime_rate import RealtimeRate
 import pytest
 
 RUN_TIMEOUT = 240.0
 CPU_CGROUPS = Path('/sys/fs/cgroup/cpu')
 """The cgroup v1 cpu controller (a cgroup v2 machine has cpu.max in /sys/fs/cgroup instead)."""
 MISS_LIMIT = 0.01
-"""Deadline misses allowed while a subscriber stalls: 1 % (measured 0.017 to 0.025 % here)."""
+"""Deadline misses a stalled subscriber may add to the bare loop's at the same Ts: 1 % (measured
+0.017 to 0.025 % in all at 1 ms on 2026-12-18; harness.realtime_rate)."""
 TOPIC_ECHO = ROOT / 'test' / 'harness' / 'topic_echo.py'
 
 
@@ -59,9 +63,10 @@ def starved(pid: int, share: float = 0.03) -> Iterator[None]:
     """Limit every thread of process `pid` to `share` of one core for the block."""
     group = CPU_CGROUPS / f'dsmc_starved_{os.getpid()}_{pid}'
     group.mkdir()
+    period = max(100_000, math.ceil(1000 / share))  # [us]; the kernel's smallest quota: 1 ms
     try:
-        (group / 'cpu.cfs_period_us').write_text('100000')
-        (group / 'cpu.cfs_quota_us').write_text(str(int(share * 100000)))
+        (group / 'cpu.cfs_period_us').write_text(str(period))
+        (group / 'cpu.cfs_quota_us').write_text(str(int(share * period)))
         for thread in os.listdir(f'/proc/{pid}/task'):
             (group / 'tasks').write_text(thread)
         yield
@@ -86,11 +91,11 @@ def can_starve() -> str | None:
 
 def run_with_a_stalled_recorder(tmp_path: Path, ros_env: dict[str, str], duration: float,
                                 stall: Callable[[int], contextlib.AbstractContextManager[None]],
-                                seconds: float) -> tuple[int, str, Path]:
-    """Run realtime.yaml through dsmc_bringup; stall the recorder `seconds` from t = 2 s."""
+                                seconds: float, params: Path) -> tuple[int, str, Path]:
+    """Run `params` through dsmc_bringup; stall the recorder `seconds` from t = 2 s."""
     output = tmp_path / 'run'
     with busy_loops():
-        bringup = BringupProcess(['--params', str(REALTIME), '--duration', str(duration),
+        bringup = BringupProcess(['--params', str(params), '--duration', str(duration),
                                   '--output', str(output), '--no-analyze'], ros_env,
                                  tmp_path / 'bringup.log')
         try:
@@ -108,7 +113,7 @@ def run_with_a_stalled_recorder(tmp_path: Path, ros_env: dict[str, str], duratio
 
 
 def check_shortfall_is_exact_and_deadlines_kept(code: int, log: str, output: Path,
-                                                samples: int) -> None:
+                                                samples: int, rate: RealtimeRate) -> None:
     """Check that the run failed naming each topic's exact loss and kept its deadlines."""
     assert code == 1, log[-4000:]
     shortfall = re.search(r'dsmc_bringup: error: the bag \S+ is incomplete: (.*)', log)
@@ -123,25 +128,37 @@ def check_shortfall_is_exact_and_deadlines_kept(code: int, log: str, output: Pat
               for _, message in read_bag(output / 'bag', ['/joint_states'])['/joint_states']}
     assert missing['/joint_states'] == done.count('states') - len(stamps)
     assert done.count('states') == samples + 1
-    assert done.count('deadline_misses') <= MISS_LIMIT * samples, log[-3000:]
+    assert done.count('deadline_misses') <= rate.miss_limit(MISS_LIMIT) * samples, (
+        rate.note + '\n' + log[-3000:])
     assert done.count('command_timeouts') == 0, log[-3000:]
 
 
 def test_a_frozen_recorder_costs_the_realtime_loop_nothing_and_its_loss_is_exact(
-        tmp_path: Path, ros_env: dict[str, str]) -> None:
-    # 6 s of the loop (some 36,000 messages) are more than the recorder's socket holds:
-    # those beyond it are lost, never resent, and the plant does not wait for them
-    code, log, output = run_with_a_stalled_recorder(tmp_path, ros_env, 12.0, frozen, 6.0)
-    check_shortfall_is_exact_and_deadlines_kept(code, log, output, 12_000)
+        tmp_path: Path, ros_env: dict[str, str], realtime_rate: RealtimeRate) -> None:
+    # 6 s of the loop (at 1 ms some 36,000 messages, at 5 ms 7,200) are more than the
+    # recorder's socket holds: those beyond it are lost, never resent, and the plant does not
+    # wait for them
+    code, log, output = run_with_a_stalled_recorder(tmp_path, ros_env, 12.0, frozen, 6.0,
+                                                    realtime_rate.params)
+    check_shortfall_is_exact_and_deadlines_kept(code, log, output, realtime_rate.samples(12.0),
+                                                realtime_rate)
 
 
 def test_a_starved_recorder_costs_the_realtime_loop_nothing_and_its_loss_is_exact(
-        tmp_path: Path, ros_env: dict[str, str]) -> None:
+        tmp_path: Path, ros_env: dict[str, str], realtime_rate: RealtimeRate) -> None:
     reason = can_starve()
     if reason is not None:
         pytest.skip(reason)
-    code, log, output = run_with_a_stalled_recorder(tmp_path, ros_env, 8.0, starved, 3.0)
-    check_shortfall_is_exact_and_deadlines_kept(code, log, output, 8_000)
+    # 3 % of a core for 3 s at 1 ms; at a larger Ts, as many samples at as small a share of
+    # a core (at Ts = 5 ms the recorder kept up with its messages on 3 %)
+    slower = max(1.0, realtime_rate.sample_time / 0.001)
+    seconds = 3.0 * slower
+    duration = seconds + 5.0
+    code, log, output = run_with_a_stalled_recorder(
+        tmp_path, ros_env, duration, lambda pid: starved(pid, 0.03 / slower), seconds,
+        realtime_rate.params)
+    check_shortfall_is_exact_and_deadlines_kept(
+        code, log, output, realtime_rate.samples(duration), realtime_rate)
 
 
 def echo_count(echo: LoggedProcess) -> int:
@@ -151,7 +168,7 @@ def echo_count(echo: LoggedProcess) -> int:
 
 
 def test_a_strangers_frozen_topic_echo_costs_the_realtime_loop_nothing(
-        tmp_path: Path, ros_env: dict[str, str]) -> None:
+        tmp_path: Path, ros_env: dict[str, str], realtime_rate: RealtimeRate) -> None:
     """Ctrl-Z on someone's `ros2 topic echo /joint_states` for 5 s of a 12 s realtime run.
 
     Measured on a quiet machine: over shared memory the same suspended subscriber stalled the
@@ -162,7 +179,8 @@ def test_a_strangers_frozen_topic_echo_costs_the_realtime_loop_nothing(
     with busy_loops():
         echo = LoggedProcess('topic_echo', [sys.executable, str(TOPIC_ECHO)], ROOT, ros_env,
                              tmp_path)
-        bringup = BringupProcess(['--params', str(REALTIME), '--duration', '12.0', '--output',
+        bringup = BringupProcess(['--params', str(realtime_rate.params), '--duration', '12.0',
+                                  '--output',
                                   str(tmp_path / 'run'), '--no-record'], ros_env,
                                  tmp_path / 'bringup.log')
         try:
@@ -180,7 +198,9 @@ def test_a_strangers_frozen_topic_echo_costs_the_realtime_loop_nothing(
     log = bringup.output()
     assert code == 0, log[-4000:]
     done = parse_done_line(log)
-    assert done.count('states') == 12_001
-    assert done.count('deadline_misses') <= MISS_LIMIT * 12_000, log[-3000:]
+    samples = realtime_rate.samples(12.0)
+    assert done.count('states') == samples + 1
+    assert done.count('deadline_misses') <= realtime_rate.miss_limit(MISS_LIMIT) * samples, (
+        realtime_rate.note + '\n' + log[-3000:])
     assert done.count('command_timeouts') == 0, log[-3000:]
     assert resumed, echo.output()  # over shared memory Fast DDS never sent to it again

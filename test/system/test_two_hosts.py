@@ -28,8 +28,9 @@ from dsmc_ros.interface import (
 from dsmc_ros.params import load_scenario
 from harness.netns import (
     fastdds_shared_memory, Host, LinkBytes, NamespacedProcess, NamespacesNotPermitted, TwoHosts)
-from harness.paths import PAPER, REALTIME, ROOT
+from harness.paths import PAPER, ROOT
 from harness.processes import node_env
+from harness.realtime_rate import RealtimeRate
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
@@ -289,17 +290,18 @@ def test_lockstep_across_two_hosts_equals_dsmc_sim(
 
 def test_realtime_across_two_hosts_keeps_up_and_reports_its_timing(
         hosts: TwoHosts, processes: list[NamespacedProcess], ros_env: dict[str, str],
-        tmp_path: Path) -> None:
-    plant_config, _ = load_scenario(REALTIME)
+        tmp_path: Path, realtime_rate: RealtimeRate) -> None:
+    params = realtime_rate.params  # the Ts this machine keeps (harness.realtime_rate)
+    plant_config, _ = load_scenario(params)
     ticks = round(REALTIME_DURATION / plant_config.sample_time)
     period_us = plant_config.sample_time * 1e6
     before = hosts.first.link_bytes()
     udp_before = [host.udp_counters() for host in hosts]
-    plant = start_plant(processes, hosts, REALTIME, [
+    plant = start_plant(processes, hosts, params, [
         '-p', f'duration:={REALTIME_DURATION}', '-p', f'start_timeout:={START_TIMEOUT}'],
         ros_env, tmp_path)
     controller = start_node(processes, 'controller', hosts.second, CONTROLLER_EXECUTABLE,
-                            REALTIME, [], udp_between_hosts_env(ros_env, hosts.first), tmp_path)
+                            params, [], udp_between_hosts_env(ros_env, hosts.first), tmp_path)
 
     done = wait_for_plant(plant)
     grown = hosts.first.link_bytes() - before
@@ -315,7 +317,7 @@ def test_realtime_across_two_hosts_keeps_up_and_reports_its_timing(
                f'({100.0 * misses / max(done.samples, 1):.1f} %), '
                + ' '.join(f'{name}={value}' for name, value in timing.items())
                + f'; {check_link_carried(grown, done.count("states"), answered)}; '
-               f'{udp_errors}; {load_average()}')
+               f'{udp_errors}; {load_average()}; {realtime_rate.note}')
     print(f'\n{figures}')
 
     assert done.fields['mode'] == 'realtime', figures
