@@ -67,7 +67,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except StudyError as error:
         print_error('dsmc_study', str(error))
         return 2
-    chunks = make_chunks(scenarios, spec.chunk_size, spec.divergence_bound)
+    chunks = make_chunks(scenarios, spec.chunk_size, spec.divergence_bound, spec.joint_metrics)
     workers = args.workers or default_workers()
     where = f'on the Dask cluster at {args.scheduler}' if args.scheduler else (
         f'in {min(workers, len(chunks))} local process(es)')

@@ -70,7 +70,8 @@ class BatchResult:
     """Output of `simulate_batch`.
 
     Attributes:
-        metrics: STUDY_METRIC_NAMES -> values per scenario, shape (N,) (`diverged` bool).
+        metrics: STUDY_METRIC_NAMES -> values per scenario, shape (N,) (`diverged` bool),
+            and the per-joint columns name[i] asked for.
         trajectories: Each scenario's `Trajectory` as `simulate` records it, with
             `record=True`; else None.
         window_max_abs_error: With `window_samples` W, max_i |e_i(k)| over each window
@@ -118,6 +119,7 @@ def simulate_batch(
     plants: Sequence[PlantConfig], controllers: Sequence[ControllerConfig], *,
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND, record: bool = False,
     progress: BatchProgress | None = None, window_samples: int | None = None,
+    joint_metrics: Sequence[str] = (),
 ) -> BatchResult:
     """Run N closed loops together, as `simulate` runs each, and return their metrics.
 
@@ -128,6 +130,8 @@ def simulate_batch(
         record: Also return every scenario's trajectory (small batches only).
         progress: Called after each block of METRIC_BLOCK samples.
         window_samples: Also return the worst |e| per window of this many samples (>= 1).
+        joint_metrics: Also return these metrics per joint (`joint_metrics.JOINT_METRICS`),
+            as columns name[i] for joint i.
 
     Returns:
         The metrics of STUDY_METRICS per scenario (and the trajectories with `record`, the
@@ -175,7 +179,7 @@ def simulate_batch(
         loop = _BatchLoop(plants, controllers, sample_time, total)
         accumulator = StudyMetricsAccumulator(
             sample_time, [c.gains.layer_width for c in controllers], sample_counts, changes,
-            divergence_bound, window_samples)
+            divergence_bound, window_samples, joint_metrics)
         step = before.where(changes <= 0, after).make_plant_step(sample_time, substeps)
         change_samples = {int(k) for k in changes if 0 < k < total}
         recorded = np.empty((total, width, count)) if record else None

@@ -17,11 +17,16 @@ parent bodies), with locked joints removed by `pin.buildReducedModel`.
 - Mass changes: a joint's body inertia is rebuilt from the URDF inertials of the links merged
   into it (each at its body frame's placement), with the new link masses and the payloads, in
   a copy of pinocchio's model; the model it was called on stays as it was.
+- Pickling (a study's chunk sent to a process or a Dask worker): a model pickles as what it
+  was built from, the URDF text, locked joints, gravity and its mass changes, and is rebuilt
+  from them where it is unpickled (`rebuild_model`, each base model built once per process),
+  the same model to the last bit. No pinocchio object is pickled: they would tie the worker to
+  this pinocchio build, and pinocchio's Data alone is 190 KB for the UR5.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from functools import cached_property
+from functools import cached_property, lru_cache
 import math
 
 import numpy as np
@@ -69,14 +74,20 @@ class PinocchioModel:
         links: Each link's spatial inertia in its own frame (None: the URDF's).
         payloads: The payloads added so far: (joint index, inertia in the joint's frame).
         changes: The mass changes applied so far, in order.
+        locked_joints: The joints locked when it was built, with their positions.
+        gravity: Its gravitational acceleration along -z [m/s^2].
 
     """
 
     def __init__(self, model: pin.Model, urdf: Urdf, joint_names: Sequence[str],
                  links: Mapping[str, pin.Inertia] | None = None,
                  payloads: Sequence[tuple[int, pin.Inertia]] = (),
-                 changes: Sequence[MassChange] = ()) -> None:
+                 changes: Sequence[MassChange] = (),
+                 locked_joints: Sequence[tuple[str, float]] = (),
+                 gravity: float = 9.81) -> None:
         self._model = model
+        self._locked = tuple((str(name), float(position)) for name, position in locked_joints)
+        self._gravity = float(gravity)
         self._data = model.createData()
         self._urdf = urdf
         self._joint_names = tuple(joint_names)
@@ -149,7 +160,12 @@ class PinocchioModel:
                     reference[joint.idx_q] = position
             model = pin.buildReducedModel(
                 full, [full.getJointId(name) for name in locked_joints], reference)
-        return cls(model, urdf, names)
+        return cls(model, urdf, names, locked_joints=tuple(locked_joints.items()),
+                   gravity=gravity)
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        """Pickle as the URDF text, locked joints, gravity and mass changes (module docstring)."""
+        return rebuild_model, (self._urdf.text, self._locked, self._gravity, self.changes)
 
     def _check_mass_matrix(self) -> None:
         """Refuse a model whose M(0) is singular, naming the first joint that moves no mass."""
@@ -308,7 +324,7 @@ class PinocchioModel:
         for joint, inertia in bodies.items():
             model.inertias[joint] = inertia
         return PinocchioModel(model, self._urdf, self._joint_names, links, payloads,
-                              self.changes + (change,))
+                              self.changes + (change,), self._locked, self._gravity)
 
     def _moving_frame(self, name: str, what: str, body: bool = False) -> pin.Frame:
         """Return the frame called `name` (a link's body frame first); refuse one on the base."""
@@ -406,3 +422,23 @@ class PinocchioModel:
         """Return N models of one URDF as one `urdf_batch.UrdfBatchDynamics` (batch ABA/RNEA)."""
         from .urdf_batch import stack_pinocchio_models
         return stack_pinocchio_models(models)
+
+
+@lru_cache(maxsize=16)
+def _base_model(text: str, locked_joints: tuple[tuple[str, float], ...],
+                gravity: float) -> PinocchioModel:
+    # Models never change (a mass change makes a new one), so a process builds each URDF once.
+    return PinocchioModel.from_urdf(text, dict(locked_joints), gravity)
+
+
+def rebuild_model(text: str, locked_joints: tuple[tuple[str, float], ...], gravity: float,
+                  changes: Sequence[MassChange] = ()) -> PinocchioModel:
+    """Return the model of this URDF text, locked joints and gravity with the changes applied.
+
+    What an unpickled `PinocchioModel` is: built from the text (once per process for each
+    text, locked joints and gravity), then changed in order, as the pickled one was.
+    """
+    model = _base_model(text, tuple(locked_joints), float(gravity))
+    for change in changes:
+        model = model.with_mass_change(change)
+    return model

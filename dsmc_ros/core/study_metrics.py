@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .joint_metrics import JOINT_METRICS, JointMetricsAccumulator
+
 FloatArray = NDArray[np.float64]
 ArrayLikeFloat = Sequence[float] | FloatArray
 ArrayLikeInt = Sequence[int] | NDArray[np.int64]
@@ -100,6 +102,14 @@ STUDY_METRICS: tuple[StudyMetric, ...] = (
     StudyMetric('diverged_time', 's', 't_k of the first such sample (nan if none)'),
 )
 STUDY_METRIC_NAMES = tuple(metric.name for metric in STUDY_METRICS)
+
+
+def metric_unit(column: str) -> str:
+    """Return the unit of a metric column: a study metric or a per-joint one, name[i]."""
+    for metric in STUDY_METRICS:
+        if metric.name == column:
+            return metric.unit
+    return JOINT_METRICS[column.split('[', 1)[0]][0]
 
 
 def sample_terms(
@@ -199,13 +209,16 @@ class StudyMetricsAccumulator:
         divergence_bound: Error beyond which a scenario diverged [rad].
         window_samples: With a value W >= 1, also keep max_i |e_i(k)| over each window
             w W <= k < (w + 1) W (`window_maxima`); None keeps none.
+        joint_metrics: Per-joint metrics to report too (`joint_metrics.JOINT_METRICS`), with
+            `add_sample` only.
 
     """
 
     def __init__(self, sample_time: float, epsilon: ArrayLikeFloat,
                  sample_count: ArrayLikeInt, change_sample: ArrayLikeInt,
                  divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
-                 window_samples: int | None = None) -> None:
+                 window_samples: int | None = None,
+                 joint_metrics: Sequence[str] = ()) -> None:
         self.sample_time = float(sample_time)
         self.epsilon = np.asarray(epsilon, dtype=np.float64)
         self.sample_count = np.asarray(sample_count, dtype=np.int64)
@@ -244,6 +257,8 @@ class StudyMetricsAccumulator:
             (self.sample_count, self.change_sample)) if 0 < k < NO_CHANGE}
         self._set_masks(0)
         self._previous_torque: FloatArray | None = None
+        self.joint_metrics = tuple(joint_metrics)
+        self._joints: JointMetricsAccumulator | None = None
 
     def _set_masks(self, sample: int) -> None:
         self._counted = sample < self.sample_count
@@ -269,6 +284,11 @@ class StudyMetricsAccumulator:
         previous = torque if self._previous_torque is None else self._previous_torque
         terms = sample_terms(error, sigma, torque, previous, time, self.epsilon)
         counted, before, after = self._counted, self._before, self._after
+        if self.joint_metrics:
+            if self._joints is None:
+                self._joints = JointMetricsAccumulator(self.joint_metrics, len(error),
+                                                       len(self.epsilon))
+            self._joints.add_sample(sample, error, torque, previous, counted, before, after)
         squared, largest = terms['squared'], terms['largest']
         np.add(self._squared_before, squared, out=self._squared_before, where=before)
         np.add(self._squared_after, squared, out=self._squared_after, where=after)
@@ -406,6 +426,8 @@ class StudyMetricsAccumulator:
         diverged = ~np.isnan(self._diverged_time)
         for values in metrics.values():
             values[diverged] = np.nan
+        if self._joints is not None:
+            metrics.update(self._joints.result(ts, count, before_count, diverged))
         metrics['diverged'] = diverged
         metrics['diverged_time'] = self._diverged_time.copy()
         return metrics

@@ -5,7 +5,9 @@
   a cell where some scenario diverged is black and says so;
 - histogram: the distribution of a metric over the scenarios (one per value of `by`);
 - boxplot: a metric side by side for each value of a grid parameter (e.g. the laws);
-- scatter: a metric against a varied parameter (coloured by `by`).
+- scatter: a metric against a varied parameter (coloured by `by`);
+- joints: a per-joint metric, one box per joint, or with `x` against a varied parameter, one
+  colour per joint (which joint fails, and where).
 
 Diverged scenarios have no metrics; each figure counts them in its labels.
 """
@@ -26,9 +28,9 @@ from numpy.typing import NDArray  # noqa: E402
 
 from .scenarios import Scenario  # noqa: E402
 from .spec import default_figure_file, FigureSpec, StudyParameter, StudySpec  # noqa: E402
-from ..core.study_metrics import STUDY_METRICS  # noqa: E402
+from ..core.joint_metrics import joint_column  # noqa: E402
+from ..core.study_metrics import metric_unit  # noqa: E402
 
-_UNITS = {metric.name: metric.unit for metric in STUDY_METRICS}
 _DPI = 90
 
 
@@ -37,7 +39,7 @@ def _label(value: Any) -> str:
 
 
 def _metric_label(metric: str) -> str:
-    unit = _UNITS.get(metric, '')
+    unit = metric_unit(metric)
     return f'{metric} [{unit}]' if unit and unit != '1' else metric
 
 
@@ -189,8 +191,38 @@ def _scatter(figure: FigureSpec, spec: StudySpec, scenarios: Sequence[Scenario],
     plt.close(fig)
 
 
+def _joints(figure: FigureSpec, spec: StudySpec, scenarios: Sequence[Scenario],
+            metrics: Mapping[str, NDArray], path: Path) -> None:
+    diverged = metrics['diverged']
+    columns = [metrics[joint_column(figure.metric, joint)] for joint in range(len(spec.joints))]
+    failed = int(diverged.sum())
+    note = f' ({failed} diverged, left out)' if failed else ''
+    if figure.x is None:
+        fig, axis = plt.subplots(figsize=(max(7.0, 1.1 * len(columns)), 4.2),
+                                 constrained_layout=True)
+        data = [values[~diverged & np.isfinite(values)] for values in columns]
+        axis.boxplot(data, whis=(0, 100))
+        axis.set_xticks(range(1, len(columns) + 1), list(spec.joints), fontsize=8,
+                        rotation=20)
+        axis.set_xlabel('joint' + note)
+        title = f'{spec.name}: {figure.metric} per joint (whiskers: min and max)'
+    else:
+        xs = np.asarray(_column(spec, scenarios, figure.x), dtype=float)
+        fig, axis = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
+        for name, values in zip(spec.joints, columns):
+            axis.scatter(xs[~diverged], values[~diverged], s=6, label=name)
+        axis.set_xlabel(figure.x.text + note)
+        axis.legend(fontsize=7, markerscale=2, loc='best')
+        title = f'{spec.name}: {figure.metric} per joint against {figure.x.text}'
+    axis.set_ylabel(_metric_label(figure.metric))
+    axis.grid(alpha=0.3)
+    axis.set_title(figure.title or title, fontsize=10)
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
 _DRAWERS = {'heatmap': _heatmap, 'histogram': _histogram, 'boxplot': _boxplot,
-            'scatter': _scatter}
+            'scatter': _scatter, 'joints': _joints}
 
 
 def draw_figures(spec: StudySpec, scenarios: Sequence[Scenario],

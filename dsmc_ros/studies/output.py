@@ -6,10 +6,11 @@ index order. Floats are written with repr (read back, the same float; nan and in
 brackets without commas (`[30.0 20.0 5.0]`), `diverged` as 0 or 1. So the same study gives
 the same file byte for byte.
 
-summary.json: the study, its scenario count, each metric's statistics over the scenarios that
-did not diverge, and with a grid one entry per grid point (its draws' worst, mean and best
-value of each metric, how many diverged), and the grid point with the lowest worst value of
-the first metric among those where nothing diverged.
+summary.json: the study, its scenario count, the arm's joints (joint i of a per-joint column
+name[i]), each metric's statistics over the scenarios that did not diverge, and with a grid
+one entry per grid point (its draws' worst, mean and best value of each metric, how many
+diverged), and the grid point with the lowest worst value of the first metric among those
+where nothing diverged.
 """
 from __future__ import annotations
 
@@ -24,12 +25,11 @@ from numpy.typing import NDArray
 
 from .scenarios import Scenario
 from .spec import StudySpec
-from ..core.study_metrics import STUDY_METRICS
+from ..core.study_metrics import metric_unit
 from ..results.files import write_strict_json
 
 RESULTS_FILE = 'results.csv'
 SUMMARY_FILE = 'summary.json'
-_UNITS = {metric.name: metric.unit for metric in STUDY_METRICS}
 
 
 def format_value(value: Any) -> str:
@@ -102,7 +102,9 @@ def summarize(spec: StudySpec, metrics: Mapping[str, NDArray]) -> dict[str, Any]
         'grid': {p.text: list(v) for p, v in spec.grid.items()},
         'monte_carlo': {p.text: {d.kind: list(d.arguments)}
                         for p, d in spec.distributions.items()},
-        'units': {name: _UNITS[name] for name in spec.metrics},
+        'joints': list(spec.joints),
+        'joint_metrics': list(spec.joint_metrics),
+        'units': {name: metric_unit(name) for name in spec.metrics},
         'metrics': {name: statistics(metrics[name][healthy]) for name in reported},
     }
     if spec.grid:

@@ -42,8 +42,8 @@ OFFLINE_PARAMETERS: dict[str, tuple[str, ...]] = {
 """The parameters that change an offline run (the others are about ROS, wall time, names)."""
 
 DISTRIBUTIONS = ('uniform', 'normal', 'loguniform', 'integers', 'choice')
-"""uniform [low, high], normal [mean, std], loguniform [low, high], integers [low, high]
-(both included), choice [value, ...]."""
+"""uniform [low, high], normal [mean, std] or truncated [mean, std, low, high], loguniform
+[low, high], integers [low, high] (both included), choice [value, ...]."""
 
 _NAME = re.compile(r'^([A-Za-z_]\w*)\.([A-Za-z_]\w*)(?:\[(\d+)\])?$')
 
@@ -235,16 +235,26 @@ def parse_distribution(parameter: StudyParameter, value: Any, path: Path,
         raise study_error(path, where, f'{kind} needs a list of arguments')
     if kind == 'choice':
         return Distribution(kind, tuple(arguments))
-    if len(arguments) != 2 or not all(
+    bounded = kind == 'normal' and len(arguments) == 4  # a truncated normal
+    if len(arguments) != (4 if bounded else 2) or not all(
             isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
             for a in arguments):
-        raise study_error(path, where, f'{kind} needs two finite numbers, got {arguments!r}')
-    low, high = arguments
+        shape = ' (or [mean, std, low, high])' if kind == 'normal' else ''
+        raise study_error(path, where, f'{kind} needs two finite numbers{shape}, got '
+                          f'{arguments!r}')
+    low, high = arguments[:2]
     if kind == 'normal':
         if high < 0:
             raise study_error(path, where,
                               f'normal needs [mean, std] with std >= 0, got {arguments!r}')
-    elif high < low:
+        if bounded:
+            share = _normal_share(*arguments)
+            if share < MIN_TRUNCATED_SHARE:
+                raise study_error(path, where, f'normal {arguments!r}: [low, high] holds '
+                                  f'{share:.2g} of the draws, fewer than {MIN_TRUNCATED_SHARE}: '
+                                  'widen it or move the mean into it')
+        return Distribution(kind, tuple(arguments))
+    if high < low:
         raise study_error(path, where,
                           f'{kind} needs [low, high] with low <= high, got {arguments!r}')
     if kind == 'loguniform' and low <= 0:
@@ -252,3 +262,54 @@ def parse_distribution(parameter: StudyParameter, value: Any, path: Path,
     if kind == 'integers' and not all(isinstance(a, int) for a in arguments):
         raise study_error(path, where, f'integers needs two integers, got {arguments!r}')
     return Distribution(kind, (low, high))
+
+
+MIN_TRUNCATED_SHARE = 0.001
+"""The smallest share of a normal's draws a truncation [low, high] may keep (the others are
+drawn again, so a tiny share would draw nearly forever)."""
+
+
+def _normal_share(mean: float, std: float, low: float, high: float) -> float:
+    """Return P(low <= X <= high) for X normal (mean, std)."""
+    if high < low:
+        return 0.0
+    if std == 0:
+        return 1.0 if low <= mean <= high else 0.0
+    scale = std * math.sqrt(2.0)
+    return 0.5 * (math.erf((high - mean) / scale) - math.erf((low - mean) / scale))
+
+
+def support_bounds(distribution: Distribution) -> tuple[Any, ...]:
+    """Return the values that bound what a distribution can draw, to check against the range.
+
+    uniform, loguniform, integers: low and high; choice: every value; a truncated normal
+    [mean, std, low, high]: mean, low, high; a normal [mean, std] with std > 0 draws any real
+    number: its mean (`unbounded_support` says what that means for the parameter).
+    """
+    kind, arguments = distribution.kind, distribution.arguments
+    if kind == 'choice':
+        return arguments
+    if kind == 'normal':
+        return (arguments[0], *arguments[2:])
+    return arguments[:2]
+
+
+def unbounded_support(parameter: StudyParameter, distribution: Distribution) -> str | None:
+    """Return why a distribution's support does not fit the parameter, or None if it does.
+
+    A normal [mean, std] with std > 0 can draw any real number. On a parameter that cannot
+    be negative (its range starts at 0 or above: a mass, a gain, epsilon, a probability, a
+    limit), some draws would be out of range, so it is refused in the file, whatever the seed
+    gives; a truncated normal [mean, std, low, high] or a uniform bounds it. Elsewhere (a
+    position, a phase, Lambda) a draw outside the range is an error naming the draw.
+    """
+    if distribution.kind != 'normal' or len(distribution.arguments) == 4 or (
+            distribution.arguments[1] == 0):
+        return None
+    spec = SPECS[parameter.node][parameter.name]
+    if spec.minimum is None or spec.minimum < 0:
+        return None
+    return (f'normal {list(distribution.arguments)!r} draws any real number, and '
+            f'{parameter.text} must be {spec.range_text()}: a draw below '
+            f'{spec.minimum:g} would be refused; bound it, normal [mean, std, low, high] '
+            '(drawn again outside [low, high]), or use uniform [low, high]')

@@ -41,6 +41,14 @@ def how_to_read(item: FigureSpec, spec: StudySpec) -> str:
         return (f'{item.metric} for each {by}: the box holds the middle half of the '
                 'scenarios, the line in it the median, the whiskers the minimum and maximum; '
                 'lower boxes track better.')
+    if item.kind == 'joints':
+        joints = ', '.join(spec.joints)
+        if item.x is None:
+            return (f'{item.metric} of each joint ({joints}) over the scenarios: a box holds '
+                    'the middle half, the whiskers the minimum and maximum; the highest box is '
+                    'the joint that limits the controller.')
+        return (f'{item.metric} of each joint ({joints}) against {item.x.text}, one colour per '
+                'joint: where a joint leaves the others is where its gain runs out.')
     return (f'{item.metric} of every scenario against {item.x.text if item.x else "its value"}'
             + (f', coloured by {item.by.text}' if item.by else '')
             + ': a trend is how much that parameter matters, the spread what the rest adds.')
@@ -78,7 +86,8 @@ def write_study_report(output: Path, spec: StudySpec, scenarios: Sequence[Scenar
                         f'{spec.divergence_bound:g} rad or not finite); their metrics are left '
                         f'out of the statistics. First: {listed}.')
     facts = [('study file', spec.path.name), ('description', spec.description or '-'),
-             ('base params file', spec.base_text), ('scenarios', len(scenarios)),
+             ('base params file', spec.base_text),
+             ('joints', ', '.join(spec.joints) or '-'), ('scenarios', len(scenarios)),
              ('grid points x draws', f'{spec.grid_points} x {spec.draws}'),
              ('seed', spec.seed), ('diverged', int(diverged.size)),
              ('set', ', '.join(f'{p.text} = {v}' for p, v in spec.fixed.items()) or '-'),

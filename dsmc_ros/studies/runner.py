@@ -43,7 +43,10 @@ class Chunk:
         plants: Their plant configurations.
         controllers: Their controller configurations.
         divergence_bound: |e_i| of a diverged run [rad].
+        joint_metrics: The per-joint metrics to report (`core.joint_metrics`).
 
+    A chunk pickles without a file or a pinocchio object: a URDF arm travels as its URDF text
+    and mass changes (`PinocchioModel.__reduce__`), so a worker on another machine runs it.
     """
 
     number: int
@@ -51,6 +54,7 @@ class Chunk:
     plants: tuple[PlantConfig, ...]
     controllers: tuple[ControllerConfig, ...]
     divergence_bound: float
+    joint_metrics: tuple[str, ...] = ()
 
     @property
     def samples(self) -> int:
@@ -70,7 +74,7 @@ class ChunkResult:
     Attributes:
         number: The chunk's number.
         indices: Scenario indices.
-        metrics: STUDY_METRIC_NAMES -> values, shape (len(indices),).
+        metrics: STUDY_METRIC_NAMES (and per-joint columns) -> values, shape (len(indices),).
 
     """
 
@@ -83,8 +87,8 @@ class StudyRunError(RuntimeError):
     """A study that could not be run to the end (a cluster problem, a failed task)."""
 
 
-def make_chunks(scenarios: Sequence[Scenario], chunk_size: int,
-                divergence_bound: float) -> list[Chunk]:
+def make_chunks(scenarios: Sequence[Scenario], chunk_size: int, divergence_bound: float,
+                joint_metrics: Sequence[str] = ()) -> list[Chunk]:
     """Cut scenarios into chunks of at most `chunk_size` on one sample time and substeps.
 
     Scenarios are taken in index order; each (sample time, substeps) group is cut on its own.
@@ -101,19 +105,22 @@ def make_chunks(scenarios: Sequence[Scenario], chunk_size: int,
                 number=len(chunks), indices=tuple(s.index for s in part),
                 plants=tuple(s.plant for s in part),
                 controllers=tuple(s.controller for s in part),
-                divergence_bound=divergence_bound))
+                divergence_bound=divergence_bound, joint_metrics=tuple(joint_metrics)))
     return chunks
 
 
 def run_chunk(chunk: Chunk, progress: Callable[[int, int], None] | None = None) -> ChunkResult:
     """Run one chunk through the batch simulator (the task a worker runs)."""
     result = simulate_batch(chunk.plants, chunk.controllers,
-                            divergence_bound=chunk.divergence_bound, progress=progress)
+                            divergence_bound=chunk.divergence_bound, progress=progress,
+                            joint_metrics=chunk.joint_metrics)
     return ChunkResult(number=chunk.number, indices=chunk.indices, metrics=result.metrics)
 
 
 def collect(results: Iterable[ChunkResult], count: int) -> dict[str, NDArray]:
-    """Put chunk results together by scenario index: STUDY_METRIC_NAMES -> shape (count,).
+    """Put chunk results together by scenario index: each metric column -> shape (count,).
+
+    The columns are STUDY_METRIC_NAMES and the per-joint ones the chunks report.
 
     Raises:
         StudyRunError: If an index is missing or comes twice.
@@ -125,8 +132,10 @@ def collect(results: Iterable[ChunkResult], count: int) -> dict[str, NDArray]:
     for result in results:
         indices = np.asarray(result.indices, dtype=np.int64)
         seen[indices] += 1
-        for name in STUDY_METRIC_NAMES:
-            metrics[name][indices] = result.metrics[name]
+        for name, values in result.metrics.items():
+            if name not in metrics:  # a per-joint column
+                metrics[name] = np.full(count, np.nan)
+            metrics[name][indices] = values
     if (seen != 1).any():
         missing = np.flatnonzero(seen == 0)
         twice = np.flatnonzero(seen > 1)

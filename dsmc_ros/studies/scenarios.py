@@ -3,7 +3,8 @@
 Scenario s = g D + d is grid point g (the cartesian product of the grid, first key slowest)
 with draw d (d = 0..D-1). The draws are made once from the study's seed and shared by all grid
 points (common random numbers: a comparison of laws or gains sees the same payloads). They
-come from one PCG64 stream, parameter after parameter in the file's order, D values each.
+come from one PCG64 stream, parameter after parameter in the file's order, D values each (a
+truncated normal draws D at a time until D fall in [low, high], in stream order).
 """
 from __future__ import annotations
 
@@ -44,6 +45,13 @@ def _sample(generator: np.random.Generator, distribution: Distribution,
     kind, arguments = distribution.kind, distribution.arguments
     if kind == 'uniform':
         return generator.uniform(arguments[0], arguments[1], count).tolist()
+    if kind == 'normal' and len(arguments) == 4:  # truncated: drawn again outside [low, high]
+        mean, std, low, high = arguments
+        kept: list[float] = []
+        while len(kept) < count:
+            values = generator.normal(mean, std, count)
+            kept.extend(values[(values >= low) & (values <= high)].tolist())
+        return kept[:count]
     if kind == 'normal':
         return generator.normal(arguments[0], arguments[1], count).tolist()
     if kind == 'loguniform':

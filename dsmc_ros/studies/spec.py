@@ -14,6 +14,7 @@ A study file is YAML (config/studies/*.yaml, docs/studies.md):
       parameters:
         dsmc_plant.mass_change_m1: {uniform: [1.0, 2.0]}
     metrics: [max_abs_error, rms_error]   # optional: the columns of results.csv (default all)
+    joint_metrics: [max_abs_error]        # optional: per joint too, columns max_abs_error[i]
     divergence_bound: 10.0                # optional: |e_i| of a diverged run [rad]
     chunk_size: 100                       # optional: scenarios per task
     figures: [{kind: heatmap, metric: max_abs_error, x: ..., y: ...}]
@@ -36,16 +37,14 @@ from typing import Any
 
 import yaml
 
+from .base import base_values as load_base, check_applies, check_names
 from .parameters import apply_value  # noqa: F401 (re-exported: scenarios imports it from here)
 from .parameters import (
     check_value, did_you_mean, Distribution, parse_distribution, parse_parameter, study_error,
-    StudyError, StudyParameter)
-from ..core.robot_model import RobotModelError, stack_models
+    StudyError, StudyParameter, support_bounds, unbounded_support)
+from ..core.joint_metrics import joint_columns, JOINT_METRICS
 from ..core.study_metrics import DEFAULT_DIVERGENCE_BOUND, STUDY_METRIC_NAMES
-from ..interface import CONTROLLER_NODE, PLANT_NODE
-from ..params import build_scenario, ConfigError, defaults, load_params_file, robot_defaults
-from ..params import validate
-from ..params.configs import NOMINAL_PARAMETERS, PAPER_ARM_PARAMETERS
+from ..interface import PLANT_NODE
 from ..params.input_file import InputFileError, load_limited_yaml, read_input_file, shown_path
 
 DEFAULT_CHUNK_SIZE = 250
@@ -58,12 +57,16 @@ FIGURE_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     'histogram': (('metric',), ('by', 'file', 'title', 'bins')),
     'boxplot': (('metric', 'by'), ('file', 'title')),
     'scatter': (('metric', 'x'), ('by', 'file', 'title')),
+    'joints': (('metric',), ('x', 'file', 'title')),
 }
 """kind: (required keys, optional keys). heatmap: `reduce` (max, mean or min) over the
-scenarios of a cell; `panels` a third parameter, one map per value."""
+scenarios of a cell; `panels` a third parameter, one map per value. joints: a per-joint
+metric (of `joint_metrics`), one box per joint, or with `x` against a varied parameter, one
+colour per joint."""
 REDUCTIONS = ('max', 'mean', 'min')
 
 _TOP_LEVEL = ('study', 'description', 'base', 'set', 'grid', 'monte_carlo', 'metrics',
+              'joint_metrics',
               'divergence_bound', 'chunk_size', 'figures')
 
 
@@ -99,10 +102,13 @@ class StudySpec:
         draws: Monte Carlo draws per grid point (1 without monte_carlo).
         seed: Seed of the draws (PCG64), or None.
         distributions: `monte_carlo.parameters`: parameter -> distribution.
-        metrics: The metric columns of results.csv (always with `diverged`).
+        metrics: The metric columns of results.csv: `metrics`, the per-joint columns of
+            `joint_metrics`, then `diverged` (if `metrics` does not place it).
         divergence_bound: |e_i| of a diverged run [rad].
         chunk_size: Scenarios per task.
         figures: The figures to draw.
+        joint_metrics: `joint_metrics`: the metrics reported per joint too.
+        joints: The base arm's joints, in order (joint i of a column name[i]).
 
     """
 
@@ -121,6 +127,8 @@ class StudySpec:
     divergence_bound: float
     chunk_size: int
     figures: tuple[FigureSpec, ...]
+    joint_metrics: tuple[str, ...] = ()
+    joints: tuple[str, ...] = ()
 
     @property
     def varied(self) -> tuple[StudyParameter, ...]:
@@ -155,7 +163,8 @@ def _positive_int(value: Any, path: Path, where: str) -> int:
 
 
 def _figure(entry: Any, index: int, path: Path, parameters: Mapping[str, StudyParameter],
-            grid: Sequence[str], metrics: Sequence[str]) -> FigureSpec:
+            grid: Sequence[str], metrics: Sequence[str],
+            joint_metrics: Sequence[str] = ()) -> FigureSpec:
     where = f'figures[{index}]'
     if not isinstance(entry, Mapping) or entry.get('kind') not in FIGURE_KINDS:
         kind = entry.get('kind') if isinstance(entry, Mapping) else entry
@@ -177,6 +186,12 @@ def _figure(entry: Any, index: int, path: Path, parameters: Mapping[str, StudyPa
                 raise study_error(path, f'{where}.{key}', f'{value!r} is not a parameter the '
                                   f'study varies; those are {", ".join(parameters) or "none"}')
             settings[key] = parameters[value]
+        elif key == 'metric' and kind == 'joints':
+            if value not in joint_metrics:
+                raise study_error(path, f'{where}.metric', f'{value!r} is not in joint_metrics '
+                                  f'({", ".join(joint_metrics) or "none"}): a joints figure '
+                                  'shows a per-joint metric')
+            settings[key] = value
         elif key == 'metric':
             if value not in metrics:
                 raise study_error(path, f'{where}.metric', f'{value!r} is not a reported metric'
@@ -241,7 +256,7 @@ def load_study(path: str | Path) -> StudySpec:
         raise study_error(path, 'base', 'needs the params file the study starts from, e.g. '
                           '../paper.yaml (relative to the study file)')
     base = (path.parent / base_text).resolve()
-    base_values = _base_values(base, path)
+    base_values, model = load_base(base, path)
 
     seen: dict[str, str] = {}
     parameters: dict[str, StudyParameter] = {}
@@ -266,9 +281,11 @@ def load_study(path: str | Path) -> StudySpec:
 
     def checked(parameter: StudyParameter, value: Any, where: str) -> Any:
         try:
-            return check_value(parameter, value, current[parameter.node])
+            value = check_value(parameter, value, current[parameter.node])
         except ValueError as error:
             raise study_error(path, where, str(error)) from None
+        check_names(path, where, parameter, value, model)
+        return value
 
     fixed = {}
     for text, value in _mapping(document, 'set', path).items():
@@ -311,23 +328,18 @@ def load_study(path: str | Path) -> StudySpec:
                 distribution = Distribution('choice', tuple(
                     checked(parameter, v, where) for v in distribution.arguments))
             else:
-                for bound in distribution.arguments[:1 if distribution.kind == 'normal' else 2]:
+                for bound in support_bounds(distribution):
                     checked(parameter, bound, where)
+                reason = unbounded_support(parameter, distribution)
+                if reason:
+                    raise study_error(path, where, reason)
             distributions[parameter] = distribution
     check_applies(path, list(parameters.values()), current)
     count = math.prod(len(v) for v in grid.values()) * draws
     if count > MAX_SCENARIOS:
         raise study_error(path, 'grid', f'{count:,} scenarios, more than {MAX_SCENARIOS:,}')
-    metrics_value = document.get('metrics', list(STUDY_METRIC_NAMES))
-    if not isinstance(metrics_value, list) or not metrics_value:
-        raise study_error(path, 'metrics', 'needs a non-empty list of metric names')
-    for metric in metrics_value:
-        if metric not in STUDY_METRIC_NAMES:
-            raise study_error(path, 'metrics', f'unknown metric {metric!r}'
-                              f'{did_you_mean(str(metric), STUDY_METRIC_NAMES)}')
-    if len(set(metrics_value)) != len(metrics_value):
-        raise study_error(path, 'metrics', 'repeats a metric')
-    metrics = tuple(metrics_value) + (() if 'diverged' in metrics_value else ('diverged',))
+    joints = tuple(base_values[PLANT_NODE]['joints'])
+    metrics, joint_metrics = _metrics(document, path, len(joints))
     bound = document.get('divergence_bound', DEFAULT_DIVERGENCE_BOUND)
     if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not (
             math.isfinite(bound) and bound > 0):
@@ -338,10 +350,11 @@ def load_study(path: str | Path) -> StudySpec:
     if not isinstance(figures_value, list):
         raise study_error(path, 'figures', 'must be a list of figures')
     varied = {p.text: p for p in list(grid) + list(distributions)}
-    figures = tuple(_figure(entry, index, path, varied, [p.text for p in grid], metrics)
+    figures = tuple(_figure(entry, index, path, varied, [p.text for p in grid], metrics,
+                            joint_metrics)
                     for index, entry in enumerate(figures_value))
     for index, figure in enumerate(figures):
-        if figure.kind == 'scatter' and figure.x is not None:
+        if figure.kind in ('scatter', 'joints') and figure.x is not None:
             given = grid.get(figure.x) or (distributions[figure.x].arguments
                                            if figure.x in distributions else ())
             if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in given):
@@ -356,7 +369,33 @@ def load_study(path: str | Path) -> StudySpec:
         base_text=base_text, base_values=base_values, fixed=fixed, grid=grid, draws=draws,
         seed=seed,
         distributions=distributions, metrics=metrics, divergence_bound=float(bound),
-        chunk_size=chunk_size, figures=figures)
+        chunk_size=chunk_size, figures=figures, joint_metrics=joint_metrics, joints=joints)
+
+
+def _names(document: Mapping[str, Any], key: str, path: Path, known: Sequence[str],
+           default: Sequence[str]) -> list[str]:
+    """Return a list of metric names of the study file, each known, none twice."""
+    value = document.get(key, list(default))
+    if not isinstance(value, list) or (key == 'metrics' and not value):
+        raise study_error(path, key, 'needs a non-empty list of metric names')
+    for metric in value:
+        if metric not in known:
+            raise study_error(path, key, f'unknown metric {metric!r}'
+                              f'{did_you_mean(str(metric), known)}'
+                              + (f'; per joint there are {", ".join(known)}'
+                                 if key == 'joint_metrics' else ''))
+    if len(set(value)) != len(value):
+        raise study_error(path, key, 'repeats a metric')
+    return value
+
+
+def _metrics(document: Mapping[str, Any], path: Path,
+             joint_count: int) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Return the metric columns of results.csv and the per-joint metrics asked for."""
+    listed = _names(document, 'metrics', path, STUDY_METRIC_NAMES, STUDY_METRIC_NAMES)
+    per_joint = tuple(_names(document, 'joint_metrics', path, tuple(JOINT_METRICS), ()))
+    columns = tuple(listed) + joint_columns(per_joint, joint_count)
+    return columns + (() if 'diverged' in listed else ('diverged',)), per_joint
 
 
 def with_fixed(base: Mapping[str, Mapping[str, Any]],
@@ -370,69 +409,8 @@ def with_fixed(base: Mapping[str, Mapping[str, Any]],
 
 def default_figure_file(figure: FigureSpec) -> str:
     """Return the file name of a figure without `file`: kind, metric and axes."""
-    parts = [figure.kind, figure.metric]
+    parts = [figure.kind, re.sub(r'\W+', '_', figure.metric).strip('_')]  # max_abs_error[1]
     for axis in (figure.x, figure.y, figure.by, figure.panels):
         if axis is not None:
             parts.append(re.sub(r'\W+', '_', axis.text.split('.', 1)[1]).strip('_'))
     return '_'.join(parts) + '.png'
-
-
-def _base_values(base: Path, path: Path) -> dict[str, dict[str, Any]]:
-    """Return the base params file's values of both nodes over their defaults (the robot's).
-
-    The file is checked as dsmc_sim checks it (`build_scenario`); the robot's defaults (a URDF
-    arm's joints, torque limits, initial state) are filled in, so per-joint values can be
-    checked against its joint count. A robot the batch simulator cannot run yet is refused.
-    """
-    try:
-        nodes = load_params_file(base)
-        given = {node: validate(node, nodes.get(node, {}))
-                 for node in (PLANT_NODE, CONTROLLER_NODE)}
-        plant, _ = build_scenario(shown_path(base), given)
-        values = {}
-        for node in (PLANT_NODE, CONTROLLER_NODE):
-            merged = defaults(node)
-            merged.update(given[node])
-            for name, value in robot_defaults(node, merged, plant.model).items():
-                if name not in given[node]:
-                    merged[name] = value
-            values[node] = merged
-    except (ConfigError, ValueError) as error:
-        raise study_error(path, 'base', ' '.join(str(error).split())) from None
-    try:
-        stack_models([plant.model])
-    except RobotModelError as error:
-        raise study_error(path, 'base', f'{shown_path(base)}: batch URDF dynamics: not yet '
-                          f'({error})') from None
-    return values
-
-
-def check_applies(spec_path: Path, parameters: Sequence[StudyParameter],
-                  values: Mapping[str, Mapping[str, Any]]) -> None:
-    """Refuse a study parameter that would change nothing in the base's scenario.
-
-    The paper's arm's m1 ... mass_change_m2 and nominal_m1 ... nominal_l2 on a URDF arm or a
-    nominal model from a URDF; mass_change_m1/m2 when mass_change_links or payload_frame sets
-    the change; a payload without payload_frame, link masses without mass_change_links.
-    """
-    plant, controller = values[PLANT_NODE], values[CONTROLLER_NODE]
-    urdf = bool(plant['robot_description'] or plant['robot_description_file'])
-    general = bool(plant['mass_change_links'] or plant['payload_frame'])
-    for parameter in parameters:
-        name = parameter.name
-        if parameter.node == PLANT_NODE and urdf and name in PAPER_ARM_PARAMETERS:
-            why = "is the paper's closed-form arm's; the base's arm is a URDF"
-        elif parameter.node == PLANT_NODE and general and name in ('mass_change_m1',
-                                                                   'mass_change_m2'):
-            why = 'changes nothing: mass_change_links / payload_frame set the payload change'
-        elif name in ('payload_mass', 'payload_offset') and not plant['payload_frame']:
-            why = 'needs payload_frame (set it in the base file or in set)'
-        elif name == 'mass_change_link_masses' and not plant['mass_change_links']:
-            why = 'needs mass_change_links (set it in the base file or in set)'
-        elif (parameter.node == CONTROLLER_NODE and name in NOMINAL_PARAMETERS
-              and controller['nominal_model'] != 'closed_form'):
-            why = ("is the closed-form nominal model's; the base has nominal_model "
-                   'robot_description')
-        else:
-            continue
-        raise StudyError(f'{spec_path}: {parameter.text} {why}')

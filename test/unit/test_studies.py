@@ -86,6 +86,18 @@ def test_the_shipped_studies_cover_the_issue():
     laws = {p.text: v for p, v in specs['law_comparison'].grid.items()}
     assert set(laws['dsmc_controller.law']) == {law.value for law in Law}
     assert specs['law_comparison'].distributions
+    ur5 = specs['ur5_payload']  # issue 19: 1,000 parts of 0 to 5 kg at the tool, with offsets
+    assert ur5.base == CONFIG / 'ur5.yaml' and ur5.draws >= 1000 and not ur5.fixed
+    drawn = {p.text: d for p, d in ur5.distributions.items()}
+    assert drawn['dsmc_plant.payload_mass'].arguments == (0.0, 5.0)
+    assert {'dsmc_plant.payload_offset[0]', 'dsmc_plant.payload_offset[1]',
+            'dsmc_plant.payload_offset[2]'} <= set(drawn)
+    plant = ur5.base_values['dsmc_plant']
+    assert (plant['payload_frame'], plant['duration'], plant['sample_time'],
+            plant['mass_change_time']) == ('tool0', 12.0, 0.001, 6.0)
+    assert 'max_abs_error' in ur5.joint_metrics
+    gains = {p.text for p in specs['ur5_payload_gains'].grid}
+    assert {'dsmc_controller.eta_sm[4]', 'dsmc_controller.eta_sm[5]'} <= gains
 
 
 def test_grid_and_draws_make_every_combination_with_common_draws(small):
@@ -165,7 +177,12 @@ grid:
     ('study: x\nbase: {base}\nmonte_carlo: {{draws: 5, seed: 1, parameters: '
      '{{dsmc_plant.m1: {{uniform: [2, 1]}}}}}}\n', 'needs [low, high] with low <= high'),
     ('study: x\nbase: {base}\nmonte_carlo: {{draws: 50, seed: 1, parameters: '
-     '{{dsmc_plant.m1: {{normal: [0.01, 1.0]}}}}}}\n', 'draw '),
+     '{{dsmc_plant.m1: {{normal: [0.01, 1.0]}}}}}}\n',
+     'monte_carlo.parameters.dsmc_plant.m1: normal [0.01, 1.0] draws any real number, and '
+     'dsmc_plant.m1 must be '),
+    ('study: x\nbase: {base}\nmonte_carlo: {{draws: 50, seed: 1, parameters: '
+     '{{dsmc_controller.lambda: {{normal: [0.5, 1.0]}}}}}}\n',
+     'monte_carlo.parameters.dsmc_controller.lambda: draw '),
     ('study: x\nbase: {base}\nmonte_carlo: {{draws: 5, seed: 1, parameters: '
      '{{dsmc_plant.command_delay: {{uniform: [0, 2]}}}}}}\n',
      'command_delay must be an integer'),
