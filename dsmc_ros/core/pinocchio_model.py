@@ -76,19 +76,26 @@ class PinocchioModel:
         changes: The mass changes applied so far, in order.
         locked_joints: The joints locked when it was built, with their positions.
         gravity: Its gravitational acceleration along -z [m/s^2].
+        like: A model of the same joints whose layout (joint order, configuration indices,
+            limits) this one shares instead of reading it from pinocchio again.
+        check: Refuse a singular mass matrix (a model that only adds payloads to a checked
+            one need not: a point mass adds a positive semidefinite term to M(q)).
 
     """
+
+    _LAYOUT = ('_order', '_to_pin', '_from_pin', '_plain_q', '_plain_v', '_circle_cos',
+               '_circle_sin', '_circle_v', '_effort', '_lower', '_upper')
 
     def __init__(self, model: pin.Model, urdf: Urdf, joint_names: Sequence[str],
                  links: Mapping[str, pin.Inertia] | None = None,
                  payloads: Sequence[tuple[int, pin.Inertia]] = (),
                  changes: Sequence[MassChange] = (),
                  locked_joints: Sequence[tuple[str, float]] = (),
-                 gravity: float = 9.81) -> None:
+                 gravity: float = 9.81, like: PinocchioModel | None = None,
+                 check: bool = True) -> None:
         self._model = model
         self._locked = tuple((str(name), float(position)) for name, position in locked_joints)
         self._gravity = float(gravity)
-        self._data = model.createData()
         self._urdf = urdf
         self._joint_names = tuple(joint_names)
         self._links = dict(links) if links is not None else {
@@ -96,8 +103,23 @@ class PinocchioModel:
         self._payloads = tuple(payloads)
         self.changes = tuple(changes)
         """The mass changes applied since the URDF, in order."""
+        if like is not None:  # a study builds a model per payload: share what is the same
+            for name in self._LAYOUT:
+                setattr(self, name, getattr(like, name))
+        else:
+            self._read_layout(model, urdf)
+        if check:
+            self._check_mass_matrix()
+
+    @cached_property
+    def _data(self) -> pin.Data:
+        return self._model.createData()  # on first use: a study's models need none
+
+    def _read_layout(self, model: pin.Model, urdf: Urdf) -> None:
+        """Read the joints' order, configuration indices and limits (`_LAYOUT`)."""
         joints = [model.joints[model.getJointId(name)] for name in self._joint_names]
         self._order = np.array([joint.idx_v for joint in joints], dtype=np.intp)
+        self._from_pin: np.ndarray | None = None
         if self._order.tolist() == list(range(len(joints))):
             self._to_pin: np.ndarray | None = None
         else:  # our order -> pinocchio's, for q, dq, tau stacked (3n) and back (2n)
@@ -118,7 +140,6 @@ class PinocchioModel:
         self._effort = tuple(by_name[name].effort for name in self._joint_names)
         self._lower = tuple(by_name[name].lower for name in self._joint_names)
         self._upper = tuple(by_name[name].upper for name in self._joint_names)
-        self._check_mass_matrix()
 
     # -- building ---------------------------------------------------------------------------
 
@@ -324,7 +345,8 @@ class PinocchioModel:
         for joint, inertia in bodies.items():
             model.inertias[joint] = inertia
         return PinocchioModel(model, self._urdf, self._joint_names, links, payloads,
-                              self.changes + (change,), self._locked, self._gravity)
+                              self.changes + (change,), self._locked, self._gravity, like=self,
+                              check=bool(change.links))
 
     def _moving_frame(self, name: str, what: str, body: bool = False) -> pin.Frame:
         """Return the frame called `name` (a link's body frame first); refuse one on the base."""

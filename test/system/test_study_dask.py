@@ -3,7 +3,9 @@
 The cluster runs on the loopback (127.0.0.1) and is started and stopped by the tests. A study
 run there must write the results.csv of the local run byte for byte, also when one worker is
 killed (SIGKILL to its whole process group, nanny included) while the study runs: its task is
-run again on the other worker, and no row is lost or duplicated.
+run again on the other worker, and no row is lost or duplicated. A study of a URDF arm (the
+UR5) too: its chunks carry the URDF text, and each worker rebuilds the model and runs the
+batch rigid-body kernels.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ import subprocess
 import sys
 import time
 
-from harness.paths import REALTIME, ROOT
+from harness.paths import CONFIG, REALTIME, ROOT
 from harness.processes import wait_until_gone
 import pytest
 
@@ -46,6 +48,24 @@ monte_carlo:
 chunk_size: 10
 """
 SCENARIOS = 160
+
+# The UR5 of config/ur5.yaml: 12 scenarios of 0.3 s in 4 chunks, payloads with offsets at the
+# tool, wrist gains and per-joint metrics.
+UR5_STUDY = """
+study: dask_ur5_test
+base: {base}
+set: {{dsmc_plant.duration: 0.3, dsmc_plant.mass_change_time: 0.1}}
+grid:
+  'dsmc_controller.eta_sm[5]': [0.04, 2.0]
+monte_carlo:
+  draws: 6
+  seed: 19
+  parameters:
+    dsmc_plant.payload_mass: {{uniform: [0.0, 5.0]}}
+    'dsmc_plant.payload_offset[0]': {{uniform: [-0.03, 0.03]}}
+joint_metrics: [max_abs_error, max_abs_torque]
+chunk_size: 3
+"""
 
 
 def _environment() -> dict[str, str]:
@@ -171,6 +191,28 @@ def test_a_study_on_a_dask_cluster_writes_the_local_results_byte_for_byte(
         rows = list(csv.DictReader(stream))
     assert [int(row['scenario']) for row in rows] == list(range(SCENARIOS))
     assert {row['dsmc_controller.law'] for row in rows} == {'model_free_dsmc', 'dsmc'}
+
+
+def test_a_urdf_study_on_a_dask_cluster_writes_the_local_results_byte_for_byte(
+        cluster, tmp_path):
+    spec = tmp_path / 'dask_ur5_test.yaml'
+    spec.write_text(UR5_STUDY.format(base=CONFIG / 'ur5.yaml'), encoding='utf-8')
+    local = run_study(spec, tmp_path / 'local', '--workers', '2')
+    assert local.returncode == 0, local.stderr
+    dask = run_study(spec, tmp_path / 'dask', '--scheduler', cluster.address)
+    assert dask.returncode == 0, dask.stderr
+    assert '12 scenarios in 4 chunks, on the Dask cluster' in dask.stderr
+    compared = subprocess.run(['cmp', str(tmp_path / 'local' / 'results.csv'),
+                               str(tmp_path / 'dask' / 'results.csv')], capture_output=True,
+                              text=True)
+    assert compared.returncode == 0, compared.stdout + compared.stderr
+    assert (tmp_path / 'dask' / 'summary.json').read_bytes() == (
+        tmp_path / 'local' / 'summary.json').read_bytes()
+    with open(tmp_path / 'dask' / 'results.csv', newline='') as stream:
+        rows = list(csv.DictReader(stream))
+    assert [int(row['scenario']) for row in rows] == list(range(12))
+    assert {row['dsmc_controller.eta_sm[5]'] for row in rows} == {'0.04', '2.0'}
+    assert all(float(row['max_abs_error[5]']) > 0 for row in rows)
 
 
 def test_a_worker_killed_mid_study_loses_and_duplicates_no_rows(
