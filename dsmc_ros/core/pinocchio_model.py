@@ -17,11 +17,16 @@ parent bodies), with locked joints removed by `pin.buildReducedModel`.
 - Mass changes: a joint's body inertia is rebuilt from the URDF inertials of the links merged
   into it (each at its body frame's placement), with the new link masses and the payloads, in
   a copy of pinocchio's model; the model it was called on stays as it was.
+- Pickling (a study's chunk sent to a process or a Dask worker): a model pickles as what it
+  was built from, the URDF text, locked joints, gravity and its mass changes, and is rebuilt
+  from them where it is unpickled (`rebuild_model`, each base model built once per process),
+  the same model to the last bit. No pinocchio object is pickled: they would tie the worker to
+  this pinocchio build, and pinocchio's Data alone is 190 KB for the UR5.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from functools import cached_property
+from functools import cached_property, lru_cache
 import math
 
 import numpy as np
@@ -69,15 +74,28 @@ class PinocchioModel:
         links: Each link's spatial inertia in its own frame (None: the URDF's).
         payloads: The payloads added so far: (joint index, inertia in the joint's frame).
         changes: The mass changes applied so far, in order.
+        locked_joints: The joints locked when it was built, with their positions.
+        gravity: Its gravitational acceleration along -z [m/s^2].
+        like: A model of the same joints whose layout (joint order, configuration indices,
+            limits) this one shares instead of reading it from pinocchio again.
+        check: Refuse a singular mass matrix (a model that only adds payloads to a checked
+            one need not: a point mass adds a positive semidefinite term to M(q)).
 
     """
+
+    _LAYOUT = ('_order', '_to_pin', '_from_pin', '_plain_q', '_plain_v', '_circle_cos',
+               '_circle_sin', '_circle_v', '_effort', '_lower', '_upper')
 
     def __init__(self, model: pin.Model, urdf: Urdf, joint_names: Sequence[str],
                  links: Mapping[str, pin.Inertia] | None = None,
                  payloads: Sequence[tuple[int, pin.Inertia]] = (),
-                 changes: Sequence[MassChange] = ()) -> None:
+                 changes: Sequence[MassChange] = (),
+                 locked_joints: Sequence[tuple[str, float]] = (),
+                 gravity: float = 9.81, like: PinocchioModel | None = None,
+                 check: bool = True) -> None:
         self._model = model
-        self._data = model.createData()
+        self._locked = tuple((str(name), float(position)) for name, position in locked_joints)
+        self._gravity = float(gravity)
         self._urdf = urdf
         self._joint_names = tuple(joint_names)
         self._links = dict(links) if links is not None else {
@@ -85,8 +103,23 @@ class PinocchioModel:
         self._payloads = tuple(payloads)
         self.changes = tuple(changes)
         """The mass changes applied since the URDF, in order."""
+        if like is not None:  # a study builds a model per payload: share what is the same
+            for name in self._LAYOUT:
+                setattr(self, name, getattr(like, name))
+        else:
+            self._read_layout(model, urdf)
+        if check:
+            self._check_mass_matrix()
+
+    @cached_property
+    def _data(self) -> pin.Data:
+        return self._model.createData()  # on first use: a study's models need none
+
+    def _read_layout(self, model: pin.Model, urdf: Urdf) -> None:
+        """Read the joints' order, configuration indices and limits (`_LAYOUT`)."""
         joints = [model.joints[model.getJointId(name)] for name in self._joint_names]
         self._order = np.array([joint.idx_v for joint in joints], dtype=np.intp)
+        self._from_pin: np.ndarray | None = None
         if self._order.tolist() == list(range(len(joints))):
             self._to_pin: np.ndarray | None = None
         else:  # our order -> pinocchio's, for q, dq, tau stacked (3n) and back (2n)
@@ -107,7 +140,6 @@ class PinocchioModel:
         self._effort = tuple(by_name[name].effort for name in self._joint_names)
         self._lower = tuple(by_name[name].lower for name in self._joint_names)
         self._upper = tuple(by_name[name].upper for name in self._joint_names)
-        self._check_mass_matrix()
 
     # -- building ---------------------------------------------------------------------------
 
@@ -149,7 +181,12 @@ class PinocchioModel:
                     reference[joint.idx_q] = position
             model = pin.buildReducedModel(
                 full, [full.getJointId(name) for name in locked_joints], reference)
-        return cls(model, urdf, names)
+        return cls(model, urdf, names, locked_joints=tuple(locked_joints.items()),
+                   gravity=gravity)
+
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        """Pickle as the URDF text, locked joints, gravity and mass changes (module docstring)."""
+        return rebuild_model, (self._urdf.text, self._locked, self._gravity, self.changes)
 
     def _check_mass_matrix(self) -> None:
         """Refuse a model whose M(0) is singular, naming the first joint that moves no mass."""
@@ -308,7 +345,8 @@ class PinocchioModel:
         for joint, inertia in bodies.items():
             model.inertias[joint] = inertia
         return PinocchioModel(model, self._urdf, self._joint_names, links, payloads,
-                              self.changes + (change,))
+                              self.changes + (change,), self._locked, self._gravity, like=self,
+                              check=bool(change.links))
 
     def _moving_frame(self, name: str, what: str, body: bool = False) -> pin.Frame:
         """Return the frame called `name` (a link's body frame first); refuse one on the base."""
@@ -406,3 +444,23 @@ class PinocchioModel:
         """Return N models of one URDF as one `urdf_batch.UrdfBatchDynamics` (batch ABA/RNEA)."""
         from .urdf_batch import stack_pinocchio_models
         return stack_pinocchio_models(models)
+
+
+@lru_cache(maxsize=16)
+def _base_model(text: str, locked_joints: tuple[tuple[str, float], ...],
+                gravity: float) -> PinocchioModel:
+    # Models never change (a mass change makes a new one), so a process builds each URDF once.
+    return PinocchioModel.from_urdf(text, dict(locked_joints), gravity)
+
+
+def rebuild_model(text: str, locked_joints: tuple[tuple[str, float], ...], gravity: float,
+                  changes: Sequence[MassChange] = ()) -> PinocchioModel:
+    """Return the model of this URDF text, locked joints and gravity with the changes applied.
+
+    What an unpickled `PinocchioModel` is: built from the text (once per process for each
+    text, locked joints and gravity), then changed in order, as the pickled one was.
+    """
+    model = _base_model(text, tuple(locked_joints), float(gravity))
+    for change in changes:
+        model = model.with_mass_change(change)
+    return model
