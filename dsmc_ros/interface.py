@@ -112,6 +112,20 @@ TF_STATIC: Final = Topic('/tf_static', 'tf2_msgs/msg/TFMessage')
 """The fixed (and locked) joints' transforms, once; transient local."""
 VIEWER_TRACKING: Final = Topic('/dsmc_viewer/tracking', 'sensor_msgs/msg/JointState')
 """Viewer bag: e(k) = q(k) - qd(k) as position [rad], tau(k) as effort [N m], per joint."""
+VIEWER_BAG_SUFFIX: Final = '_viewer'
+"""The recorder's companion viewer bag of bag `DIR` is `DIR_viewer` (`viewer_bag_path`)."""
+
+
+def viewer_bag_path(bag_path: str | os.PathLike[str]) -> str:
+    """Return the recorder's viewer bag of a bag: the folder `<bag>_viewer` beside it.
+
+    A bag's storage file (`<bag>/<bag>.mcap`, `.db3`) names its folder.
+    """
+    path = os.path.normpath(os.fspath(bag_path))
+    if path.endswith(('.mcap', '.db3')) and not os.path.isdir(path):
+        path = os.path.dirname(path) or '.'
+    return path + VIEWER_BAG_SUFFIX
+
 
 LOOP_TOPICS: Final = (JOINT_STATES, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
                       PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS, PLANT_PARAMETER_CHANGES,

@@ -128,6 +128,33 @@ def joint_state_cdr(names: Sequence[str], stamp_ns: int, position: Sequence[floa
     return bytes(_TYPESTORE.serialize_cdr(message, VIEWER_TRACKING.msgtype))
 
 
+class ViewerRate:
+    """Which states a viewer gets: the first, then the first of every 1/rate s of stamps.
+
+    Args:
+        rate: /tf messages per second of simulation time [Hz], > 0.
+
+    """
+
+    def __init__(self, rate: float = DEFAULT_RATE) -> None:
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f'the viewer rate must be > 0 Hz, got {rate!r}')
+        self.period_ns = round(1e9 / rate)
+        """Simulation time between two /tf messages [ns]."""
+        self._next_ns: int | None = None
+
+    def due(self, stamp_ns: int) -> bool:
+        """Return True if a /tf message is due at this stamp (the first, then every period).
+
+        A stamp that jumps back (a new run in the same bag) starts the schedule again.
+        """
+        next_ns = self._next_ns
+        if next_ns is None or stamp_ns >= next_ns or stamp_ns < next_ns - 2 * self.period_ns:
+            self._next_ns = (stamp_ns // self.period_ns + 1) * self.period_ns
+            return True
+        return False
+
+
 class ViewerTopics:
     """The viewer topics registered on one open bag (module docstring).
 
@@ -140,12 +167,10 @@ class ViewerTopics:
 
     def __init__(self, writer: BagWriter, rate: float = DEFAULT_RATE,
                  tracking: bool = False) -> None:
-        if not (math.isfinite(rate) and rate > 0.0):
-            raise ValueError(f'the viewer rate must be > 0 Hz, got {rate!r}')
         self._writer = writer
-        self.period_ns = round(1e9 / rate)
+        self._rate = ViewerRate(rate)
+        self.period_ns = self._rate.period_ns
         """Simulation time between two /tf messages [ns]."""
-        self._next_ns: int | None = None
         self._description = writer.add_topic(ROBOT_DESCRIPTION.absolute,
                                              ROBOT_DESCRIPTION.msgtype, [LATCHED_QOS])
         self._static = writer.add_topic(TF_STATIC.absolute, TF_STATIC.msgtype, [LATCHED_QOS])
@@ -154,15 +179,8 @@ class ViewerTopics:
                                            [TF_QOS]) if tracking else None)
 
     def due(self, stamp_ns: int) -> bool:
-        """Return True if a /tf message is due at this stamp (the first, then every period).
-
-        A stamp that jumps back (a new run in the same bag) starts the schedule again.
-        """
-        if self._next_ns is None or stamp_ns >= self._next_ns or (
-                stamp_ns < self._next_ns - 2 * self.period_ns):
-            self._next_ns = (stamp_ns // self.period_ns + 1) * self.period_ns
-            return True
-        return False
+        """Return True if a /tf message is due at this stamp (`ViewerRate.due`)."""
+        return self._rate.due(stamp_ns)
 
     def write_description(self, urdf_text: str, log_time_ns: int) -> None:
         """Write /robot_description once (the URDF text)."""

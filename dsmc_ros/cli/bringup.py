@@ -56,8 +56,9 @@ from .common import (
     EXIT_FAILED, EXIT_OK, EXIT_USAGE, OutputError, print_error, writable_folder)
 from .output_sink import OutputSink
 # The names marked F401 are re-exported: the tests use them as dsmc_ros.cli.bringup's.
-from .run_plan import build_parser, plan_from_arguments, PROG, RunPlan
+from .run_plan import BAG_FILE_PATTERNS, build_parser, only_holds, plan_from_arguments, PROG
 from .run_plan import DEFAULT_DOMAIN_ID, default_params_file, new_run_directory  # noqa: F401
+from .run_plan import RunPlan
 from .run_report import bag_shortfall, loop_failures, ProgressTracker, summary_lines
 from .run_report import format_progress, plant_sample_time  # noqa: F401
 from .run_stop import analyze_unless_stopped, later_analysis, stop_line
@@ -65,7 +66,7 @@ from .stop_signals import StopSignals
 from .supervisor import signal_name, Supervisor
 from ..interface import (
     CONTROLLER_EXECUTABLE, CONTROLLER_NODE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE,
-    RECORDER_EXECUTABLE, RECORDER_NODE, RECORDER_READY_PREFIX)
+    RECORDER_EXECUTABLE, RECORDER_NODE, RECORDER_READY_PREFIX, viewer_bag_path)
 from ..params import check_node_arguments, ConfigError, load_params_file, load_scenario
 from ..runkey import KeyFileError, write_key_file
 
@@ -232,6 +233,9 @@ def prepare_output(plan: RunPlan) -> None:
             for old in (plan.bag, plan.run_directory / 'analysis'):
                 if old is not None and old.is_dir():
                     shutil.rmtree(old)
+            viewer = None if plan.bag is None else Path(viewer_bag_path(plan.bag))
+            if viewer is not None and viewer.is_dir() and only_holds(viewer, BAG_FILE_PATTERNS):
+                shutil.rmtree(viewer)  # the recorder's viewer bag of the earlier run
     except OSError as error:
         raise OutputError(f'cannot delete the earlier run: {error.filename or old}: '
                           f'{error.strerror}') from None

@@ -88,7 +88,7 @@ def new_run_directory(root: Path, now: time.struct_time | None = None) -> Path:
     return candidate
 
 
-def _only_holds(folder: Path, patterns: Sequence[str]) -> bool:
+def only_holds(folder: Path, patterns: Sequence[str]) -> bool:
     """Return True if every entry of `folder` matches one of `patterns`."""
     return all(any(entry.match(pattern) for pattern in patterns) for entry in folder.iterdir())
 
@@ -171,7 +171,7 @@ def plan_from_arguments(args: argparse.Namespace,
         raise ValueError(f'output {run_directory} is not a folder')
     analysis = run_directory / 'analysis'
     if args.overwrite and analysis.exists() and not (
-            analysis.is_dir() and _only_holds(analysis, ANALYSIS_FILES)):
+            analysis.is_dir() and only_holds(analysis, ANALYSIS_FILES)):
         raise ValueError(f'{analysis} holds more than an analysis; --overwrite does not '
                          'delete it')
     bag = None
@@ -183,7 +183,7 @@ def plan_from_arguments(args: argparse.Namespace,
         if bag.exists() and not args.overwrite:
             raise ValueError(f'bag path {bag} exists (the recorder creates it); choose '
                              'another --bag or --output')
-        if bag.exists() and not (bag.is_dir() and _only_holds(bag, BAG_FILE_PATTERNS)):
+        if bag.exists() and not (bag.is_dir() and only_holds(bag, BAG_FILE_PATTERNS)):
             raise ValueError(f'bag path {bag} holds more than a bag; --overwrite does not '
                              'delete it')
     return RunPlan(

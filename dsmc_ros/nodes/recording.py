@@ -23,10 +23,17 @@ With a run key (`key_file`) the recorder still writes everything (strangers' mes
 evidence), but it counts only the messages whose tag is right (dsmc_ros.nodes.authentication:
 read from their CDR, not deserialized): the distinct stamps, and the final counts it reads from
 /diagnostics; each line then ends in ``unauthenticated=<n>`` for a topic that carries tags.
+
+The viewer bag (parameter `viewer_bag`, on by default): beside the bag, `<bag_path>_viewer`
+gets /robot_description, /tf_static and /tf from the joint states that count (with a key, the
+signed ones only) and the plant's robot_description (dsmc_ros.nodes.recorder_viewer). The hot
+path only compares a counted state's stamp with the viewer's 50 Hz schedule; the kinematics
+and the writing run in `housekeeping`.
 """
 from __future__ import annotations
 
 import importlib
+from pathlib import Path
 import struct
 import time
 from typing import Any, Final
@@ -40,16 +47,20 @@ from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from rosbags.interfaces import (
     Connection, Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
+from std_msgs.msg import String
 
 from .authentication import RecordedTags
 from .glue import declare_parameters
 from .presence import Presence
+from .recorder_viewer import LiveViewer
+from .robot_description import PlantRecord
 from .waitset import ManualCallbackGroup
 from ..bag import BagError, BagWriter, STORAGE_PLUGINS
 from ..interface import (
     CONTROLLER_NODE, CONTROLLER_SAMPLE_TOPICS, DIAGNOSTICS, format_matched_line,
-    format_recorded_line, PARAMETER_EVENTS, PLANT_NODE, PLANT_SAMPLE_TOPICS, RECORDER_NODE,
-    ROLE_CONTROLLER, ROLE_PLANT, STAMPED_TOPICS, TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS)
+    format_recorded_line, JOINT_STATES, PARAMETER_EVENTS, PLANT_NODE, PLANT_PARAMETER_CHANGES,
+    PLANT_SAMPLE_TOPICS, RECORDER_NODE, ROBOT_DESCRIPTION, ROLE_CONTROLLER, ROLE_PLANT,
+    STAMPED_TOPICS, TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS, viewer_bag_path)
 from ..params import RECORDER_PARAMETERS
 from ..runkey import read_key_file, Tagger
 
@@ -151,6 +162,10 @@ class Recorder(Node):
 
         self._bag = BagWriter(bag_path, storage, custom_data={'dsmc_ros.recorder': NODE_NAME})
         self._bag.open()
+        self.viewer = None if not values['viewer_bag'] else LiveViewer(
+            Path(viewer_bag_path(bag_path)), key is not None, _string_text, _plant_record,
+            self._log)
+        self._hooks: dict[str, Any] = {}  # topic -> what the viewer takes of it
         self._manual_group = ManualCallbackGroup()
         self._subscriptions_by_topic: dict[str, Subscription] = {}
         self._qos_by_topic: dict[str, QoSProfile] = {}
@@ -201,6 +216,7 @@ class Recorder(Node):
             take = handle.take_message
             counts = self._stamps.get(topic)
             check = self._checks.get(topic)
+            hook = self._hooks.get(topic)
             while (taken := take(message_class, True)) is not None:
                 data = taken[0]
                 write(connection, now_ns(), data)
@@ -215,8 +231,12 @@ class Recorder(Node):
                         if stamp_ns != counts[2]:  # a re-publication repeats its stamp
                             counts[1] += 1
                             counts[2] = stamp_ns
+                            if hook is not None:
+                                hook(data, stamp_ns)
                 elif topic == self._diagnostics_topic:
                     self._read_final_counts(data)
+                elif hook is not None:
+                    hook(data)
         return taken_count
 
     def _read_final_counts(self, data: bytes) -> None:
@@ -261,6 +281,10 @@ class Recorder(Node):
         if now >= self._next_flush:
             self._bag.flush()
             self._next_flush = now + self._flush_period
+            if self.viewer is not None:
+                self.viewer.flush()
+        elif self.viewer is not None:
+            self.viewer.write_pending()
         if now >= self._next_graph_check:
             self._next_graph_check = now + GRAPH_PERIOD
             if self._undiscovered:
@@ -285,7 +309,11 @@ class Recorder(Node):
         self._subscriptions_by_topic.clear()
         if not self._bag.is_open:
             return
-        self._bag.close()
+        try:
+            self._bag.close()
+        finally:
+            if self.viewer is not None:
+                self.viewer.close()
         counts = self._bag.message_counts
         lines = '\n'.join(f'  {topic}: {count}' for topic, count in counts.items())
         self.get_logger().info(
@@ -412,3 +440,20 @@ class Recorder(Node):
                 self.unauthenticated[resolved] = 0
         if any(self.resolve_topic_name(name) == resolved for name in STAMPED_TOPICS):
             self._stamps[resolved] = [0, 0, -1]
+        if self.viewer is not None:
+            for name, hook in ((JOINT_STATES.name, self.viewer.state),
+                               (ROBOT_DESCRIPTION.name, self.viewer.description),
+                               (PLANT_PARAMETER_CHANGES.name, self.viewer.record)):
+                if self.resolve_topic_name(name) == resolved:
+                    self._hooks[resolved] = hook
+
+    def _log(self, level: str, text: str) -> None:
+        getattr(self.get_logger(), level)(text)
+
+
+def _string_text(data: bytes) -> str:
+    return str(deserialize_message(data, String).data)
+
+
+def _plant_record(data: bytes) -> PlantRecord | None:
+    return PlantRecord.from_message(deserialize_message(data, DiagnosticArray))
