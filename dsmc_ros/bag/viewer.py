@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
+import struct
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,24 +62,21 @@ TF_QOS = _qos(100, QosDurability.VOLATILE)
 
 def quaternion(rotation: NDArray[np.float64]) -> tuple[float, float, float, float]:
     """Return (x, y, z, w) of a rotation matrix, w >= 0 (Shepperd's method: no cancellation)."""
-    r = rotation
-    trace = r[0, 0] + r[1, 1] + r[2, 2]
-    if trace > max(r[0, 0], r[1, 1], r[2, 2]):
+    # Python floats (rows of tolist()): a tenth of the cost of numpy scalars
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rotation)[:3, :3].tolist()
+    trace = r00 + r11 + r22
+    if trace > max(r00, r11, r22):
         s = 2.0 * math.sqrt(1.0 + trace)
-        x, y, z, w = (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, \
-            0.25 * s
-    elif r[0, 0] >= r[1, 1] and r[0, 0] >= r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        x, y, z, w = 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, \
-            (r[2, 1] - r[1, 2]) / s
-    elif r[1, 1] >= r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        x, y, z, w = (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s, \
-            (r[0, 2] - r[2, 0]) / s
+        x, y, z, w = (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, 0.25 * s
+    elif r00 >= r11 and r00 >= r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        x, y, z, w = 0.25 * s, (r01 + r10) / s, (r02 + r20) / s, (r21 - r12) / s
+    elif r11 >= r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        x, y, z, w = (r01 + r10) / s, 0.25 * s, (r12 + r21) / s, (r02 - r20) / s
     else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        x, y, z, w = (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s, \
-            (r[1, 0] - r[0, 1]) / s
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        x, y, z, w = (r02 + r20) / s, (r12 + r21) / s, 0.25 * s, (r10 - r01) / s
     sign = -1.0 if w < 0.0 else 1.0
     norm = sign / math.sqrt(x * x + y * y + z * z + w * w)
     return float(x * norm), float(y * norm), float(z * norm), float(w * norm)
@@ -90,24 +88,41 @@ def _stamp(stamp_ns: int) -> object:
                                                 nanosec=stamp_ns % 1_000_000_000)
 
 
+_UINT32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+_POSE = struct.Struct('<7d')
+
+
+def _pad(buffer: bytearray, size: int) -> None:
+    """Align the CDR stream (whose offsets start after the 4-byte header) to `size`."""
+    buffer.extend(bytes(-(len(buffer) - 4) % size))
+
+
+def _cdr_string(buffer: bytearray, text: str) -> None:
+    data = text.encode('utf-8')
+    _pad(buffer, 4)
+    buffer.extend(_UINT32.pack(len(data) + 1))
+    buffer.extend(data)
+    buffer.append(0)
+
+
 def tf_message_cdr(transforms: Sequence[Transform], stamp_ns: int) -> bytes:
-    """Return a tf2_msgs/TFMessage of the transforms, each stamped `stamp_ns`, as CDR bytes."""
-    types = _TYPESTORE.types
-    stamp = _stamp(stamp_ns)
-    vector = types['geometry_msgs/msg/Vector3']
-    rotation_type = types['geometry_msgs/msg/Quaternion']
-    stamped = []
+    """Return a tf2_msgs/TFMessage of the transforms, each stamped `stamp_ns`, as CDR bytes.
+
+    Little-endian CDR written field by field (the same bytes as rosbags' serializer, a tenth
+    of its cost: the recorder writes one per /tf message).
+    """
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    buffer = bytearray(b'\x00\x01\x00\x00')
+    buffer.extend(_UINT32.pack(len(transforms)))
     for parent, child, matrix in transforms:
-        x, y, z, w = quaternion(matrix[:3, :3])
-        stamped.append(types['geometry_msgs/msg/TransformStamped'](
-            header=types['std_msgs/msg/Header'](stamp=stamp, frame_id=parent),
-            child_frame_id=child,
-            transform=types['geometry_msgs/msg/Transform'](
-                translation=vector(x=float(matrix[0, 3]), y=float(matrix[1, 3]),
-                                   z=float(matrix[2, 3])),
-                rotation=rotation_type(x=x, y=y, z=z, w=w))))
-    message = types[TF.msgtype](transforms=stamped)
-    return bytes(_TYPESTORE.serialize_cdr(message, TF.msgtype))
+        _pad(buffer, 4)
+        buffer.extend(_STAMP.pack(sec, nanosec))
+        _cdr_string(buffer, parent)
+        _cdr_string(buffer, child)
+        _pad(buffer, 8)
+        buffer.extend(_POSE.pack(*matrix[:3, 3].tolist(), *quaternion(matrix)))
+    return bytes(buffer)
 
 
 def string_cdr(text: str) -> bytes:

@@ -236,12 +236,20 @@ class Kinematics:
 
     def _relative(self, frames: Mapping[str, Matrix], moving: bool) -> list[Transform]:
         links = self.moving_links
-        result = []
-        for joint in self.urdf.joints:
-            if (joint.child in links) == moving:
-                result.append((joint.parent, joint.child,
-                               relative_placement(frames[joint.parent], frames[joint.child])))
-        return result
+        joints = [joint for joint in self.urdf.joints if (joint.child in links) == moving]
+        if not joints:
+            return []
+        # all at once (the recorder computes them live): inverse(parent) child of each joint
+        parents = np.array([frames[joint.parent] for joint in joints])
+        children = np.array([frames[joint.child] for joint in joints])
+        turned = parents[:, :3, :3].transpose(0, 2, 1)
+        relative = np.zeros_like(children)
+        relative[:, :3, :3] = turned @ children[:, :3, :3]
+        relative[:, :3, 3] = (turned @ (children[:, :3, 3] - parents[:, :3, 3])[:, :, None])[
+            :, :, 0]
+        relative[:, 3, 3] = 1.0
+        return [(joint.parent, joint.child, relative[index])
+                for index, joint in enumerate(joints)]
 
     def transforms(self, q: ArrayLike) -> list[Transform]:
         """Return the moving joints' parent -> child placements at q (what /tf carries)."""

@@ -148,6 +148,35 @@ def test_a_tf_message_decodes_with_mcap_ros2_as_written(tmp_path):
     assert np.abs(relative_placement(np.eye(4), pose) - pose).max() == 0.0
 
 
+@settings(max_examples=50, deadline=None)
+@given(frames=st.lists(st.tuples(st.text(max_size=12), st.text(max_size=12)), max_size=4),
+       stamp=st.integers(0, 2**31 * 10**9 - 1), seed=st.integers(0, 2**32 - 1))
+def test_the_tf_encoding_is_the_bytes_of_rosbags_serializer(frames, stamp, seed):
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    rng = np.random.default_rng(seed)
+    transforms = []
+    for parent, child in frames:
+        pose = np.eye(4)
+        pose[:3, :3] = _rotation(rng.normal(size=3) + 1e-3, rng.uniform(-math.pi, math.pi))
+        pose[:3, 3] = rng.normal(size=3)
+        transforms.append((parent, child, pose))
+    sec, nanosec = divmod(stamp, 10**9)
+    message = types['tf2_msgs/msg/TFMessage'](transforms=[
+        types['geometry_msgs/msg/TransformStamped'](
+            header=types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
+                frame_id=parent),
+            child_frame_id=child,
+            transform=types['geometry_msgs/msg/Transform'](
+                translation=types['geometry_msgs/msg/Vector3'](*pose[:3, 3].tolist()),
+                rotation=types['geometry_msgs/msg/Quaternion'](*quaternion(pose[:3, :3]))))
+        for parent, child, pose in transforms])
+    expected = bytes(store.serialize_cdr(message, 'tf2_msgs/msg/TFMessage'))
+    assert tf_message_cdr(transforms, stamp) == expected
+
+
 def test_the_foxglove_layout_plots_what_the_viewer_bag_holds(tmp_path, ur5):
     layout = json.loads((CONFIG / 'foxglove' / 'dsmc_run.json').read_text())
     panels = layout['configById']
