@@ -46,6 +46,7 @@ from ..analysis.recorded import (
     AnalysisError, BagRun, build_trajectory, check_conflicts, IncompleteRecordingError,
     node_values, read_run, TOPICS)
 from ..core.record import Trajectory
+from ..interface import viewer_bag_path
 from ..params import ConfigError, load_scenario
 from ..results.figures import plot_timing
 from ..results.files import write_metrics_json
@@ -159,9 +160,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'  timing: {timing.get("deadline_misses")} deadline misses, answer latency '
               f'p50/p99/max {timing.get("latency_p50_us")}/{timing.get("latency_p99_us")}/'
               f'{timing.get("latency_max_us")} us ({timing.get("mode")})')
+    recorder_viewer = Path(viewer_bag_path(args.bag))
+    if (recorder_viewer / 'metadata.yaml').is_file():
+        print(f"{PROG}: the recorder's viewer bag is {recorder_viewer} (/tf of the states it "
+              f'counted); {visual.VIEWER_BAG}/ is rebuilt from the analysed run, with e and tau')
     model, facts = visual.recorded_run(args.bag, run, args.params)
     return visual.write_visuals(PROG, args, args.output, trajectory, model, metrics,
-                                f'{args.bag.name}: recorded run', facts)
+                                f'{args.bag.name}: recorded run', facts,
+                                warnings=run.provenance.warnings())
 
 
 if __name__ == '__main__':

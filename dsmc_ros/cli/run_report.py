@@ -20,7 +20,7 @@ from .supervisor import RunResult, signal_name
 from ..interface import (
     CONTROLLER_SAMPLE_TOPICS, ControllerDone, parse_controller_done_line, parse_done_line,
     parse_progress_line, parse_recorded_line, PLANT_NODE, PLANT_SAMPLE_TOPICS, PlantDone,
-    Progress, RecordedTopic)
+    Progress, RecordedTopic, viewer_bag_path)
 from ..params import ConfigError, load_params_file
 
 
@@ -226,4 +226,19 @@ def summary_lines(plan: RunPlan, result: RunResult, tracker: ProgressTracker,
         lines.extend(headline_metrics(analysis))
     if analysis_note:
         lines.append(f'  analysis    {analysis_note}')
+    lines.extend(where_to_look(plan, analysis))
+    return lines
+
+
+def where_to_look(plan: RunPlan, analysis: Path | None) -> list[str]:
+    """Return the summary's last lines: the recorder's viewer bag, the report, the animation."""
+    lines = []
+    if plan.bag is not None:
+        viewer = Path(viewer_bag_path(plan.bag))
+        if (viewer / 'metadata.yaml').is_file():
+            lines.append(f'  viewer bag  {viewer} (Foxglove, RViz: docs/visualisation.md)')
+    if analysis is not None:
+        for label, name in (('report', 'report.html'), ('animation', 'animation.gif')):
+            if (analysis / name).is_file():
+                lines.append(f'  {label:<11} {analysis / name}')
     return lines

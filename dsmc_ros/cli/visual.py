@@ -93,10 +93,12 @@ def _replace_viewer_bag(path: Path) -> None:
 
 def write_visuals(prog: str, args: argparse.Namespace, output: Path, trajectory: Trajectory,
                   model: RobotModel | None, metrics: dict[str, Any], title: str,
-                  facts: Sequence[tuple[str, Any]], quiet: bool = False) -> int:
+                  facts: Sequence[tuple[str, Any]], quiet: bool = False,
+                  warnings: Sequence[str] = ()) -> int:
     """Write the viewer bag, the animation and report.html as the options say; return the code.
 
-    `model` is the run's robot model (None: no kinematics, so no animation or viewer bag).
+    `model` is the run's robot model (None: no kinematics, so no animation or viewer bag);
+    `warnings` go to the top of the report beside those of the metrics (`run_warnings`).
     """
     from ..core.kinematics import Kinematics  # lazily: the options may ask for nothing
     code, notes = EXIT_OK, []
@@ -126,7 +128,8 @@ def write_visuals(prog: str, args: argparse.Namespace, output: Path, trajectory:
         try:
             report = write_run_report(output, title, facts, metrics,
                                       [Figure(file, caption, heading)
-                                       for file, heading, caption in FIGURES])
+                                       for file, heading, caption in FIGURES],
+                                      extra_warnings=warnings)
             notes.append(report.name)
         except OSError as error:
             print_error(prog, f'cannot write the report: {os_error_text(error, output)}')

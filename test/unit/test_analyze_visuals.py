@@ -33,9 +33,14 @@ def test_dsmc_analyze_writes_the_viewer_bag_the_animation_and_the_report(tmp_pat
     for name in ('figure2.png', 'animation.gif'):
         assert f'src="{name}"' in report
     assert 'lockstep through ROS, recorded in' in report
-    # a second analysis into the same folder replaces the viewer bag
+    # the analysis' warnings (here: no run key) are at the top of the page
+    assert 'the bag cannot be authenticated' in report.split('<h2>The run</h2>')[0]
+    # a second analysis into the same folder replaces the viewer bag; it names the recorder's
+    (tmp_path / 'bag_viewer').mkdir()
+    (tmp_path / 'bag_viewer' / 'metadata.yaml').write_text('')
     assert analyze(tmp_path / 'bag', output) == 0
     assert len(read_mcap(output / 'viewer_bag')[0]['/tf']) == 4
+    assert f"the recorder's viewer bag is {tmp_path / 'bag_viewer'}" in capsys.readouterr().out
 
 
 def test_dsmc_analyze_draws_the_arm_of_the_bags_robot_description(tmp_path):

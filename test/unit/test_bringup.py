@@ -10,6 +10,7 @@ import types
 
 from dsmc_ros import interface
 from dsmc_ros.cli import bringup
+from dsmc_ros.cli.run_report import where_to_look
 from dsmc_ros.runkey import read_key_file
 from harness.dummy_children import DUMMY
 from harness.paths import PAPER, REALTIME
@@ -252,3 +253,20 @@ def test_control_characters_from_children_are_shown_escaped(
     assert f'[controller] {escaped}' in err
     assert (f'dsmc_bringup: error: controller exited (code 5) before the run was over: '
             f'{escaped}') in err.splitlines()
+
+
+def test_the_summary_ends_with_the_viewer_bag_the_report_and_the_animation(
+        tmp_path: Path) -> None:
+    plan = types.SimpleNamespace(bag=tmp_path / 'bag')
+    analysis = tmp_path / 'analysis'
+    assert where_to_look(plan, analysis) == []  # nothing written (yet)
+    (tmp_path / 'bag_viewer').mkdir()
+    (tmp_path / 'bag_viewer' / 'metadata.yaml').write_text('')
+    analysis.mkdir()
+    (analysis / 'report.html').write_text('')
+    assert where_to_look(plan, analysis) == [
+        f'  viewer bag  {tmp_path / "bag_viewer"} (Foxglove, RViz: docs/visualisation.md)',
+        f'  report      {analysis / "report.html"}']
+    (analysis / 'animation.gif').write_bytes(b'')
+    assert where_to_look(plan, analysis)[-1] == f'  animation   {analysis / "animation.gif"}'
+    assert where_to_look(types.SimpleNamespace(bag=None), None) == []
