@@ -12,8 +12,10 @@ checks decide: with a run key only messages whose tag is right reach it):
 `write_pending` (the recorder's housekeeping, and `close`) does the rest outside the hot path:
 it takes the model as the analysis does (dsmc_ros.analysis.robot): the text whose SHA-256 is
 the plant record's; without a key and without a SHA-256 in a record, the first text once
-`RECORD_WAIT` has passed. Then it opens the viewer bag (MCAP, a new folder beside the
-recorded bag), writes /robot_description and /tf_static once and /tf for every kept state:
+`RECORD_WAIT` has passed. The text under pinocchio, with the record's locked joints and g;
+for a plant whose record says it ran the paper's closed form, that closed form with the
+record's m1, m2, l1, l2 (the same arm, without pinocchio). Then it opens the viewer bag
+(MCAP, a new folder beside the recorded bag), writes /robot_description and /tf_static once and /tf for every kept state:
 `Kinematics.of(model).transforms(q)`, q read from the state by joint name. As in the viewer
 bag of `dsmc_analyze` (dsmc_ros.analysis.viewer), every bag timestamp is the header stamp
 (simulation time; t = 0 as `FIRST_STAMP_NS`), so Foxglove's timeline is the run's.
@@ -23,24 +25,39 @@ does not load, a state without the model's joints are logged and skipped.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 import time
 from typing import Any, Final
 
 import numpy as np
 
-from ..analysis.robot import description_sha256, plant_model
+from ..analysis.robot import description_sha256, is_urdf_plant, plant_model
 from ..analysis.viewer import FIRST_STAMP_NS, VIEWER_TIMESTAMP_MEANING
 from ..bag import BagError, BagWriter, TIMESTAMP_KEY
 from ..bag.viewer import DEFAULT_RATE, ViewerRate, ViewerTopics
 from ..core.kinematics import Kinematics
+from ..params import ConfigError, plant_config
 from ..runkey.cdr import JointStateCdrReader
 
 RECORD_WAIT: Final = 3.0
 """Without a key: how long a text waits for the plant's record that names it [s]."""
 MAX_PENDING: Final = 200_000
 """Most due states kept while the model is not known yet (40 min of a run at 50 Hz)."""
+
+
+def _closed_form(values: Mapping[str, Any]) -> Any:
+    """Return the paper's arm in closed form if the plant's record says it ran it, else None.
+
+    Its text is the same arm as a URDF (dsmc_ros.params.robots.robot_description_text), but
+    the closed form needs no pinocchio in the recorder (50 MiB, for kinematics it has).
+    """
+    if is_urdf_plant(values):
+        return None
+    try:
+        return plant_config(values).model
+    except (ConfigError, KeyError, TypeError, ValueError):
+        return None
 
 
 class LiveViewer:
@@ -121,7 +138,9 @@ class LiveViewer:
             return False
         values = (getattr(self._record, 'values', None)
                   or {'locked_joints': [], 'locked_positions': []})
-        model = plant_model(text, values)
+        model = _closed_form(values) if self._record is not None else None
+        if model is None:
+            model = plant_model(text, values)
         try:
             if model is None:
                 raise ValueError("the plant's robot_description does not load")

@@ -2,8 +2,9 @@
 
 Read back with mcap and mcap-ros2-support (Foxglove's libraries), not with this package's
 reader: the tool frame composed from /tf_static and /tf at random samples is the forward
-kinematics of the signed state of that stamp to 1e-9, by another route than the recorder's
-(pinocchio on the plant's URDF): the paper's closed form, UR's DH tables for the UR5.
+kinematics of the signed state of that stamp to 1e-9, by another route than the recorder's:
+for the paper's arm (the recorder: its closed form) the plant's URDF under pinocchio, for the
+UR5 (the recorder: pinocchio) UR's DH tables.
 A stranger's states and robot_description (no tag) never reach the viewer bag.
 """
 from __future__ import annotations
@@ -16,8 +17,8 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from dsmc_ros.analysis.viewer import FIRST_STAMP_NS
 from dsmc_ros.bag.viewer import DEFAULT_RATE
-from dsmc_ros.core.kinematics import paper_arm_frames
-from dsmc_ros.core.two_link_arm import ArmParameters
+from dsmc_ros.core.kinematics import Kinematics
+from dsmc_ros.core.robot_model import load_urdf_model
 from dsmc_ros.interface import (
     description_sha256, PLANT_NODE, ROBOT_DESCRIPTION_SHA256, viewer_bag_path)
 from dsmc_ros.nodes.authentication import PLANT_PARAMETERS, STATE
@@ -57,10 +58,9 @@ def record_until(recorder: Recorder, condition: Any, timeout: float = 15.0) -> b
 def _plant(arm: str) -> tuple[dict[str, Any], tuple[str, ...], Any]:
     """Return the plant's parameter values, its joints and the tool pose by another route."""
     values = defaults(PLANT_NODE)
-    if arm == 'paper':
-        params = ArmParameters(m1=values['m1'], m2=values['m2'], l1=values['l1'],
-                               l2=values['l2'])
-        return values, ('joint1', 'joint2'), lambda q: paper_arm_frames(params, q)['tool']
+    if arm == 'paper':  # the recorder's closed form against the plant's URDF under pinocchio
+        check = Kinematics.of(load_urdf_model(robot_description_text(values)))
+        return values, ('joint1', 'joint2'), check.tool_pose
     values['robot_description_file'] = str(UR5_URDF)
     joints = ur5_model().joint_names
     values['joints'] = list(joints)
