@@ -120,8 +120,13 @@ def test_the_recorders_viewer_bag_moves_the_plants_arm_only(
             states = plant.create_publisher(JointState, 'joint_states', PUBLISHER_QOS)
             forged_states = stranger.create_publisher(JointState, '/joint_states',
                                                       PUBLISHER_QOS)
+            # the plant's latched text and record have come (a run's plant publishes them
+            # before it waits for its subscribers), and the states' subscription matched
             assert record_until(recorder, lambda: states.get_subscription_count() >= 1
-                                and recorder.message_counts['/robot_description'] == 2)
+                                and forged_states.get_subscription_count() >= 1
+                                and recorder.message_counts['/robot_description'] == 2
+                                and recorder.message_counts['/dsmc_plant/parameter_changes']
+                                == 2)
             for k in range(SAMPLES):
                 if k % 10 == 0:  # the stranger's state first, at the same stamp
                     forged_states.publish(_state(joints, np.zeros(len(joints)), k))
