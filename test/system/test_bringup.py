@@ -4,6 +4,7 @@ import signal
 import subprocess
 import sys
 
+from harness.mcap_read import read_mcap
 from harness.processes import node_env
 
 
@@ -32,3 +33,13 @@ def test_bringup_paper_short(tmp_path: Path, ros_env: dict[str, str],
     assert '[bringup] summary:' in output
     assert 'plant       exited 0' in output
     assert (tmp_path / 'tmp' / 'analysis' / 'metrics.json').is_file(), output
+    # the recorder's viewer bag beside the bag, and where to look at the end of the summary
+    messages, _ = read_mcap(tmp_path / 'tmp' / 'bag_viewer')
+    assert len(messages['/tf']) == 11 and len(messages['/robot_description']) == 1  # 50 Hz
+    summary = output.split('[bringup] summary:')[1].splitlines()
+    analysis = tmp_path / 'tmp' / 'analysis'
+    assert summary[-3:] == [
+        f'[bringup]   viewer bag  {tmp_path / "tmp" / "bag_viewer"} (Foxglove, RViz: '
+        'docs/visualisation.md)',
+        f'[bringup]   report      {analysis / "report.html"}',
+        f'[bringup]   animation   {analysis / "animation.gif"}'], output
