@@ -6,9 +6,11 @@
 Feeds `LiveViewer` (dsmc_ros.nodes.recorder_viewer) the serialized joint states of a run at
 Ts = --sample-time, as the recorder's hot loop does, and times separately:
 
-- the hot path: `LiveViewer.state` per joint state (a stamp against the 50 Hz schedule);
-- the housekeeping: `write_pending` (q from the CDR, the forward kinematics, a TFMessage
-  serialized and written), per /tf message and per sample;
+- the hot path: `LiveViewer.state` per joint state (a stamp against the 50 Hz schedule) and
+  `LiveViewer.reference` per reference (a dict look-up);
+- the housekeeping: `write_pending` (q, qd and tau from the CDR, the forward kinematics, a
+  TFMessage and a JointState of e and tau serialized and written), per /tf message and per
+  sample;
 
 against the recorder's own work per sample: 6 messages (joint_states, joint_commands,
 effort commands, reference, sliding surface, /clock) written to an MCAP bag with
@@ -78,9 +80,10 @@ def main() -> int:
         started = time.process_time()
         for stamp, data in run:
             viewer.state(data, stamp)
+            viewer.reference(data, stamp)  # (the reference: a JointState of the same stamp)
         hot = time.process_time() - started
         started = time.process_time()
-        viewer.write_pending()
+        viewer.write_pending(final=True)
         housekeeping = time.process_time() - started
         viewer.close()
         with BagWriter(Path(folder) / 'bag') as writer:
@@ -92,9 +95,10 @@ def main() -> int:
                     writer.write(connection, stamp, data)
             recording = time.process_time() - started
     samples = len(run)
-    tf = viewer.tf_messages - 1
+    tf = viewer.tf_messages
     per_sample = 1e6 / samples
-    print(f'{args.arm} arm, {samples} samples at Ts = {args.sample_time:g} s, {tf} /tf messages')
+    print(f'{args.arm} arm, {samples} samples at Ts = {args.sample_time:g} s, {tf} /tf and '
+          f'{viewer.tracking_messages} tracking messages')
     print(f'  recording (bag writes, {MESSAGES_PER_SAMPLE} messages): '
           f'{recording * per_sample:.2f} us/sample')
     print(f'  viewer, hot path:     {hot * per_sample:.3f} us/sample')

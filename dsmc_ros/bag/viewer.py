@@ -82,12 +82,6 @@ def quaternion(rotation: NDArray[np.float64]) -> tuple[float, float, float, floa
     return float(x * norm), float(y * norm), float(z * norm), float(w * norm)
 
 
-def _stamp(stamp_ns: int) -> object:
-    types = _TYPESTORE.types
-    return types['builtin_interfaces/msg/Time'](sec=stamp_ns // 1_000_000_000,
-                                                nanosec=stamp_ns % 1_000_000_000)
-
-
 _UINT32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 _POSE = struct.Struct('<7d')
@@ -133,14 +127,23 @@ def string_cdr(text: str) -> bytes:
 
 def joint_state_cdr(names: Sequence[str], stamp_ns: int, position: Sequence[float] = (),
                     velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bytes:
-    """Return a sensor_msgs/JointState as CDR bytes."""
-    types = _TYPESTORE.types
-    message = types[VIEWER_TRACKING.msgtype](
-        header=types['std_msgs/msg/Header'](stamp=_stamp(stamp_ns), frame_id=''),
-        name=list(names), position=np.asarray(position, dtype=np.float64),
-        velocity=np.asarray(velocity, dtype=np.float64),
-        effort=np.asarray(effort, dtype=np.float64))
-    return bytes(_TYPESTORE.serialize_cdr(message, VIEWER_TRACKING.msgtype))
+    """Return a sensor_msgs/JointState (frame_id '') as CDR bytes, written field by field."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    buffer = bytearray(b'\x00\x01\x00\x00')
+    buffer.extend(_STAMP.pack(sec, nanosec))
+    _cdr_string(buffer, '')
+    _pad(buffer, 4)
+    buffer.extend(_UINT32.pack(len(names)))
+    for name in names:
+        _cdr_string(buffer, name)
+    for values in (position, velocity, effort):
+        doubles = [float(v) for v in values]
+        _pad(buffer, 4)
+        buffer.extend(_UINT32.pack(len(doubles)))
+        if doubles:
+            _pad(buffer, 8)
+            buffer.extend(struct.pack(f'<{len(doubles)}d', *doubles))
+    return bytes(buffer)
 
 
 class ViewerRate:

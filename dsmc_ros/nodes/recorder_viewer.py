@@ -7,7 +7,10 @@ checks decide: with a run key only messages whose tag is right reach it):
 - `record`: the plant's parameter_changes messages (signed with a key): the initial record
   names the SHA-256 of the plant's text and holds its locked joints and g;
 - `state`: each new joint state; the hot path only compares its stamp with the viewer's
-  schedule (`ViewerRate`, 50 Hz of simulation time) and keeps the bytes of a due one.
+  schedule (`ViewerRate`, 50 Hz of simulation time) and keeps the bytes of a due one (and of
+  the state after it, whose effort is tau(k));
+- `reference`: each new reference of the controller, kept if its stamp is a due state's
+  (qd(k), for e(k) = q(k) - qd(k)).
 
 `write_pending` (the recorder's housekeeping, and `close`) does the rest outside the hot path:
 it takes the model as the analysis does (dsmc_ros.analysis.robot): the text whose SHA-256 is
@@ -17,7 +20,7 @@ for a plant whose record says it ran the paper's closed form, that closed form w
 record's m1, m2, l1, l2 (the same arm, without pinocchio). Then it opens the viewer bag
 (MCAP, a new folder beside the recorded bag), writes /robot_description and /tf_static once
 and /tf for every kept state: `Kinematics.of(model).transforms(q)`, q read from the state by
-joint name. As in the viewer bag of `dsmc_analyze` (dsmc_ros.analysis.viewer), every bag
+joint name, and /dsmc_viewer/tracking (e, tau) where its reference and next state came. As in the viewer bag of `dsmc_analyze` (dsmc_ros.analysis.viewer), every bag
 timestamp is the header stamp (simulation time; t = 0 as `FIRST_STAMP_NS`), so Foxglove's
 timeline is the run's.
 
@@ -43,6 +46,9 @@ from ..runkey.cdr import JointStateCdrReader
 
 RECORD_WAIT: Final = 3.0
 """Without a key: how long a text waits for the plant's record that names it [s]."""
+TRACKING_WAIT: Final = 3
+"""Due states after a state that still lacks its reference or next state: then it is written
+without /dsmc_viewer/tracking (60 ms of simulation time at 50 Hz)."""
 MAX_PENDING: Final = 200_000
 """Most due states kept while the model is not known yet (40 min of a run at 50 Hz)."""
 
@@ -85,8 +91,12 @@ class LiveViewer:
         self._rate = ViewerRate(rate)
         self._texts: list[tuple[str, float]] = []  # (text, when it came)
         self._record: Any = None
-        self._pending: list[tuple[int, bytes]] = []
+        # per due state: [stamp, its CDR, the reference of its stamp, the next state's CDR]
+        self._pending: list[list[Any]] = []
+        self._by_stamp: dict[int, list[Any]] = {}  # due states still without their reference
+        self._last: list[Any] | None = None  # the due state still without its next state
         self._reader = JointStateCdrReader()
+        self._reference_reader = JointStateCdrReader()
         self._kinematics: Kinematics | None = None
         self._columns: dict[tuple[bytes, ...], list[int] | None] = {}
         self._writer: BagWriter | None = None
@@ -94,13 +104,30 @@ class LiveViewer:
         self.failed = False
         """The viewer bag cannot be written (or no model loads): nothing more is done."""
         self.tf_messages = 0
+        self.tracking_messages = 0
         self.skipped = 0
         """Due states without the model's joints or with a state that is not finite."""
 
     def state(self, data: bytes, stamp_ns: int) -> None:
-        """Keep a joint state's CDR if a /tf message is due at its stamp (the hot path)."""
+        """Keep a joint state's CDR if a /tf message is due at its stamp (the hot path).
+
+        The state after a due one is kept with it: its effort is the torque held after the due
+        state (tau(k), as the analysis reads it: dsmc_ros.analysis.recorded).
+        """
+        if self._last is not None:
+            self._last[3] = data
+            self._last = None
         if self._rate.due(stamp_ns) and len(self._pending) < MAX_PENDING:
-            self._pending.append((stamp_ns, data))
+            entry = [stamp_ns, data, None, None]
+            self._pending.append(entry)
+            self._by_stamp[stamp_ns] = entry
+            self._last = entry
+
+    def reference(self, data: bytes, stamp_ns: int) -> None:
+        """Keep the controller's reference of a due state's stamp (qd(k), for e(k))."""
+        entry = self._by_stamp.pop(stamp_ns, None)
+        if entry is not None:
+            entry[2] = data
 
     def description(self, data: bytes) -> None:
         """Note a /robot_description text."""
@@ -152,7 +179,8 @@ class LiveViewer:
             self._give_up(f'no viewer bag: {error}')
             return False
         self._writer, self._kinematics = writer, kinematics
-        topics = self._topics = ViewerTopics(writer, rate=1e9 / self._rate.period_ns)
+        topics = self._topics = ViewerTopics(writer, rate=1e9 / self._rate.period_ns,
+                                             tracking=True)
         topics.write_description(kinematics.description, first_stamp)
         topics.write_static(kinematics.static_transforms(), first_stamp, first_stamp)
         self._texts.clear()
@@ -163,6 +191,8 @@ class LiveViewer:
     def _give_up(self, reason: str) -> None:
         self.failed = True
         self._pending.clear()
+        self._by_stamp.clear()
+        self._last = None
         self._log('warning', reason)
         if self._writer is not None:
             writer, self._writer = self._writer, None
@@ -171,9 +201,13 @@ class LiveViewer:
             except BagError:
                 pass
 
-    def _q(self, data: bytes) -> np.ndarray | None:
-        """Return the model's q from a joint state's CDR, or None (joints missing, not finite)."""
-        view = self._reader.read(data)
+    def _q(self, data: bytes | None, reader: JointStateCdrReader | None = None,
+           field: str = 'position') -> np.ndarray | None:
+        """Return the model's q (or another field) from a JointState's CDR, else None.
+
+        None: no message, the model's joints are not all in it, or a value is not finite.
+        """
+        view = None if data is None else (reader or self._reader).read(data)
         if view is None:
             return None
         columns = self._columns.get(view.name, ())
@@ -184,14 +218,19 @@ class LiveViewer:
             columns = ([names.index(n) for n in wanted] if all(n in names for n in wanted)
                        else None)
             self._columns[view.name] = columns
-        position = np.frombuffer(view.position, dtype='<f8')
-        if columns is None or len(position) != len(view.name):
+        values = np.frombuffer(getattr(view, field), dtype='<f8')
+        if columns is None or len(values) != len(view.name):
             return None
-        q = position[columns]
+        q = values[columns]
         return q if np.isfinite(q).all() else None
 
-    def write_pending(self) -> None:
-        """Write /tf for the states kept so far (once the model is known)."""
+    def write_pending(self, final: bool = False) -> None:
+        """Write /tf (and /dsmc_viewer/tracking) for the states kept so far.
+
+        Once the model is known. A state waits for its reference and the next state (a few ms
+        later) while fewer than `TRACKING_WAIT` due states came after it, unless `final`;
+        then its /tf is written alone.
+        """
         if self.failed or not self._pending:
             return
         if self._writer is None:
@@ -199,10 +238,18 @@ class LiveViewer:
             if not self._open(first):
                 return
         assert self._topics is not None and self._kinematics is not None
-        pending, self._pending = self._pending, []
+        pending = self._pending
+        ready = len(pending)
+        if not final:
+            while ready and (pending[ready - 1][2] is None or pending[ready - 1][3] is None) \
+                    and len(pending) - ready < TRACKING_WAIT:
+                ready -= 1
+        self._pending = pending[ready:]
         transforms = self._kinematics.transforms
+        joints = self._kinematics.joint_names
         try:
-            for stamp, data in pending:
+            for stamp, data, reference, following in pending[:ready]:
+                self._by_stamp.pop(stamp, None)
                 q = self._q(data)
                 if q is None:
                     self.skipped += 1
@@ -210,6 +257,12 @@ class LiveViewer:
                 stamp = stamp or FIRST_STAMP_NS  # Foxglove's URDF layer owns stamp 0
                 self._topics.write_tf(transforms(q), stamp, stamp)
                 self.tf_messages += 1
+                qd = self._q(reference, self._reference_reader)
+                tau = self._q(following, field='effort')
+                if qd is not None and tau is not None:
+                    self._topics.write_tracking(joints, (q - qd).tolist(), tau.tolist(), stamp,
+                                                stamp)
+                    self.tracking_messages += 1
         except BagError as error:
             self._give_up(f'the viewer bag cannot be written: {error}')
 
@@ -224,7 +277,7 @@ class LiveViewer:
 
     def close(self) -> None:
         """Write what is kept and close the viewer bag (metadata.yaml, MCAP summary)."""
-        self.write_pending()
+        self.write_pending(final=True)
         if self._writer is None:
             if not self.failed and self._pending:
                 self._log('warning', "no viewer bag: the plant's robot_description (named by "
@@ -236,6 +289,7 @@ class LiveViewer:
         except BagError as error:
             self._log('warning', f'the viewer bag cannot be closed: {error}')
             return
+        skipped = (f" ({self.skipped} states without the model's joints skipped)"
+                   if self.skipped else '')
         self._log('info', f'Closed the viewer bag {self.path} with {self.tf_messages} /tf '
-                  'messages' + (f" ({self.skipped} states without the model's joints "
-                                'skipped)' if self.skipped else ''))
+                  f'and {self.tracking_messages} tracking messages{skipped}')

@@ -26,7 +26,8 @@ read from their CDR, not deserialized): the distinct stamps, and the final count
 
 The viewer bag (parameter `viewer_bag`, on by default): beside the bag, `<bag_path>_viewer`
 gets /robot_description, /tf_static and /tf from the joint states that count (with a key, the
-signed ones only) and the plant's robot_description (dsmc_ros.nodes.recorder_viewer). The hot
+signed ones only) and the plant's robot_description, and e and tau from them and the
+controller's reference (dsmc_ros.nodes.recorder_viewer). The hot
 path only compares a counted state's stamp with the viewer's 50 Hz schedule; the kinematics
 and the writing run in `housekeeping`.
 """
@@ -59,8 +60,8 @@ from ..bag import BagError, BagWriter, STORAGE_PLUGINS
 from ..interface import (
     CONTROLLER_NODE, CONTROLLER_SAMPLE_TOPICS, DIAGNOSTICS, format_matched_line,
     format_recorded_line, JOINT_STATES, PARAMETER_EVENTS, PLANT_NODE, PLANT_PARAMETER_CHANGES,
-    PLANT_SAMPLE_TOPICS, RECORDER_NODE, ROBOT_DESCRIPTION, ROLE_CONTROLLER, ROLE_PLANT,
-    STAMPED_TOPICS, TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS, viewer_bag_path)
+    PLANT_SAMPLE_TOPICS, RECORDER_NODE, REFERENCE, ROBOT_DESCRIPTION, ROLE_CONTROLLER,
+    ROLE_PLANT, STAMPED_TOPICS, TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS, viewer_bag_path)
 from ..params import RECORDER_PARAMETERS
 from ..runkey import read_key_file, Tagger
 
@@ -442,6 +443,7 @@ class Recorder(Node):
             self._stamps[resolved] = [0, 0, -1]
         if self.viewer is not None:
             for name, hook in ((JOINT_STATES.name, self.viewer.state),
+                               (REFERENCE.name, self.viewer.reference),
                                (ROBOT_DESCRIPTION.name, self.viewer.description),
                                (PLANT_PARAMETER_CHANGES.name, self.viewer.record)):
                 if self.resolve_topic_name(name) == resolved:

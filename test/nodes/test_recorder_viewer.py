@@ -21,7 +21,7 @@ from dsmc_ros.core.kinematics import Kinematics
 from dsmc_ros.core.robot_model import load_urdf_model
 from dsmc_ros.interface import (
     description_sha256, PLANT_NODE, ROBOT_DESCRIPTION_SHA256, viewer_bag_path)
-from dsmc_ros.nodes.authentication import PLANT_PARAMETERS, STATE
+from dsmc_ros.nodes.authentication import PLANT_PARAMETERS, REFERENCE_OUT, STATE
 from dsmc_ros.nodes.parameter_record import RECORD_QOS
 from dsmc_ros.nodes.recorder import Recorder
 from dsmc_ros.nodes.robot_description import DESCRIPTION_QOS
@@ -83,9 +83,10 @@ def _record(values: dict[str, Any], text: str, tagger: Tagger | None) -> Diagnos
     return message
 
 
-def _state(joints, q, k: int) -> JointState:
+def _state(joints, q, k: int, effort=None) -> JointState:
     message = JointState(name=list(joints), position=[float(v) for v in q],
-                         velocity=[0.0] * len(joints), effort=[0.0] * len(joints))
+                         velocity=[0.0] * len(joints),
+                         effort=[0.0] * len(joints) if effort is None else list(effort))
     message.header.stamp.sec, message.header.stamp.nanosec = divmod(k * 1_000_000, 10**9)
     return message
 
@@ -99,6 +100,8 @@ def test_the_recorders_viewer_bag_moves_the_plants_arm_only(
     tagger = Tagger(write_key_file(key_file))
     rng = np.random.default_rng(5)
     q = rng.uniform(-np.pi, np.pi, (SAMPLES, len(joints)))
+    qd = q + rng.uniform(-0.1, 0.1, q.shape)  # the controller's reference
+    tau = rng.uniform(-50.0, 50.0, q.shape)  # state k carries the torque held before it
     with ros_context(fresh_domain_id) as context:
         plant = Node('dsmc_plant', context=context)
         stranger = Node('dsmc_plant', namespace='/elsewhere', context=context)
@@ -118,23 +121,35 @@ def test_the_recorders_viewer_bag_moves_the_plants_arm_only(
                 Parameter('bag_path', value=str(tmp_path / 'bag')),
                 Parameter('key_file', value=str(key_file))])
             states = plant.create_publisher(JointState, 'joint_states', PUBLISHER_QOS)
+            references = plant.create_publisher(JointState, 'dsmc_controller/reference',
+                                                PUBLISHER_QOS)
+            forged_references = stranger.create_publisher(
+                JointState, '/dsmc_controller/reference', PUBLISHER_QOS)
             forged_states = stranger.create_publisher(JointState, '/joint_states',
                                                       PUBLISHER_QOS)
             # the plant's latched text and record have come (a run's plant publishes them
             # before it waits for its subscribers), and the states' subscription matched
             assert record_until(recorder, lambda: states.get_subscription_count() >= 1
                                 and forged_states.get_subscription_count() >= 1
+                                and references.get_subscription_count() >= 1
+                                and forged_references.get_subscription_count() >= 1
                                 and recorder.message_counts['/robot_description'] == 2
                                 and recorder.message_counts['/dsmc_plant/parameter_changes']
                                 == 2)
             for k in range(SAMPLES):
                 if k % 10 == 0:  # the stranger's state first, at the same stamp
                     forged_states.publish(_state(joints, np.zeros(len(joints)), k))
-                message = _state(joints, q[k], k)
+                message = _state(joints, q[k], k, tau[k - 1] if k else None)
                 tagger.sign(STATE, message)
                 states.publish(message)
+                if k % 10 == 0:
+                    forged_references.publish(_state(joints, q[k], k))
+                reference = _state(joints, qd[k], k)
+                tagger.sign(REFERENCE_OUT, reference)
+                references.publish(reference)
             assert record_until(recorder, lambda: recorder.message_counts['/joint_states']
-                                == SAMPLES + SAMPLES // 10)
+                                == SAMPLES + SAMPLES // 10 and recorder.message_counts[
+                                    '/dsmc_controller/reference'] == SAMPLES + SAMPLES // 10)
             recorder.housekeeping()
         finally:
             if recorder is not None:
@@ -166,3 +181,12 @@ def test_the_recorders_viewer_bag_moves_the_plants_arm_only(
         k = index * period_ms
         pose = tool_in_root(static, tf[index][1], 'base_link', tool)
         assert np.abs(pose - expected(q[k])).max() < 1e-9, k
+    # e(k) = q(k) - qd(k) of the signed reference, tau(k) the effort of the state after k
+    tracking = messages['/dsmc_viewer/tracking']
+    assert len(tracking) == len(tf)
+    for index in rng.choice(len(tracking), 8, replace=False):
+        k = index * period_ms
+        log_time, message = tracking[index]
+        assert log_time == stamps[index] and list(message.name) == list(joints)
+        assert np.array_equal(message.position, q[k] - qd[k]), k
+        assert np.array_equal(message.effort, tau[k]), k

@@ -43,7 +43,7 @@ def test_without_a_key_or_record_the_first_text_is_taken_after_the_wait(
     live.close()
     messages, _ = read_mcap(tmp_path / 'viewer')
     assert len(messages['/tf']) == 10 and live.tf_messages == 10
-    assert logs[-1][0] == 'info' and 'with 10 /tf messages' in logs[-1][1]
+    assert logs[-1][0] == 'info' and 'with 10 /tf and 0 tracking messages' in logs[-1][1]
 
 
 def test_with_a_key_only_the_text_the_record_names_is_taken(tmp_path: Path) -> None:

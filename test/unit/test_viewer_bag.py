@@ -11,7 +11,8 @@ import re
 
 from dsmc_ros.analysis.viewer import FIRST_STAMP_NS, viewer_rows, write_viewer_bag
 from dsmc_ros.bag import BagWriter, read_bag
-from dsmc_ros.bag.viewer import DEFAULT_RATE, quaternion, tf_message_cdr, ViewerTopics
+from dsmc_ros.bag.viewer import (
+    DEFAULT_RATE, joint_state_cdr, quaternion, tf_message_cdr, ViewerTopics)
 from dsmc_ros.core.kinematics import Kinematics, relative_placement
 from dsmc_ros.core.robot_model import load_urdf_model
 from harness.mcap_read import pose_of, read_mcap, tool_in_root
@@ -175,6 +176,27 @@ def test_the_tf_encoding_is_the_bytes_of_rosbags_serializer(frames, stamp, seed)
         for parent, child, pose in transforms])
     expected = bytes(store.serialize_cdr(message, 'tf2_msgs/msg/TFMessage'))
     assert tf_message_cdr(transforms, stamp) == expected
+
+
+@settings(max_examples=50, deadline=None)
+@given(names=st.lists(st.text(max_size=10), max_size=4), stamp=st.integers(0, 2**31 * 10**9 - 1),
+       data=st.data())
+def test_the_joint_state_encoding_is_the_bytes_of_rosbags_serializer(names, stamp, data):
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = store.types
+    floats = st.lists(st.floats(allow_nan=False), min_size=len(names), max_size=len(names))
+    position, velocity = data.draw(floats), data.draw(st.sampled_from([[], names and [1.5]]))
+    effort = data.draw(floats)
+    sec, nanosec = divmod(stamp, 10**9)
+    message = types['sensor_msgs/msg/JointState'](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=''),
+        name=list(names), position=np.array(position, dtype=np.float64),
+        velocity=np.array(velocity or [], dtype=np.float64),
+        effort=np.array(effort, dtype=np.float64))
+    expected = bytes(store.serialize_cdr(message, 'sensor_msgs/msg/JointState'))
+    assert joint_state_cdr(names, stamp, position, velocity or [], effort) == expected
 
 
 def test_the_foxglove_layout_plots_what_the_viewer_bag_holds(tmp_path, ur5):
