@@ -20,9 +20,10 @@ for a plant whose record says it ran the paper's closed form, that closed form w
 record's m1, m2, l1, l2 (the same arm, without pinocchio). Then it opens the viewer bag
 (MCAP, a new folder beside the recorded bag), writes /robot_description and /tf_static once
 and /tf for every kept state: `Kinematics.of(model).transforms(q)`, q read from the state by
-joint name, and /dsmc_viewer/tracking (e, tau) where its reference and next state came. As in the viewer bag of `dsmc_analyze` (dsmc_ros.analysis.viewer), every bag
-timestamp is the header stamp (simulation time; t = 0 as `FIRST_STAMP_NS`), so Foxglove's
-timeline is the run's.
+joint name, and /dsmc_viewer/tracking (e, tau) where its reference and next state came. As
+in the viewer bag of `dsmc_analyze` (dsmc_ros.analysis.viewer), every bag timestamp is the
+header stamp (simulation time; t = 0 as `FIRST_STAMP_NS`), so Foxglove's timeline is the
+run's.
 
 Nothing of this ever stops the recording: a viewer bag that cannot be written, a text that
 does not load, a state without the model's joints are logged and skipped.
