@@ -162,8 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               f'{timing.get("latency_max_us")} us ({timing.get("mode")})')
     recorder_viewer = Path(viewer_bag_path(args.bag))
     if (recorder_viewer / 'metadata.yaml').is_file():
-        print(f"{PROG}: the recorder's viewer bag is {recorder_viewer} (/tf of the states it "
-              f'counted); {visual.VIEWER_BAG}/ is rebuilt from the analysed run, with e and tau')
+        print(f"{PROG}: the recorder's viewer bag is {recorder_viewer} (written live from "
+              f'the messages it counted); {visual.VIEWER_BAG}/ is rebuilt from the analysed run')
     model, facts = visual.recorded_run(args.bag, run, args.params)
     return visual.write_visuals(PROG, args, args.output, trajectory, model, metrics,
                                 f'{args.bag.name}: recorded run', facts,

@@ -249,9 +249,9 @@ RECORDER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'shared-memory port stalls its publishers, and Fast DDS may not resume sending '
                   'to a port it found frozen', read_only=True),
     ParameterSpec('viewer_bag', True, 'Also write the companion viewer bag <bag_path>_viewer '
-                  '(MCAP) while recording: /robot_description, /tf_static, and /tf at 50 Hz of '
-                  "simulation time from the plant's (signed) joint states, for Foxglove and RViz",
-                  read_only=True),
+                  '(MCAP) while recording: /robot_description, /tf_static, and /tf and '
+                  '/dsmc_viewer/tracking (e, tau) at 50 Hz of simulation time from the (signed) '
+                  'joint states and references, for Foxglove and RViz', read_only=True),
     KEY_FILE,
 )
 """The recorder's parameters (docs/ros-interface.md documents them by hand)."""
