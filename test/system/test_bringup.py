@@ -36,6 +36,7 @@ def test_bringup_paper_short(tmp_path: Path, ros_env: dict[str, str],
     # the recorder's viewer bag beside the bag, and where to look at the end of the summary
     messages, _ = read_mcap(tmp_path / 'tmp' / 'bag_viewer')
     assert len(messages['/tf']) == 11 and len(messages['/robot_description']) == 1  # 50 Hz
+    assert len(messages['/dsmc_viewer/tracking']) == 10  # the last state has no next one
     summary = output.split('[bringup] summary:')[1].splitlines()
     analysis = tmp_path / 'tmp' / 'analysis'
     assert summary[-3:] == [
