@@ -44,12 +44,14 @@ from rosbags.interfaces import (
 from .authentication import RecordedTags
 from .glue import declare_parameters
 from .presence import Presence
+from .robot_description import MAX_DESCRIPTION_BYTES
 from .waitset import ManualCallbackGroup
 from ..bag import BagError, BagWriter, STORAGE_PLUGINS
 from ..interface import (
     CONTROLLER_NODE, CONTROLLER_SAMPLE_TOPICS, DIAGNOSTICS, format_matched_line,
     format_recorded_line, PARAMETER_EVENTS, PLANT_NODE, PLANT_SAMPLE_TOPICS, RECORDER_NODE,
-    ROLE_CONTROLLER, ROLE_PLANT, STAMPED_TOPICS, TOPIC_TYPES, TRANSIENT_LOCAL_TOPICS)
+    ROBOT_DESCRIPTION, ROLE_CONTROLLER, ROLE_PLANT, STAMPED_TOPICS, TOPIC_TYPES,
+    TRANSIENT_LOCAL_TOPICS)
 from ..params import RECORDER_PARAMETERS
 from ..runkey import read_key_file, Tagger
 
@@ -137,6 +139,8 @@ class Recorder(Node):
         self._queue_depth = values['queue_depth']
         self._flush_period = values['flush_period']
         self._reliable = values['reliable']
+        self._max_bytes = values['max_message_bytes']
+        self.oversized: dict[str, int] = {}  # topic -> messages over its size limit, not written
         key = read_key_file(values['key_file']) if values['key_file'] else None
         self._tags = None if key is None else RecordedTags(Tagger(key))
         # with a key: the tag check of each topic that carries tags, and its failures
@@ -155,7 +159,7 @@ class Recorder(Node):
         self._subscriptions_by_topic: dict[str, Subscription] = {}
         self._qos_by_topic: dict[str, QoSProfile] = {}
         self._matched_publishers: dict[str, int] = {}
-        self._hot: list[tuple[Any, type, Connection, str]] = []
+        self._hot: list[tuple[Any, type, Connection, str, int]] = []
         # per topic: [messages, distinct stamps, last stamp]; stamps of STAMPED_TOPICS only
         self._stamps: dict[str, list[int]] = {}
         self.final_counts: dict[str, int] = {}  # topic -> what its publisher says it sent
@@ -180,7 +184,7 @@ class Recorder(Node):
     @property
     def subscription_handles(self) -> list[Any]:
         """Return the rcl handles of the subscriptions (for a wait set); changes on discovery."""
-        return [handle for handle, _, _, _ in self._hot]
+        return [entry[0] for entry in self._hot]
 
     @property
     def message_counts(self) -> dict[str, int]:
@@ -197,12 +201,15 @@ class Recorder(Node):
         write = self._bag.write
         now_ns = time.time_ns
         taken_count = 0
-        for handle, message_class, connection, topic in self._hot:
+        for handle, message_class, connection, topic, limit in self._hot:
             take = handle.take_message
             counts = self._stamps.get(topic)
             check = self._checks.get(topic)
             while (taken := take(message_class, True)) is not None:
                 data = taken[0]
+                if len(data) > limit:
+                    self._refuse_oversized(topic, len(data), limit)
+                    continue
                 write(connection, now_ns(), data)
                 taken_count += 1
                 if check is not None and not check(data):
@@ -218,6 +225,21 @@ class Recorder(Node):
                 elif topic == self._diagnostics_topic:
                     self._read_final_counts(data)
         return taken_count
+
+    def _size_limit(self, resolved: str) -> int:
+        """Return the largest message of `resolved` written to the bag [bytes]."""
+        if self._max_bytes == 0:
+            return 2**63
+        if resolved == self.resolve_topic_name(ROBOT_DESCRIPTION.name):
+            return max(self._max_bytes, MAX_DESCRIPTION_BYTES + 64)  # + the CDR framing
+        return self._max_bytes
+
+    def _refuse_oversized(self, topic: str, size: int, limit: int) -> None:
+        """Count and log a message too large to write (taken, so it frees its queue slot)."""
+        self.oversized[topic] = self.oversized.get(topic, 0) + 1
+        self.get_logger().warning(
+            f'{topic}: a message of {size} bytes is over max_message_bytes ({limit}): not '
+            f'written ({self.oversized[topic]} so far)', throttle_duration_sec=1.0)
 
     def _read_final_counts(self, data: bytes) -> None:
         """Note what the plant and the controller say they published (their /diagnostics)."""
@@ -299,6 +321,9 @@ class Recorder(Node):
                 self.get_logger().warning(
                     f'{topic}: {unauthenticated} message(s) without the tag of the run key '
                     "(not from the run's nodes): recorded, not counted")
+        for topic, count in self.oversized.items():
+            self.get_logger().warning(
+                f'{topic}: {count} message(s) over max_message_bytes not written')
         for topic, missing in self.shortfall().items():
             self.get_logger().error(
                 f'{topic}: {missing} of the {self.final_counts[topic]} samples its publisher '
@@ -402,7 +427,8 @@ class Recorder(Node):
             callback_group=self._manual_group)
         self._subscriptions_by_topic[resolved] = subscription
         self._qos_by_topic[resolved] = qos
-        self._hot.append((subscription.handle, message_class, connection, resolved))
+        self._hot.append((subscription.handle, message_class, connection, resolved,
+                          self._size_limit(resolved)))
         known = self._known_type(topic)
         if self._tags is not None and known is not None:
             check = self._tags.checker(known[0])

@@ -244,6 +244,11 @@ RECORDER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'slow recorder slows the loop and loses nothing) or best effort (realtime: the '
                   'loop never does work for the recorder; what it cannot take in time is lost '
                   'and counted)', read_only=True),
+    ParameterSpec('max_message_bytes', 1048576, 'Largest message written to the bag [bytes] '
+                  '(robot_description: at least 16 MiB, the largest text the controller takes); '
+                  "a larger one (nobody's arm: a stranger's 100,000-joint JointState) is counted "
+                  'and logged, not written, so a flood of them cannot fill the disk; 0: no limit',
+                  minimum=0, maximum=2**31 - 1, read_only=True),
     ParameterSpec('shared_memory', False, 'Receive over Fast DDS shared memory, or over UDP on '
                   'the loopback only (false): a frozen or starved recorder holding the lock of a '
                   'shared-memory port stalls its publishers, and Fast DDS may not resume sending '

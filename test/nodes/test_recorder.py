@@ -76,6 +76,41 @@ def test_in_process_records_known_and_discovered_topics(
                                                                             [1.0, 2.0]]
 
 
+def test_a_strangers_huge_joint_states_are_counted_and_not_written(
+        tmp_path: Path, fresh_domain_id: int) -> None:
+    """100,000-joint JointStates (3.2 MB each) do not fill the disk; the arm's states do go in."""
+    huge = JointState(name=[f'j{i}' for i in range(100_000)], position=[0.0] * 100_000,
+                      velocity=[0.0] * 100_000)
+    assert len(serialize_message(huge)) > 1_048_576
+    description = String(data='<robot name="big">' + ' ' * 2_000_000 + '</robot>')
+    with ros_context(fresh_domain_id) as context:
+        recorder = make_recorder(context, bag_path=str(tmp_path / 'bag'), storage='mcap',
+                                 topics=['joint_states', 'robot_description'])
+        publisher_node = Node('stranger', context=context)
+        try:
+            states = publisher_node.create_publisher(JointState, 'joint_states', PUBLISHER_QOS)
+            texts = publisher_node.create_publisher(String, 'robot_description', QoSProfile(
+                depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL))
+            assert record_until(recorder, lambda: states.get_subscription_count() >= 1
+                                and texts.get_subscription_count() >= 1)
+            for k in range(6):
+                states.publish(huge)
+                states.publish(joint_state(k))
+            texts.publish(description)  # 2 MB: over the default, under the 16 MiB of a URDF
+            assert record_until(recorder, lambda: recorder.oversized.get('/joint_states') == 6
+                                and recorder.message_counts['/joint_states'] == 6
+                                and recorder.message_counts['/robot_description'] == 1)
+        finally:
+            recorder.close()
+            recorder.destroy_node()
+            publisher_node.destroy_node()
+    recorded = bag.read_bag(tmp_path / 'bag')
+    assert [len(m.name) for _, m in recorded['/joint_states']] == [2] * 6
+    assert recorded['/robot_description'][0][1].data == description.data
+    assert sum(f.stat().st_size for f in (tmp_path / 'bag').iterdir()) < 3_000_000
+
+
 def test_late_recorder_gets_the_transient_local_mass_change(
         tmp_path: Path, fresh_domain_id: int) -> None:
     event_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
