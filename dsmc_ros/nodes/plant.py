@@ -427,9 +427,12 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
             return
         if self._phase == 'starting':
             if now >= self._start_deadline:
+                # two controllers without a run key: the answer came, and was refused
+                ambiguity = self.commands.binding.ambiguity()
+                hint = (f'{ambiguity}; stop one, or give both nodes a run key' if ambiguity
+                        else 'is the controller running with the same sample_time?')
                 self._finish(EXIT_START_TIMEOUT, 'sample 0 was not answered within '
-                             f'start_timeout ({self._values["start_timeout"]:g} s): is the '
-                             'controller running with the same sample_time?')
+                             f'start_timeout ({self._values["start_timeout"]:g} s): {hint}')
             elif now - self._awaiting_since >= START_REPUBLISH_PERIOD:
                 self.diagnostics.counts['republished_states'] += 1
                 self._publish_state()

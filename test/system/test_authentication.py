@@ -18,11 +18,11 @@ import time
 
 from dsmc_ros.bag import read_bag
 from dsmc_ros.core.simulation import simulate
-from dsmc_ros.interface import EXIT_CONFIG, parse_done_line
+from dsmc_ros.interface import EXIT_CONFIG, EXIT_START_TIMEOUT, parse_done_line
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.metrics import compute_metrics
 from dsmc_ros.runkey import write_key_file
-from harness.paths import PAPER, ROOT
+from harness.paths import PAPER, REALTIME, ROOT
 from harness.processes import LoggedProcess, node_env, NodeProcess
 import pytest
 
@@ -221,6 +221,29 @@ def test_without_a_key_two_candidate_controllers_are_refused_and_said(
     done = parse_done_line(plant.output())
     assert done is not None and done.samples == round(DURATION / 1e-4)
     assert 'one publisher of dsmc_controller is left' in plant.output()
+
+
+def test_a_realtime_plant_facing_two_candidates_names_them_when_it_gives_up(
+        tmp_path: Path, ros_env: dict[str, str]) -> None:
+    """No key, realtime: neither controller is bound, so sample 0 is never answered (exit 4)."""
+    env = node_env(ros_env)
+    realtime = ['--params-file', str(REALTIME)]
+    controller = NodeProcess('controller', 'dsmc_ros.nodes.controller', realtime, env, tmp_path)
+    impostor = start_impostor('zero_controller', ros_env, tmp_path)
+    plant = NodeProcess('plant', 'dsmc_ros.nodes.plant',
+                        realtime + ['-p', 'start_timeout:=4.0', '-p', 'start_subscribers:=2'],
+                        env, tmp_path)
+    try:
+        code = plant.process.wait(RUN_TIMEOUT)
+    finally:
+        impostor.stop(signal.SIGKILL)
+        plant.stop(signal.SIGKILL)
+        controller.stop(signal.SIGINT)
+    log = plant.output()
+    assert code == EXIT_START_TIMEOUT, log[-3000:]
+    line = next(line for line in log.splitlines() if 'was not answered within' in line)
+    assert '2 publishers of /joint_commands named dsmc_controller and no run key' in line, line
+    assert 'give both nodes a run key' in line and 'same sample_time' not in line, line
 
 
 def test_a_bad_key_file_stops_each_node_with_exit_code_2_in_one_line(
