@@ -68,17 +68,22 @@ def timed_progress(label: str, quiet: bool = False) -> Callable[[int, int], None
     """Return progress(done, total) that prints on stderr once PROGRESS_AFTER s have passed."""
     started = time.monotonic()
     shown = [False]
+    terminal = sys.stderr.isatty()
+    next_line = [started + PROGRESS_AFTER]  # a log (not a terminal): a line per PROGRESS_AFTER
 
     def progress(done: int, total: int) -> None:
-        if quiet or (not shown[0] and time.monotonic() - started < PROGRESS_AFTER
-                     and done < total):
+        now = time.monotonic()
+        if quiet or (not shown[0] and now - started < PROGRESS_AFTER and done < total):
             return
         if not shown[0] and done == total:
             return  # finished before the delay: nothing to show
         shown[0] = True
-        sys.stderr.write(f'\r  {label}: {done}/{total} frames ({100.0 * done / total:.0f} %)')
-        if done == total:
-            sys.stderr.write('\n')
+        text = f'  {label}: {done}/{total} frames ({100.0 * done / total:.0f} %)'
+        if terminal:
+            sys.stderr.write('\r' + text + ('\n' if done == total else ''))
+        elif done == total or now >= next_line[0]:
+            next_line[0] = now + PROGRESS_AFTER
+            sys.stderr.write(text + '\n')
         sys.stderr.flush()
 
     return progress

@@ -123,6 +123,7 @@ def test_dsmc_sim_writes_the_animation_and_the_report_when_asked(tmp_path, capsy
                      '--animation']) == 0
     captured = capsys.readouterr()
     assert 'animation: 13/13 frames (100 %)' in captured.err
+    assert '\r' not in captured.err  # not a terminal (a log): whole lines
     assert 'wrote animation.gif (13 frames' in captured.out and 'report.html' in captured.out
     assert (output / 'animation.gif').stat().st_size > 10_000
     report = (output / 'report.html').read_text()
