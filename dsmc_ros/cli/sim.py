@@ -31,11 +31,8 @@ from ..results.outputs import summary_lines, write_outputs
 PROG = 'dsmc_sim'
 
 
-def _progress(done: int, total: int) -> None:
-    sys.stderr.write(f'\r  simulated {done}/{total} samples ({100.0 * done / total:.0f} %)')
-    if done == total:
-        sys.stderr.write('\n')
-    sys.stderr.flush()
+def _describe(done: int, total: int) -> str:
+    return f'  simulated {done}/{total} samples ({100.0 * done / total:.0f} %)'
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,7 +75,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         started = time.perf_counter()
         result = simulate(plant, controller, duration=args.duration,
-                          progress=None if args.quiet else _progress)
+                          progress=None if args.quiet else visual.progress_writer(_describe))
         elapsed = time.perf_counter() - started
     except ValueError as error:
         print_error(PROG, str(error))

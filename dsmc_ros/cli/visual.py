@@ -64,29 +64,43 @@ def add_arguments(parser: argparse.ArgumentParser, animation: bool,
                             'for Foxglove and RViz (default: on)')
 
 
-def timed_progress(label: str, quiet: bool = False) -> Callable[[int, int], None]:
-    """Return progress(done, total) that prints on stderr once PROGRESS_AFTER s have passed."""
+def progress_writer(describe: Callable[[int, int], str], delay: float = 0.0,
+                    period: float = PROGRESS_AFTER) -> Callable[[int, int], None]:
+    """Return progress(done, total) that writes describe(done, total) on stderr.
+
+    Nothing before `delay` s (and nothing at all for work done by then). On a terminal the
+    line is rewritten in place; into a log, a whole line at most every `period` s and at the
+    end, so that a log does not get carriage returns run together.
+    """
     started = time.monotonic()
     shown = [False]
     terminal = sys.stderr.isatty()
-    next_line = [started + PROGRESS_AFTER]  # a log (not a terminal): a line per PROGRESS_AFTER
+    next_line = [started]
 
     def progress(done: int, total: int) -> None:
         now = time.monotonic()
-        if quiet or (not shown[0] and now - started < PROGRESS_AFTER and done < total):
+        if not shown[0] and now - started < delay and done < total:
             return
-        if not shown[0] and done == total:
+        if not shown[0] and done == total and delay > 0.0:
             return  # finished before the delay: nothing to show
         shown[0] = True
-        text = f'  {label}: {done}/{total} frames ({100.0 * done / total:.0f} %)'
         if terminal:
-            sys.stderr.write('\r' + text + ('\n' if done == total else ''))
+            sys.stderr.write('\r' + describe(done, total) + ('\n' if done == total else ''))
         elif done == total or now >= next_line[0]:
-            next_line[0] = now + PROGRESS_AFTER
-            sys.stderr.write(text + '\n')
+            next_line[0] = now + period
+            sys.stderr.write(describe(done, total) + '\n')
         sys.stderr.flush()
 
     return progress
+
+
+def timed_progress(label: str, quiet: bool = False) -> Callable[[int, int], None]:
+    """Return progress(done, total) of frames, shown once PROGRESS_AFTER s have passed."""
+    if quiet:
+        return lambda done, total: None
+    return progress_writer(
+        lambda done, total: f'  {label}: {done}/{total} frames ({100.0 * done / total:.0f} %)',
+        PROGRESS_AFTER)
 
 
 def _replace_viewer_bag(path: Path) -> None:
