@@ -224,12 +224,10 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         if not self.configured:  # only services and timers (the watchdog takes the text)
             busy = self._idle_wait_set.wait(min(timeout_ns, int(IDLE_WAIT * 1e9)))
             return False, busy
-        handled = self._take_all()
-        busy = False
-        if not handled and timeout_ns > 0:
-            busy = self._wait_set.wait(timeout_ns)
-            handled = self._take_all()
-        return handled > 0, busy
+        # Wait first: the wait returns at once while a state is queued, and a take that finds
+        # nothing costs as much as one that finds a state (some 20 us in the loop).
+        busy = self._wait_set.wait(timeout_ns) if timeout_ns > 0 else False
+        return self._take_all() > 0, busy
 
     def _take_all(self) -> int:
         """Take and handle every queued joint_states message; return how many."""

@@ -210,8 +210,12 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
             (something was handled, a service or timer is ready for the executor)
 
         """
-        handled = self._take_commands()
-        if self._phase == 'running' and not self.lockstep:
+        ticking = self._phase == 'running' and not self.lockstep
+        # A tick takes the answers that came first; otherwise the wait comes first (it returns
+        # at once while a command is queued; a take that finds nothing costs as much as one
+        # that finds a command).
+        handled = self._take_commands() if ticking else False
+        if ticking:
             now = time.monotonic()
             if self.timing.due(now):
                 self._tick(now)
@@ -227,6 +231,7 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
             # threads): close to a tick, wait for the commands alone.
             wait_set = self._wait_set if self.executor_allowed() else self._command_wait_set
             busy = wait_set.wait(timeout_ns)
+        if not handled:
             handled = self._take_commands()
         return handled, busy
 

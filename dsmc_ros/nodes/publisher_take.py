@@ -106,6 +106,12 @@ class PublisherTake:
                 ctypes.byref(self._message), INITIAL_CAPACITY, ctypes.byref(allocator)) != 0:
             raise OSError('rcutils_uint8_array_init failed')
         self._open = True
+        # made once: a take is on the loop's hot path (the structures stay where they are)
+        self._handle = subscription.handle
+        self._pointer = self._handle.pointer
+        self._message_ref = ctypes.byref(self._message)
+        self._info_ref = ctypes.byref(self._info)
+        self._take = self._rcl.rcl_take_serialized_message
 
     @classmethod
     def create(cls, subscription: Any) -> PublisherTake | None:
@@ -133,10 +139,8 @@ class PublisherTake:
         """
         if not self._open:
             return None
-        with self._subscription.handle:  # keeps rclpy from destroying it meanwhile
-            result = self._rcl.rcl_take_serialized_message(
-                self._subscription.handle.pointer, ctypes.byref(self._message),
-                ctypes.byref(self._info), None)
+        with self._handle:  # keeps rclpy from destroying it meanwhile
+            result = self._take(self._pointer, self._message_ref, self._info_ref, None)
         if result == RCL_RET_SUBSCRIPTION_TAKE_FAILED:
             return None
         if result != RCL_RET_OK:
