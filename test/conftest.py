@@ -90,13 +90,16 @@ def _test_process_keeps_normal_scheduling():
         pytest.fail(f'the test left the test process with scheduling policy {policy}')
 
 
-@pytest.fixture(scope='session')
+@pytest.fixture
 def realtime_rate(tmp_path_factory):
-    """Return config/realtime.yaml at the Ts this machine keeps (harness.realtime_rate)."""
+    """Return config/realtime.yaml at the Ts this machine keeps now (harness.realtime_rate).
+
+    Found right before each test that asks for it: the host's wake-ups change within minutes.
+    """
     from harness.realtime_rate import find_realtime_rate
 
     env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str((_DOMAIN_BASE + 50) % 101)  # outside fresh_domain_id's 40
+    env['ROS_DOMAIN_ID'] = str((_DOMAIN_BASE + 1 + next(_domains) % 40) % 101)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     return find_realtime_rate(tmp_path_factory.mktemp('realtime_rate'), env)

@@ -10,8 +10,9 @@ the same). So the tests run at the smallest Ts of `CANDIDATES` at which the bare
 two busy loops as the tests run it, misses at most `CALIBRATION_MISS_LIMIT` of its deadlines
 (with none of them kept, the largest); they then allow the loop with the fault their own
 share (1 %) beyond what the bare loop missed at that Ts (`miss_limit`): the fault's cost is
-what is tested, not the host's. Found once per test session (some 20 s) and printed, and
-named in the tests' messages.
+what is tested, not the host's. Found right before each such test (8 to 25 s: the host's
+wake-ups change within minutes; a rate found at the start of a session held 0.1 % misses
+there and 15 to 20 % a quarter of an hour later), printed, and named in the tests' messages.
 
 Speed itself is measured by benchmarks/ (ros_loop.py, realtime.py), not here.
 """

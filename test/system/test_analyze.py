@@ -11,6 +11,7 @@ from dsmc_ros.results.files import read_trajectory_csv
 from dsmc_ros.results.metrics import compute_metrics
 from harness.load import busy_loops
 from harness.paths import PAPER
+from harness.realtime_rate import params_with_sample_time
 import numpy as np
 import pytest
 
@@ -60,16 +61,19 @@ def test_recorded_lockstep_run_gives_the_simulators_metrics(tmp_path, ros_env, f
 
 
 def test_a_recorded_realtime_run_reports_its_timing_and_replays_exactly(
-        tmp_path, ros_env, fresh_domain_id, realtime_rate):
+        tmp_path, ros_env, fresh_domain_id):
     """A realtime bag: the loop's timing in metrics.json and timing.png; the plant replays.
 
-    At the Ts this machine keeps beside two busy loops, and beside them (harness.realtime_rate:
-    on a VM whose idle vCPUs wake late, a quiet machine misses more deadlines than a busy one).
+    At Ts = 5 ms, beside two busy loops: what is tested is the report of a realtime run and
+    its replay, which need a complete bag; at 1 ms a host that wakes the machine late
+    (harness.realtime_rate) cost the best-effort recorder a third of the states (on a VM
+    whose idle vCPUs wake late, a quiet machine misses more than a busy one).
     """
     run = tmp_path / 'run'
+    params = params_with_sample_time(0.005, tmp_path / 'realtime_5ms.yaml')
     with busy_loops():
         completed = subprocess.run(
-            [sys.executable, '-m', 'dsmc_ros.cli.bringup', '--params', str(realtime_rate.params),
+            [sys.executable, '-m', 'dsmc_ros.cli.bringup', '--params', str(params),
              '--duration', '2.0', '--domain-id', str(fresh_domain_id), '--output', str(run)],
             env=ros_env, cwd=tmp_path, capture_output=True, text=True, timeout=240)
     output = completed.stdout + completed.stderr
@@ -81,7 +85,7 @@ def test_a_recorded_realtime_run_reports_its_timing_and_replays_exactly(
         assert line in output, line
     loop = json.loads((run / 'analysis' / 'metrics.json').read_text())['loop']
     timing = loop['timing']
-    samples = realtime_rate.samples(2.0)
+    samples = 400
     assert timing['mode'] == 'realtime' and timing['states'] == samples + 1
     assert 0 < timing['latency_p50_us'] <= timing['latency_p99_us'] <= timing['latency_max_us']
     assert 0 < timing['jitter_p50_us'] <= timing['jitter_max_us']
@@ -90,5 +94,5 @@ def test_a_recorded_realtime_run_reports_its_timing_and_replays_exactly(
     assert loop['gaps'] == {}
     # a loaded machine misses deadlines; a loop that keeps up misses few (the targets are in
     # benchmarks/realtime.py; this bound only says the loop ran on time at all)
-    assert timing['deadline_misses'] < 0.2 * samples, (realtime_rate.note, timing)
+    assert timing['deadline_misses'] < 0.2 * samples, timing
     assert (run / 'analysis' / 'timing.png').stat().st_size > 10_000
