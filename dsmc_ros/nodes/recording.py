@@ -27,9 +27,9 @@ read from their CDR, not deserialized): the distinct stamps, and the final count
 The viewer bag (parameter `viewer_bag`, on by default): beside the bag, `<bag_path>_viewer`
 gets /robot_description, /tf_static and /tf from the joint states that count (with a key, the
 signed ones only) and the plant's robot_description, and e and tau from them and the
-controller's reference (dsmc_ros.nodes.recorder_viewer). The hot
-path only compares a counted state's stamp with the viewer's 50 Hz schedule; the kinematics
-and the writing run in `housekeeping`.
+controller's reference (dsmc_ros.nodes.recorder_viewer). The hot path only compares a
+counted state's stamp with the viewer's 50 Hz schedule (a reference's with the due stamps);
+the kinematics and the writing run in `housekeeping`.
 """
 from __future__ import annotations
 
