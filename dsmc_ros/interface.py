@@ -91,6 +91,18 @@ CONTROLLER_PARAMETER_CHANGES: Final = Topic('dsmc_controller/parameter_changes',
                                             'diagnostic_msgs/msg/DiagnosticArray',
                                             '~/parameter_changes')
 """Controller: as PLANT_PARAMETER_CHANGES, for its parameters."""
+JOINT_TRAJECTORY: Final = Topic('dsmc_controller/joint_trajectory',
+                                'trajectory_msgs/msg/JointTrajectory', '~/joint_trajectory')
+"""Anyone -> controller (reference_type joint_trajectory): a trajectory to follow, with JTC's
+semantics (docs/trajectories.md)."""
+CONTROLLER_STATE: Final = Topic('dsmc_controller/controller_state',
+                                'trajectory_msgs/msg/JointTrajectory', '~/controller_state')
+"""Controller (joint_trajectory): JTC's state per answered sample, points [reference,
+feedback, error, output], stamped with the answered state's stamp."""
+TRAJECTORY_OUTCOME: Final = Topic('dsmc_controller/trajectory_outcome',
+                                  'diagnostic_msgs/msg/DiagnosticArray', '~/trajectory_outcome')
+"""Controller (joint_trajectory): one message per trajectory event (accepted, rejected,
+succeeded, aborted, failed, preempted); reliable, transient local."""
 CLOCK: Final = Topic('/clock', 'rosgraph_msgs/msg/Clock')
 """Plant: simulation time t_k, before each joint_states."""
 DIAGNOSTICS: Final = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')

@@ -16,11 +16,15 @@ from ..core.delay import MAX_COMMAND_DELAY
 from ..core.laws import Law, LAW_NAMES
 from ..core.model import STANDARD_GRAVITY
 from ..core.reference import PAPER_AMPLITUDE, PAPER_FREQUENCY, PAPER_OFFSET, PAPER_PHASE
+from ..core.trajectory_spline import INTERPOLATION_METHODS
+from ..core.trajectory_tolerances import STOPPED_VELOCITY_TOLERANCE
 from ..interface import CONTROLLER_NODE, PLANT_NODE, RECORDER_NODE, TOPIC_TYPES
 
 MODES = ('lockstep', 'realtime')
 NOMINAL_MODELS = ('closed_form', 'robot_description')
 """Values of the controller's `nominal_model`."""
+REFERENCE_TYPES = ('sinusoid', 'joint_trajectory')
+"""Values of the controller's `reference_type`."""
 COMMAND_INTERFACES = ('joint_commands', 'effort_commands')
 DEFAULT_JOINTS = ('joint1', 'joint2')
 PAPER_INITIAL_VELOCITY = (0.2 * math.pi, 0.0)
@@ -193,6 +197,37 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   joint_vector=True),
     ParameterSpec('reference_phase', list(PAPER_PHASE), 'Reference phase per joint [rad]',
                   minimum=-100.0, maximum=100.0, joint_vector=True),
+    ParameterSpec('reference_type', REFERENCE_TYPES[0], "Reference: sinusoid = the paper's "
+                  '(reference_offset ... reference_phase); joint_trajectory = '
+                  'trajectory_msgs/JointTrajectory on ~/joint_trajectory and trajectory_file, '
+                  'holding the position measured at start until one comes '
+                  '(docs/trajectories.md)', read_only=True, choices=REFERENCE_TYPES),
+    ParameterSpec('trajectory_file', '', 'joint_trajectory: a trajectory file (YAML with '
+                  "JointTrajectory's fields, or CSV of waypoints) started at sample 0; empty: "
+                  'none', read_only=True),
+    ParameterSpec('trajectory_publishers', [], 'joint_trajectory: nodes whose trajectories '
+                  'are taken (plain or fully qualified names); empty: every publisher, as '
+                  "JTC takes them; others' are rejected (joint_trajectory_publisher)",
+                  read_only=True, element='str'),
+    ParameterSpec('allow_partial_joints_goal', False, "JTC's: accept trajectories of a subset "
+                  'of the joints (the others hold their current command)', read_only=True),
+    ParameterSpec('allow_nonzero_velocity_at_trajectory_end', False, "JTC's: accept a last "
+                  'point with a non-zero velocity', read_only=True),
+    ParameterSpec('interpolation_method', INTERPOLATION_METHODS[0], "JTC's: splines = linear, "
+                  'cubic or quintic per segment by what its points carry; none = steps',
+                  read_only=True, choices=INTERPOLATION_METHODS),
+    ParameterSpec('constraints.stopped_velocity_tolerance', STOPPED_VELOCITY_TOLERANCE,
+                  "JTC's: goal tolerance of every joint's velocity [rad/s] (0: not checked)",
+                  minimum=0.0, maximum=1e6, read_only=True),
+    ParameterSpec('constraints.goal_time', 0.0, "JTC's: time after the last point by which "
+                  'the goal tolerance must be met, else the trajectory fails [s] (0: no '
+                  'limit)', minimum=0.0, maximum=1e6, read_only=True),
+    ParameterSpec('constraints.trajectory', 0.0, "JTC's constraints.<joint>.trajectory: path "
+                  'position tolerance [rad or m], every joint or one per joint (0: not checked)',
+                  minimum=0.0, maximum=1e6, read_only=True, per_joint=True),
+    ParameterSpec('constraints.goal', 0.0, "JTC's constraints.<joint>.goal: goal position "
+                  'tolerance [rad or m], every joint or one per joint (0: not checked)',
+                  minimum=0.0, maximum=1e6, read_only=True, per_joint=True),
     ParameterSpec('nominal_m1', 1.0, 'Nominal m1 of the model in eq. (14) [kg]', **_MASS),
     ParameterSpec('nominal_m2', 1.0, 'Nominal m2 of the model in eq. (14) [kg]', **_MASS),
     ParameterSpec('nominal_l1', 1.0, 'Nominal l1 of the model in eq. (14) [m]', **_LENGTH),

@@ -1,0 +1,88 @@
+"""The controller's trajectory parameters as the core's types (docs/trajectories.md).
+
+`trajectory_settings(values, joints, sample_time, position_limits)` turns the parameters of the
+table (`reference_type`, `trajectory_file`, `allow_partial_joints_goal`,
+`allow_nonzero_velocity_at_trajectory_end`, `interpolation_method`, `constraints.*`) into
+`TrajectorySettings`: the rules, the tolerances and the file's trajectory. The controller node
+and the offline simulator call it alike, so both take a trajectory by the same rules. No rclpy.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from .configs import per_joint_tuple
+from .trajectory_files import load_trajectory
+from ..core.trajectory_points import JointTrajectory, TrajectoryRules
+from ..core.trajectory_tolerances import tolerances_from_constraints, TrajectoryTolerances
+
+
+@dataclass(frozen=True)
+class TrajectorySettings:
+    """What the controller needs to follow trajectories.
+
+    Attributes:
+        rules: Joints, limits and JTC's permissions.
+        interpolation: 'splines' or 'none'.
+        tolerances: Path and goal tolerances, goal_time.
+        file_trajectory: The trajectory of `trajectory_file`, submitted at sample 0, or None.
+
+    """
+
+    rules: TrajectoryRules
+    interpolation: str
+    tolerances: TrajectoryTolerances
+    file_trajectory: JointTrajectory | None
+
+
+def uses_trajectories(values: Mapping[str, Any]) -> bool:
+    """Return True if the controller's reference is `joint_trajectory`."""
+    return values.get('reference_type', 'sinusoid') == 'joint_trajectory'
+
+
+def constraints_of(values: Mapping[str, Any], joints: Sequence[str]) -> dict[str, object]:
+    """Return JTC's `constraints` mapping from the table's `constraints.*` values.
+
+    Raises:
+        ValueError: A per-joint tolerance with neither one value nor one per joint.
+
+    """
+    count = len(joints)
+    path = per_joint_tuple(values.get('constraints.trajectory', 0.0), count,
+                           'constraints.trajectory')
+    goal = per_joint_tuple(values.get('constraints.goal', 0.0), count, 'constraints.goal')
+    constraints: dict[str, object] = {
+        'stopped_velocity_tolerance': float(values.get(
+            'constraints.stopped_velocity_tolerance', 0.01)),
+        'goal_time': float(values.get('constraints.goal_time', 0.0))}
+    for name, trajectory, goal_value in zip(joints, path, goal):
+        constraints[name] = {'trajectory': trajectory, 'goal': goal_value}
+    return constraints
+
+
+def trajectory_settings(values: Mapping[str, Any], joints: Sequence[str],
+                        position_limits: Sequence[tuple[float, float]] | None = None
+                        ) -> TrajectorySettings:
+    """Return the settings of the trajectory parameters in `values`.
+
+    Args:
+        values: The controller's parameter values (the table's names).
+        joints: The controller's joints.
+        position_limits: (lower, upper) per joint (a URDF's <limit>), or None.
+
+    Raises:
+        ValueError: A bad per-joint count, or a trajectory file that cannot be read or is
+            refused (a `TrajectoryFileError` naming the file and line).
+
+    """
+    rules = TrajectoryRules(
+        tuple(joints), None if position_limits is None else tuple(position_limits),
+        allow_partial_joints_goal=bool(values.get('allow_partial_joints_goal', False)),
+        allow_nonzero_velocity_at_trajectory_end=bool(
+            values.get('allow_nonzero_velocity_at_trajectory_end', False)))
+    tolerances = tolerances_from_constraints(joints, constraints_of(values, joints))
+    path = str(values.get('trajectory_file', '') or '')
+    file_trajectory = load_trajectory(path, rules)[0].trajectory if path else None
+    return TrajectorySettings(rules, str(values.get('interpolation_method', 'splines')),
+                              tolerances, file_trajectory)
