@@ -21,6 +21,10 @@ Bad states are rejected (counted on /diagnostics) and never reach the law; a non
 is never published (`non_finite_output`; the law's state stays that of the last answer). The
 status turns WARN while |e| exceeds `error_warn_bound` or ||sigma|| exceeds `sigma_warn_bound`.
 Gains are ROS parameters, validated on set and applied from the next sample on.
+
+With `reference_type: joint_trajectory` the reference is the trajectories of
+`~/joint_trajectory` and `trajectory_file` instead of the sinusoid, with `~/controller_state`
+and `~/trajectory_outcome` (dsmc_ros.nodes.trajectory_input, docs/trajectories.md).
 """
 from __future__ import annotations
 
@@ -45,6 +49,7 @@ from .process import apply_realtime
 from .publisher_take import gid_text
 from .runner import run_node
 from .state_input import StateInput
+from .trajectory_input import attach_trajectory_input, TrajectoryInput
 from .waitset import WaitSet
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
@@ -55,6 +60,7 @@ from ..interface import (
     CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, EXIT_OK,
     EXIT_PEER_MISMATCH, format_controller_done_line, PLANT_LOOP_CONFIG)
 from ..params import controller_config, CONTROLLER_PARAMETERS, robot_defaults
+from ..params.trajectory_settings import uses_trajectories
 
 ROBOT_PARAMETERS: Final = ('joints', 'torque_limit', 'lambda')
 """The controller's parameters whose defaults may come from its robot (declared once known)."""
@@ -146,6 +152,9 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         self._subscription = self.states.subscription
         self._binding = self.states.binding
         self._start_subscribers = config.start_subscribers
+        # joint_trajectory: its input wraps _answer; the sinusoid's path stays as it is
+        self.trajectory: TrajectoryInput | None = (
+            attach_trajectory_input(self, robot) if uses_trajectories(self._values) else None)
         self.handshake = Handshake(self, self._loop_settings(), CONTROLLER_LOOP_CONFIG,
                                    PLANT_LOOP_CONFIG, self._values['plant_name'])
         self.parameter_record = ParameterRecord(self, CONTROLLER_PARAMETER_CHANGES, self.key,
@@ -153,7 +162,8 @@ class DsmcController(ControllerParameters, CountedParametersNode):
                                                 self._values)
         self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'waiting for joint_states')
         # Every entity exists now: the wait set holds the subscription, services and timers.
-        self._wait_set = WaitSet(self.context, [self.states.handle], self)
+        self._wait_set = WaitSet(self.context, [self.states.handle] + (
+            [] if self.trajectory is None else [self.trajectory.handle]), self)
         self.configured = True
         self.get_logger().info(
             f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
@@ -243,9 +253,13 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         if self.configured and self.exit_code == EXIT_PEER_MISMATCH:
             self.handshake.linger()
         self.diagnostics.publish()
-        wait_for_acknowledgements(self, self.outputs.publishers, ACK_TIMEOUT)
+        trajectory = getattr(self, 'trajectory', None)
+        wait_for_acknowledgements(self, self.outputs.publishers + (
+            () if trajectory is None else trajectory.publishers), ACK_TIMEOUT)
         if self.configured:
             self.states.close()
+            if trajectory is not None:
+                trajectory.close()
             self.handshake.close()
         if self.nominal.input is not None:
             self.nominal.input.close()

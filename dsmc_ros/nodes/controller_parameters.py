@@ -27,6 +27,7 @@ from .glue import check_parameters, plain_value
 from ..core.reference import ReferenceTable
 from ..params import controller_gains, nominal_from, reference_from
 from ..params.configs import per_joint_tuple
+from ..params.trajectory_settings import uses_trajectories
 
 GAIN_NAMES: Final = frozenset({'law', 'eta_eq', 'eta_sm', 'epsilon', 'lambda', 'torque_limit'})
 REFERENCE_NAMES: Final = frozenset({'reference_offset', 'reference_amplitude',
@@ -68,6 +69,9 @@ class ControllerParameters:
     def _refusal(self, name: str, proposed: Mapping[str, Any]) -> str | None:
         node: Any = self
         refusal = node.nominal.refusal(name)
+        if refusal is None and name in REFERENCE_NAMES and uses_trajectories(node._values):
+            refusal = (f'{name}: reference_type is joint_trajectory, the sinusoid is not used '
+                       '(send a trajectory to ~/joint_trajectory)')
         if refusal is None and name == 'torque_limit' and node.configured:
             try:
                 limits = per_joint_tuple(proposed[name], node.joint_count, name)
