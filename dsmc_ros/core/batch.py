@@ -152,6 +152,9 @@ def simulate_batch(
             c.sample_time != sample_time for c in controllers):
         raise ValueError('a batch runs on one sample time: every plant and controller needs '
                          f'sample_time = {sample_time!r}')
+    if any(c.trajectory is not None for c in controllers):  # not silently the sinusoid
+        raise ValueError('batches (dsmc_ros.cli.sweep, dsmc_study) follow the sinusoid only: '
+                         'reference_type joint_trajectory runs in dsmc_sim')
     if any(p.substeps != substeps for p in plants):
         raise ValueError(f'a batch runs with one substeps value, got '
                          f'{sorted({p.substeps for p in plants})}')

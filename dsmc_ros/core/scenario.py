@@ -14,6 +14,7 @@ from .delay import DelayModel
 from .laws import ControllerGains
 from .reference import SinusoidReference
 from .robot_model import as_robot_model, LinkMass, MassChange, RobotModel
+from .trajectory_reference import TrajectorySettings
 from .two_link_arm import ArmParameters, LINKS
 
 
@@ -88,6 +89,8 @@ class ControllerConfig:
     """Nominal model of laws (13), (16): the closed form of ArmParameters, or any model."""
     state_timeout: float
     start_subscribers: int = 1
+    trajectory: TrajectorySettings | None = None
+    """reference_type joint_trajectory: the trajectory reference (`reference` is then unused)."""
 
     @property
     def nominal_model(self) -> RobotModel:

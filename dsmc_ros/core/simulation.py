@@ -10,9 +10,10 @@ over [t_k, t_k+1) is the one the `CommandPipeline` gives, as in the plant node.
 from __future__ import annotations
 
 from array import array
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 import math
+from typing import Any
 
 import numpy as np
 
@@ -167,7 +168,8 @@ def simulate(
     # The reference is open loop: evaluate it for k = -1..N at once (same formula the
     # controller node evaluates per sample at t = k Ts).
     times = np.arange(-1, total + 1) * sample_time
-    reference, _, _ = controller_config.reference.evaluate(times)
+    reference, _, _ = _reference_source(controller_config, plant.state[:count],
+                                        sample_time).evaluate(times)
     columns = [reference[:, i].tolist() for i in range(count)]
     controller.start(plant.state[:count], plant.state[count:], [c[0] for c in columns])
     events = [mass_event(0.0, plant.model, 'initial')]
@@ -207,6 +209,29 @@ def simulate(
         events=tuple(events))
     return SimulationResult(trajectory=trajectory, final_state=plant.state,
                             final_arm=plant.arm, final_model=plant.model)
+
+
+def _reference_source(config: ControllerConfig, initial_position: Sequence[float],
+                      sample_time: float) -> Any:
+    """Return what evaluates qd(k): the sinusoid, or the trajectory reference of the node.
+
+    A trajectory is followed as the controller node follows `trajectory_file`: a hold of the
+    measured q(0), the file's trajectory submitted at sample 0 (TrajectorySettings.manager).
+
+    Raises:
+        ValueError: Tolerances that could hold the measured position: the reference would
+            depend on the loop, which this open-loop evaluation does not model.
+
+    """
+    settings = config.trajectory
+    if settings is None:
+        return config.reference
+    if settings.judges_outcomes:
+        raise ValueError('the simulation evaluates the trajectory reference open loop: a path '
+                         'tolerance (constraints.trajectory) or constraints.goal_time, whose '
+                         'violation holds the measured position, is not simulated; set them '
+                         'to 0 (the ROS controller judges them)')
+    return settings.manager(initial_position, sample_time, keep_history=True)
 
 
 def _run_pair(step: PlantStep, controller: DiscreteSlidingModeController, state: ArmState,

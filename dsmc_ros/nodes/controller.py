@@ -60,7 +60,6 @@ from ..interface import (
     CONTROLLER_LOOP_CONFIG, CONTROLLER_NODE, CONTROLLER_PARAMETER_CHANGES, EXIT_OK,
     EXIT_PEER_MISMATCH, format_controller_done_line, PLANT_LOOP_CONFIG)
 from ..params import controller_config, CONTROLLER_PARAMETERS, robot_defaults
-from ..params.trajectory_settings import uses_trajectories
 
 ROBOT_PARAMETERS: Final = ('joints', 'torque_limit', 'lambda')
 """The controller's parameters whose defaults may come from its robot (declared once known)."""
@@ -152,9 +151,10 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         self._subscription = self.states.subscription
         self._binding = self.states.binding
         self._start_subscribers = config.start_subscribers
-        # joint_trajectory: its input wraps _answer; the sinusoid's path stays as it is
+        # joint_trajectory: its input wraps _answer and sets the table at the first state;
+        # the sinusoid's path stays as it is
         self.trajectory: TrajectoryInput | None = (
-            attach_trajectory_input(self, robot) if uses_trajectories(self._values) else None)
+            None if config.trajectory is None else attach_trajectory_input(self, config))
         self.handshake = Handshake(self, self._loop_settings(), CONTROLLER_LOOP_CONFIG,
                                    PLANT_LOOP_CONFIG, self._values['plant_name'])
         self.parameter_record = ParameterRecord(self, CONTROLLER_PARAMETER_CHANGES, self.key,

@@ -22,6 +22,7 @@ and the answer is the plain one. Per answered sample k (docs/trajectories.md):
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 import time
 from typing import Any, Final
 
@@ -37,14 +38,14 @@ from .binding import matches_name, UNKNOWN_NODE_NAME
 from .glue import Diagnostics, EVENT_QOS, stream_qos
 from .publisher_take import gid_text, PublisherTake
 from .waitset import ManualCallbackGroup
+from ..core.scenario import ControllerConfig
 from ..core.trajectory_manager import TrajectoryManager, TrajectoryReferenceTable
 from ..core.trajectory_points import (
     check_point_count, JointTrajectory, seconds_from_stamp, TrajectoryError, TrajectoryPoint,
     validate_trajectory)
-from ..core.trajectory_spline import HoldReference
+from ..core.trajectory_reference import TrajectorySettings
 from ..core.trajectory_tolerances import ToleranceEvaluator, TrajectoryEvent
 from ..interface import CONTROLLER_STATE, JOINT_TRAJECTORY, TRAJECTORY_OUTCOME
-from ..params.trajectory_settings import trajectory_settings, TrajectorySettings
 
 REJECTION_KINDS: Final = (
     'partial_joints', 'empty_joint_names', 'empty_points', 'unknown_joint', 'duplicate_joint',
@@ -202,8 +203,9 @@ class TrajectoryInput:
 
     def _reset(self, sample: int, q: Sequence[float]) -> None:
         settings = self.settings
-        self.manager = TrajectoryManager(settings.rules, self.sample_time,
-                                         HoldReference(list(q)), settings.interpolation)
+        # the file's trajectory is submitted below, as TrajectorySettings.manager does, so that
+        # it is reported like a message
+        self.manager = replace(settings, file_trajectory=None).manager(q, self.sample_time)
         self.table = TrajectoryReferenceTable(self.manager)
         self.evaluator = ToleranceEvaluator(settings.tolerances, self.joints, self.sample_time)
         self._set_table(self.table)
@@ -394,20 +396,16 @@ class TrajectoryInput:
             self._take.close()
 
 
-def attach_trajectory_input(node: Any, robot: Any) -> TrajectoryInput:
+def attach_trajectory_input(node: Any, config: ControllerConfig) -> TrajectoryInput:
     """Give the configured controller its trajectory reference (reference_type joint_trajectory).
 
     The node's `_answer` becomes `TrajectoryInput.wrap`'s, on this node only: the sinusoid's
-    answer stays the plain method. `robot`: the nominal RobotModel (its URDF's position limits),
-    or None (the closed form: no limits).
-
-    Raises:
-        ValueError: A bad trajectory parameter or trajectory_file (exit 2 at start).
-
+    answer stays the plain method. `config.trajectory`: the settings (controller_config made
+    them from the parameters, as for dsmc_sim).
     """
     values = node._values
-    limits = None if robot is None else tuple(zip(*robot.position_limits))
-    settings = trajectory_settings(values, node.joints, limits)
+    settings = config.trajectory
+    assert settings is not None
 
     def set_table(table: TrajectoryReferenceTable) -> None:
         node.reference_table = table

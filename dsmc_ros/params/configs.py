@@ -294,14 +294,28 @@ def controller_config(values: Mapping[str, Any], plant_robot: Any = None,
             raise ConfigError(f'{CONTROLLER_NODE}: joints [{", ".join(joints)}] are not the '
                               f'nominal model\'s [{", ".join(nominal.joint_names)}]')
     why = '' if merged['nominal_model'] == NOMINAL_MODELS[0] else ' of the nominal model'
+    trajectory = None
+    if merged['reference_type'] == 'joint_trajectory':  # the sinusoid's values are not used
+        from .trajectory_settings import trajectory_settings  # it imports this module
+        limits = None if merged['nominal_model'] == NOMINAL_MODELS[0] else tuple(
+            zip(*nominal.position_limits))
+        try:
+            trajectory = trajectory_settings(merged, joints, limits)
+        except ValueError as error:
+            raise ConfigError(f'{CONTROLLER_NODE}: {error}') from None
+        zeros = (0.0,) * count
+        reference = SinusoidReference(zeros, zeros, zeros, zeros)
+    else:
+        reference = reference_from(merged, count, why)
     return ControllerConfig(
         joints=joints,
         gains=controller_gains(merged, count),
         sample_time=merged['sample_time'],
-        reference=reference_from(merged, count, why),
+        reference=reference,
         nominal=nominal,
         state_timeout=merged['state_timeout'],
         start_subscribers=merged['start_subscribers'],
+        trajectory=trajectory,
     )
 
 

@@ -1,6 +1,6 @@
 """The controller's trajectory parameters as the core's types (docs/trajectories.md).
 
-`trajectory_settings(values, joints, sample_time, position_limits)` turns the parameters of the
+`trajectory_settings(values, joints, position_limits)` turns the parameters of the
 table (`reference_type`, `trajectory_file`, `allow_partial_joints_goal`,
 `allow_nonzero_velocity_at_trajectory_end`, `interpolation_method`, `constraints.*`) into
 `TrajectorySettings`: the rules, the tolerances and the file's trajectory. The controller node
@@ -9,31 +9,15 @@ and the offline simulator call it alike, so both take a trajectory by the same r
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 from .configs import per_joint_tuple
 from .trajectory_files import load_trajectory
-from ..core.trajectory_points import JointTrajectory, TrajectoryRules
-from ..core.trajectory_tolerances import tolerances_from_constraints, TrajectoryTolerances
+from ..core.trajectory_points import TrajectoryRules
+from ..core.trajectory_reference import TrajectorySettings
+from ..core.trajectory_tolerances import tolerances_from_constraints
 
-
-@dataclass(frozen=True)
-class TrajectorySettings:
-    """What the controller needs to follow trajectories.
-
-    Attributes:
-        rules: Joints, limits and JTC's permissions.
-        interpolation: 'splines' or 'none'.
-        tolerances: Path and goal tolerances, goal_time.
-        file_trajectory: The trajectory of `trajectory_file`, submitted at sample 0, or None.
-
-    """
-
-    rules: TrajectoryRules
-    interpolation: str
-    tolerances: TrajectoryTolerances
-    file_trajectory: JointTrajectory | None
+__all__ = ['constraints_of', 'trajectory_settings', 'TrajectorySettings', 'uses_trajectories']
 
 
 def uses_trajectories(values: Mapping[str, Any]) -> bool:

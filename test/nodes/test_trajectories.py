@@ -21,6 +21,7 @@ from dsmc_ros.core.trajectory_spline import HoldReference
 from dsmc_ros.nodes.controller import DsmcController
 from dsmc_ros.nodes.glue import seconds_to_stamp, stamp_to_seconds, STATE_QOS
 from dsmc_ros.nodes.trajectory_input import trajectory_from_message
+from dsmc_ros.params import check_node_arguments, ConfigError
 from harness.ros import EVENT_QOS, Harness, overrides, params_file_args, ros_harness
 import pytest
 import rclpy
@@ -347,13 +348,14 @@ def test_the_sinusoids_parameters_are_refused_live_with_a_reason():
         assert 'reference_type is joint_trajectory' in result.reason
 
 
-@pytest.mark.parametrize('name, value', [('interpolation_method', 'cubic'),
-                                         ('constraints.goal_time', -1.0),
-                                         ('reference_type', 'sine')])
-def test_bad_trajectory_parameters_stop_the_start_with_a_reason(name, value):
-    with ros_harness() as harness:
-        with pytest.raises(Exception, match=name):
-            harness.add(DsmcController(
-                context=harness.context, cli_args=params_file_args(),
-                parameter_overrides=overrides(reference_type='joint_trajectory',
-                                              **{name: value})))
+@pytest.mark.parametrize('assignment', ['interpolation_method:=cubic',
+                                        'constraints.goal_time:=-1.0',
+                                        'reference_type:=sine',
+                                        'trajectory_file:=/nonexistent/waypoints.csv'])
+def test_bad_trajectory_parameters_stop_the_start_with_a_reason(assignment):
+    # what the node process checks before rclpy.init (exit 2 with this line)
+    name = assignment.split(':=')[0]
+    with pytest.raises(ConfigError, match=name.split('.')[-1] if 'file' not in name
+                       else 'waypoints.csv'):
+        check_node_arguments([*params_file_args(), '-p', 'reference_type:=joint_trajectory',
+                              '-p', assignment], 'dsmc_controller')
