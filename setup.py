@@ -25,6 +25,8 @@ setup(
         ('share/' + PACKAGE_NAME + '/config/studies', sorted(glob('config/studies/*.yaml'))),
         # The robots of docs/robot-models.md (URDF), for robot models loaded from share/.
         ('share/' + PACKAGE_NAME + '/config/robots', sorted(glob('config/robots/*.urdf'))),
+        ('share/' + PACKAGE_NAME + '/config/trajectories',
+         sorted(glob('config/trajectories/*.yaml'))),
         # The Foxglove layout of docs/visualisation.md.
         ('share/' + PACKAGE_NAME + '/config/foxglove', sorted(glob('config/foxglove/*.json'))),
     ],

@@ -203,8 +203,9 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'holding the position measured at start until one comes '
                   '(docs/trajectories.md)', read_only=True, choices=REFERENCE_TYPES),
     ParameterSpec('trajectory_file', '', 'joint_trajectory: a trajectory file (YAML with '
-                  "JointTrajectory's fields, or CSV of waypoints) started at sample 0; empty: "
-                  'none', read_only=True),
+                  "JointTrajectory's fields, or CSV of waypoints; a path, or "
+                  'package://dsmc_ros/<path>) submitted at the first state; empty: none',
+                  read_only=True),
     ParameterSpec('trajectory_publishers', [], 'joint_trajectory: nodes whose trajectories '
                   'are taken (plain or fully qualified names); empty: every publisher, as '
                   "JTC takes them; others' are rejected (joint_trajectory_publisher)",

@@ -12,6 +12,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from .configs import per_joint_tuple
+from .rcl_params import ConfigError
+from .robots import resolve_robot_file
 from .trajectory_files import load_trajectory
 from ..core.trajectory_points import TrajectoryRules
 from ..core.trajectory_reference import TrajectorySettings
@@ -66,7 +68,14 @@ def trajectory_settings(values: Mapping[str, Any], joints: Sequence[str],
         allow_nonzero_velocity_at_trajectory_end=bool(
             values.get('allow_nonzero_velocity_at_trajectory_end', False)))
     tolerances = tolerances_from_constraints(joints, constraints_of(values, joints))
-    path = str(values.get('trajectory_file', '') or '')
-    file_trajectory = load_trajectory(path, rules)[0].trajectory if path else None
+    name = str(values.get('trajectory_file', '') or '')
+    file_trajectory = None
+    if name:
+        try:  # package://dsmc_ros/<path> as robot_description_file resolves it
+            path = resolve_robot_file(name)
+        except ConfigError as error:
+            raise ValueError(str(error).replace('robot_description_file',
+                                                'trajectory_file')) from None
+        file_trajectory = load_trajectory(path, rules)[0].trajectory
     return TrajectorySettings(rules, str(values.get('interpolation_method', 'splines')),
                               tolerances, file_trajectory)

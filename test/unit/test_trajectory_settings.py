@@ -1,9 +1,12 @@
 """The controller's trajectory parameters (dsmc_ros.params.trajectory_settings, the table)."""
+import math
+
 from dsmc_ros.core.trajectory_tolerances import StateTolerance
 from dsmc_ros.interface import CONTROLLER_NODE
-from dsmc_ros.params import load_params_file, SPECS, validate
+from dsmc_ros.params import load_params_file, load_scenario, SPECS, validate
 from dsmc_ros.params.trajectory_files import TrajectoryFileError
 from dsmc_ros.params.trajectory_settings import trajectory_settings, uses_trajectories
+from harness.paths import ROOT
 import pytest
 
 PARAMS = """\
@@ -63,3 +66,16 @@ def test_a_trajectory_file_is_read_for_the_controller(tmp_path):
     trajectory = settings.file_trajectory
     assert trajectory is not None and list(trajectory.joint_names) == ['joint2', 'joint1']
     assert [point.time_from_start for point in trajectory.points] == [0.5, 1.0]
+
+
+def test_the_ur5_pick_and_place_demonstration_loads_its_waypoints_from_the_package():
+    plant, controller = load_scenario(ROOT / 'config' / 'ur5_pick_place.yaml')
+    settings = controller.trajectory
+    assert settings is not None and settings.file_trajectory is not None
+    assert len(settings.file_trajectory.points) == 7
+    assert settings.rules.position_limits[2] == (-math.pi, math.pi)  # the URDF's elbow
+    assert plant.initial_position == tuple(settings.file_trajectory.points[-1].positions)
+    assert not settings.judges_outcomes  # dsmc_sim runs it
+    with pytest.raises(ValueError, match='trajectory_file .*no such file in package dsmc_ros'):
+        trajectory_settings({'trajectory_file': 'package://dsmc_ros/config/none.yaml'},
+                            ('joint1', 'joint2'))
