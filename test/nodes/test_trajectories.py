@@ -11,6 +11,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import math
+import subprocess
+import sys
+import time
 from typing import Any
 
 from builtin_interfaces.msg import Duration
@@ -22,6 +25,7 @@ from dsmc_ros.nodes.controller import DsmcController
 from dsmc_ros.nodes.glue import seconds_to_stamp, stamp_to_seconds, STATE_QOS
 from dsmc_ros.nodes.trajectory_input import trajectory_from_message
 from dsmc_ros.params import check_node_arguments, ConfigError
+from harness.paths import ROOT
 from harness.ros import EVENT_QOS, Harness, overrides, params_file_args, ros_harness
 import pytest
 import rclpy
@@ -359,3 +363,27 @@ def test_bad_trajectory_parameters_stop_the_start_with_a_reason(assignment):
                        else 'waypoints.csv'):
         check_node_arguments([*params_file_args(), '-p', 'reference_type:=joint_trajectory',
                               '-p', assignment], 'dsmc_controller')
+
+
+def test_the_example_script_sends_a_trajectory_and_reports_its_success(tmp_path):
+    waypoints = tmp_path / 'move.csv'
+    waypoints.write_text('time_from_start,joint1,joint2\n0.0005,1.01,0.81\n0.001,1.02,0.82\n')
+    with ros_harness() as harness:
+        rig = TrajectoryRig(harness, **{'constraints.goal': 0.001})
+        rig.state()
+        script = subprocess.Popen(
+            [sys.executable, str(ROOT / 'examples' / 'send_trajectory.py'), '--file',
+             str(waypoints), '--timeout', '60'], stdout=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + TIMEOUT
+            while script.poll() is None and time.monotonic() < deadline:
+                reference = rig.states[-1].points[0].positions
+                rig.state(list(reference))  # a perfect plant: the goal is reached
+                harness.spin_for(0.01)
+            output = script.communicate(timeout=TIMEOUT)[0]
+        finally:
+            if script.poll() is None:
+                script.kill()
+                script.wait()
+        assert script.returncode == 0, output
+        assert 'trajectory 1 accepted' in output and 'trajectory 1 succeeded' in output
