@@ -19,8 +19,8 @@ from harness.paths import ROOT
 import pytest
 
 #: What is linted, relative to the repository root: the package, the tests, the benchmarks,
-#: the tools (their Python files) and setup.py.
-LINTED_PATHS = ('dsmc_ros', 'test', 'benchmarks', 'tools', 'setup.py')
+#: the tools, the examples (their Python files) and setup.py.
+LINTED_PATHS = ('dsmc_ros', 'test', 'benchmarks', 'tools', 'examples', 'setup.py')
 #: The missing-docstring checks (public module, class, method, function, package, magic
 #: method, nested class, __init__), which the ament convention ignores as well.
 MISSING_DOCSTRING_CHECKS = ('D100', 'D101', 'D102', 'D103', 'D104', 'D105', 'D106', 'D107')
