@@ -387,3 +387,25 @@ def test_the_example_script_sends_a_trajectory_and_reports_its_success(tmp_path)
                 script.wait()
         assert script.returncode == 0, output
         assert 'trajectory 1 accepted' in output and 'trajectory 1 succeeded' in output
+
+
+def test_a_trajectory_of_100000_points_is_taken_and_one_more_is_refused():
+    with ros_harness() as harness:
+        rig = TrajectoryRig(harness)
+        rig.state()
+        points = [point(0.001 * (i + 1), (1.0 + 1e-7 * i, 0.8)) for i in range(100_001)]
+        rig.publish(trajectory(JOINTS, points))
+        rig.state()
+        assert rig.counts['joint_trajectory_too_many_points'] == 1
+        assert harness.spin_until(lambda: rig.outcomes and 'too_many_points' in rig.outcomes[-1][
+            'message'], timeout=TIMEOUT)
+        rig.offline = TrajectoryManager(rig.rules, TS, HoldReference(Q0))
+        largest = trajectory(JOINTS, points[:100_000])
+        rig.publish(largest)
+        rig.offline.submit(trajectory_from_message(largest), 2)
+        for sample in range(2, 30):
+            rig.expect(rig.state(), sample)
+        assert rig.counts['trajectories_accepted'] == 1
+        taken = rig.node.trajectory
+        assert not taken._inbox and taken._inbox_bytes == 0  # nothing kept but the manager's
+        assert len(taken.manager._pieces) <= 2
