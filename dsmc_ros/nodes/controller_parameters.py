@@ -56,8 +56,8 @@ class ControllerParameters:
             return result
         try:  # cross-field checks, exactly as the next sample will use them
             controller_gains(proposed).per_joint(node.joint_count)
-            reference = reference_from(proposed)
-            if reference.joint_count != node.joint_count:
+            reference = None if uses_trajectories(proposed) else reference_from(proposed)
+            if reference is not None and reference.joint_count != node.joint_count:
                 raise ValueError(f'the reference needs {node.joint_count} values per array '
                                  f'(one per joint), got {reference.joint_count}')
             if node.nominal.source == 'closed_form':

@@ -345,11 +345,16 @@ def test_the_goal_is_reported_reached_with_the_trajectorys_id():
 
 def test_the_sinusoids_parameters_are_refused_live_with_a_reason():
     with ros_harness() as harness:
-        rig = TrajectoryRig(harness)
+        # the sinusoid's arrays are not used, so their length does not matter (a UR5's
+        # params file leaves the paper's two values)
+        rig = TrajectoryRig(harness, reference_offset=[1.0])
         result = rig.node.set_parameters([rclpy.parameter.Parameter(
             'reference_amplitude', value=[0.1, 0.1])])[0]
         assert not result.successful
         assert 'reference_type is joint_trajectory' in result.reason
+        result = rig.node.set_parameters([rclpy.parameter.Parameter('eta_eq', value=20.0)])[0]
+        assert result.successful, result.reason
+        assert rig.node.controller.gains.eta_eq == 20.0
 
 
 @pytest.mark.parametrize('assignment', ['interpolation_method:=cubic',
