@@ -49,7 +49,9 @@ from .process import apply_realtime
 from .publisher_take import gid_text
 from .runner import run_node
 from .state_input import StateInput
-from .trajectory_input import attach_trajectory_input, TrajectoryInput
+from .trajectory_input import (
+    attach_trajectory_input, declare_joint_constraints, joint_constraint_overrides,
+    TrajectoryInput)
 from .waitset import WaitSet
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
@@ -86,7 +88,7 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, COUNTERS,
                          late=ROBOT_PARAMETERS, **node_options)
         self.key = NodeKey.from_parameter(self._values['key_file'])
-        self._given = self.given_values()
+        self._given = {**self.given_values(), **joint_constraint_overrides(self)}
         self.configured = False
         self.realtime = apply_realtime(self._values['realtime_priority'],
                                        self._values['lock_memory'])
@@ -139,6 +141,8 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         self.joint_count = len(self.joints)
         robot = None if self.nominal.source == 'closed_form' else as_robot_model(config.nominal)
         self.declare_late(robot_defaults(CONTROLLER_NODE, self._given, robot))
+        if config.trajectory is not None:
+            declare_joint_constraints(self)
         self.sample_time = config.sample_time
         self.reference = config.reference
         self.reference_table = ReferenceTable(config.reference, config.sample_time)

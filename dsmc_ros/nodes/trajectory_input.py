@@ -35,7 +35,8 @@ from trajectory_msgs.msg import JointTrajectory as JointTrajectoryMessage
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from .binding import matches_name, UNKNOWN_NODE_NAME
-from .glue import Diagnostics, EVENT_QOS, stream_qos
+from .glue import (
+    coerce_integer, declare_parameters, Diagnostics, EVENT_QOS, plain_value, stream_qos)
 from .publisher_take import gid_text, PublisherTake
 from .waitset import ManualCallbackGroup
 from ..core.scenario import ControllerConfig
@@ -46,6 +47,7 @@ from ..core.trajectory_points import (
 from ..core.trajectory_reference import TrajectorySettings
 from ..core.trajectory_tolerances import ToleranceEvaluator, TrajectoryEvent
 from ..interface import CONTROLLER_STATE, JOINT_TRAJECTORY, TRAJECTORY_OUTCOME
+from ..params.table import joint_constraint_spec
 
 REJECTION_KINDS: Final = (
     'partial_joints', 'empty_joint_names', 'empty_points', 'unknown_joint', 'duplicate_joint',
@@ -421,3 +423,28 @@ def attach_trajectory_input(node: Any, config: ControllerConfig) -> TrajectoryIn
 
     node._take_all = take_all_with_trajectories
     return trajectories
+
+
+def joint_constraint_overrides(node: Any) -> dict[str, float]:
+    """Return the overrides of JTC's `constraints.<joint>.trajectory` / `.goal` (not declared yet).
+
+    Their names depend on the joints: the configuration reads them from here, and
+    `declare_joint_constraints` declares them once the joints are known.
+    """
+    return {name: float(parameter.value) for name, parameter in
+            node._parameter_overrides.items() if joint_constraint_spec(name) is not None
+            and isinstance(parameter.value, (int, float)) and not isinstance(
+                parameter.value, bool)}
+
+
+def declare_joint_constraints(node: Any) -> None:
+    """Declare `constraints.<joint>.trajectory` and `.goal` of every joint (read-only)."""
+    specs = [joint_constraint_spec(f'constraints.{joint}.{field}')
+             for joint in node.joints for field in ('trajectory', 'goal')]
+    node._specs.update({spec.name: spec for spec in specs if spec is not None})
+    overrides = node._parameter_overrides
+    for name in list(overrides):  # `goal: 0` is an integer in YAML: a double here
+        if name in node._specs:
+            overrides[name] = coerce_integer(node._specs, overrides[name])
+    for name, value in declare_parameters(node, [s for s in specs if s is not None]).items():
+        node._values[name] = plain_value(value)

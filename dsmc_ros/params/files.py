@@ -30,7 +30,9 @@ from .configs import (  # noqa: F401 (the builders are re-exported from here)
     NOMINAL_PARAMETERS, PAPER_ARM_PARAMETERS, plant_config, reference_from)
 from .rcl_params import (
     ConfigError, is_wildcard, ParameterSet, read_params_file, section_matches)
-from .table import NOMINAL_MODELS, RCLPY_PARAMETER_PREFIXES, RCLPY_SPECS, SPECS
+from .spec import ParameterSpec
+from .table import (
+    joint_constraint_spec, NOMINAL_MODELS, RCLPY_PARAMETER_PREFIXES, RCLPY_SPECS, SPECS)
 from ..core.scenario import ControllerConfig, PlantConfig
 from ..interface import CONTROLLER_NODE, PLANT_NODE, RECORDER_NODE
 
@@ -43,9 +45,18 @@ def defaults(node: str) -> dict[str, Any]:
     return {name: spec.default for name, spec in SPECS[node].items()}
 
 
+def spec_of(node: str, name: str) -> ParameterSpec | None:
+    """Return the spec of a node's parameter: its table's, or a controller's joint constraint."""
+    spec = SPECS[node].get(name)
+    if spec is None and node == CONTROLLER_NODE:
+        spec = joint_constraint_spec(name)
+    return spec
+
+
 def widened(node: str, name: str, value: Any) -> Any:
     """Return a checked value as the node holds it: ints widened to floats where floats are due."""
-    spec = SPECS[node][name]
+    spec = spec_of(node, name)
+    assert spec is not None
     kind = spec.kind
     if spec.per_joint:
         return float(value) if isinstance(value, (int, float)) else [float(v) for v in value]
@@ -68,7 +79,7 @@ def validate(node: str, values: Mapping[str, Any]) -> dict[str, Any]:
     specs = SPECS[node]
     clean: dict[str, Any] = {}
     for name, value in values.items():
-        spec = specs.get(name)
+        spec = spec_of(node, name)
         if spec is None:
             raise ConfigError(f'{node} has no parameter {name!r}{_did_you_mean(name, specs)}')
         reason = spec.check(value)
@@ -89,7 +100,8 @@ def is_rclpy_parameter(name: str) -> bool:
 
 
 def _known_to_some_node(name: str) -> bool:
-    return is_rclpy_parameter(name) or any(name in specs for specs in SPECS.values())
+    return is_rclpy_parameter(name) or any(name in specs for specs in SPECS.values()) or (
+        joint_constraint_spec(name) is not None)
 
 
 def node_values(parameters: ParameterSet, node: str,
@@ -109,7 +121,7 @@ def node_values(parameters: ParameterSet, node: str,
     fully_qualified_name = fully_qualified_name or '/' + node
     for section, assignments in parameters.matching(fully_qualified_name):
         for name, assignment in assignments.items():
-            if name in specs or is_rclpy_parameter(name):
+            if spec_of(node, name) is not None or is_rclpy_parameter(name):
                 continue
             if not is_wildcard(section):
                 raise ConfigError(f'{assignment.origin}: {node} has no parameter {name!r}'
@@ -121,13 +133,13 @@ def node_values(parameters: ParameterSet, node: str,
                     f'{section!r}){_did_you_mean(name, every)}')
     values: dict[str, Any] = {}
     for name, (assignment, _) in parameters.effective(fully_qualified_name).items():
-        spec = specs.get(name) or RCLPY_SPECS.get(name)
+        spec = spec_of(node, name) or RCLPY_SPECS.get(name)
         if spec is None:
             continue  # qos_overrides.*, or another dsmc node's parameter in a wildcard section
         reason = spec.check(assignment.value)
         if reason:
             raise ConfigError(f'{assignment.origin}: {node}: {reason}')
-        if name in specs:
+        if name not in RCLPY_SPECS:
             values[name] = widened(node, name, assignment.value)
     return values
 
@@ -149,7 +161,7 @@ def load_params_file(path: str | Path) -> dict[str, dict[str, Any]]:
         nodes[node] = {
             name: assignment.value
             for name, (assignment, section) in parameters.effective('/' + node).items()
-            if name in SPECS[node] or not is_wildcard(section)}
+            if spec_of(node, name) is not None or not is_wildcard(section)}
     return nodes
 
 

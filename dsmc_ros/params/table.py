@@ -303,6 +303,29 @@ RCLPY_PARAMETER_PREFIXES = ('qos_overrides.',)
 The dsmc nodes create none, so rclpy ignores such values; a params file may carry them.
 """
 
+JOINT_CONSTRAINT_FIELDS = {
+    'trajectory': "JTC's path position tolerance of joint {joint} [rad or m] (0: not checked); "
+                  'over constraints.trajectory',
+    'goal': "JTC's goal position tolerance of joint {joint} [rad or m] (0: not checked); over "
+            'constraints.goal'}
+"""The per-joint constraints of JTC, `constraints.<joint>.trajectory` and `.goal`."""
+
+
+def joint_constraint_spec(name: str) -> ParameterSpec | None:
+    """Return the spec of JTC's `constraints.<joint>.trajectory` / `.goal`, or None.
+
+    Their names depend on the robot's joints, so they are not rows of the table: the
+    controller declares them once its joints are known, the loader checks them as these specs
+    say, and `trajectory_settings` refuses a joint that is not the controller's.
+    """
+    prefix, _, rest = name.partition('.')
+    joint, _, field = rest.rpartition('.')
+    if prefix != 'constraints' or not joint or field not in JOINT_CONSTRAINT_FIELDS:
+        return None
+    return ParameterSpec(name, 0.0, JOINT_CONSTRAINT_FIELDS[field].format(joint=joint),
+                         minimum=0.0, maximum=1e6, read_only=True)
+
+
 SPECS: dict[str, dict[str, ParameterSpec]] = {
     PLANT_NODE: {spec.name: spec for spec in PLANT_PARAMETERS},
     CONTROLLER_NODE: {spec.name: spec for spec in CONTROLLER_PARAMETERS},

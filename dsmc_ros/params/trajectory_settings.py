@@ -14,6 +14,7 @@ from typing import Any
 from .configs import per_joint_tuple
 from .rcl_params import ConfigError
 from .robots import resolve_robot_file
+from .table import joint_constraint_spec
 from .trajectory_files import load_trajectory
 from ..core.trajectory_points import TrajectoryRules
 from ..core.trajectory_reference import TrajectorySettings
@@ -30,8 +31,12 @@ def uses_trajectories(values: Mapping[str, Any]) -> bool:
 def constraints_of(values: Mapping[str, Any], joints: Sequence[str]) -> dict[str, object]:
     """Return JTC's `constraints` mapping from the table's `constraints.*` values.
 
+    JTC's `constraints.<joint>.trajectory` / `.goal` override `constraints.trajectory` /
+    `constraints.goal` (every joint or one per joint) for their joint.
+
     Raises:
-        ValueError: A per-joint tolerance with neither one value nor one per joint.
+        ValueError: A per-joint tolerance with neither one value nor one per joint, or JTC's
+            per-joint name of a joint that is not the controller's.
 
     """
     count = len(joints)
@@ -44,6 +49,16 @@ def constraints_of(values: Mapping[str, Any], joints: Sequence[str]) -> dict[str
         'goal_time': float(values.get('constraints.goal_time', 0.0))}
     for name, trajectory, goal_value in zip(joints, path, goal):
         constraints[name] = {'trajectory': trajectory, 'goal': goal_value}
+    for key, value in values.items():
+        if joint_constraint_spec(key) is None:
+            continue
+        joint, _, field = key[len('constraints.'):].rpartition('.')
+        if joint not in joints:
+            raise ValueError(f'{key}: {joint!r} is not a joint of the controller '
+                             f'({", ".join(joints)})')
+        entry = constraints[joint]
+        assert isinstance(entry, dict)
+        entry[field] = float(value)
     return constraints
 
 

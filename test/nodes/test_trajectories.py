@@ -308,9 +308,14 @@ def test_a_flood_submits_only_the_newest_valid_trajectory_of_a_sample():
         assert counts['joint_trajectory_non_finite'] == 1
 
 
-def test_a_path_tolerance_violation_aborts_and_holds_the_measured_position():
+@pytest.mark.parametrize('tolerance', [{'constraints.trajectory': 0.05},
+                                       {'constraints.joint1.trajectory': 0.05}])  # JTC's
+def test_a_path_tolerance_violation_aborts_and_holds_the_measured_position(tolerance):
     with ros_harness() as harness:
-        rig = TrajectoryRig(harness, **{'constraints.trajectory': 0.05})
+        rig = TrajectoryRig(harness, **tolerance)
+        for name in ('constraints.joint1.trajectory', 'constraints.joint2.goal'):
+            assert rig.node.get_parameter(name).value == tolerance.get(name, 0.0)
+            assert rig.node.describe_parameter(name).read_only
         rig.state()
         good = trajectory(JOINTS, [point(0.01, (1.1, 0.9))])
         rig.publish(good)

@@ -20,6 +20,8 @@ dsmc_controller:
       goal_time: 0.5
       trajectory: [0.1, 0.2]
       goal: 0.05
+      joint2:
+        goal: 0.07
 """
 
 
@@ -42,7 +44,8 @@ def test_a_params_file_gives_the_rules_and_jtc_tolerances(tmp_path):
     assert settings.interpolation == 'none'
     assert settings.tolerances.goal_time == 0.5
     assert settings.tolerances.path == (StateTolerance(0.1), StateTolerance(0.2))
-    assert settings.tolerances.goal == (StateTolerance(0.05, 0.02), StateTolerance(0.05, 0.02))
+    # JTC's constraints.<joint>.goal over constraints.goal for its joint
+    assert settings.tolerances.goal == (StateTolerance(0.05, 0.02), StateTolerance(0.07, 0.02))
     assert settings.file_trajectory is None
 
 
@@ -53,6 +56,13 @@ def test_bad_values_are_refused_with_a_reason(tmp_path):
         validate(CONTROLLER_NODE, {'constraints.goal_time': -1.0})
     with pytest.raises(ValueError, match='constraints.trajectory'):
         trajectory_settings({'constraints.trajectory': [0.1, 0.2, 0.3]}, ('joint1', 'joint2'))
+    path = tmp_path / 'elbow.yaml'
+    path.write_text(PARAMS.replace('joint2:', 'elbow:'))
+    values = validate(CONTROLLER_NODE, load_params_file(path)[CONTROLLER_NODE])
+    with pytest.raises(ValueError, match="constraints.elbow.goal: 'elbow' is not a joint"):
+        trajectory_settings(values, ('joint1', 'joint2'))
+    with pytest.raises(Exception, match='constraints.joint1.goal must be'):
+        validate(CONTROLLER_NODE, {'constraints.joint1.goal': -0.1})
     bad = tmp_path / 'bad.csv'
     bad.write_text('time_from_start,joint1,joint2\n1.0,0.0,nan\n')
     with pytest.raises(TrajectoryFileError, match=r'bad.csv:2: '):
