@@ -24,26 +24,31 @@ points:
 """
 
 
-def params_with_trajectory(tmp_path, extra=''):
+def params_with_trajectory(tmp_path, extra='', mass_change_time=6.0):
     """Write config/paper.yaml with the controller following a trajectory file."""
     trajectory = tmp_path / 'waypoints.yaml'
     trajectory.write_text(TRAJECTORY)
     params = tmp_path / 'params.yaml'
-    params.write_text(PAPER.read_text().replace(
+    text = PAPER.read_text().replace('mass_change_time: 6.0 ',
+                                     f'mass_change_time: {mass_change_time!r} ')
+    params.write_text(text.replace(
         '    law: model_free_dsmc', '    reference_type: joint_trajectory\n'
         f'    trajectory_file: {trajectory}\n{extra}    law: model_free_dsmc'))
     return params, trajectory
 
 
-def test_a_lockstep_loop_with_a_trajectory_file_equals_dsmc_sim_bit_for_bit(tmp_path):
+@pytest.mark.parametrize('mass_change_time', [6.0, 0.15])  # 0.15 s: the payload changes
+def test_a_lockstep_loop_with_a_trajectory_file_equals_dsmc_sim_bit_for_bit(
+        tmp_path, mass_change_time):
     duration = 0.3
-    params, trajectory = params_with_trajectory(tmp_path)
+    params, trajectory = params_with_trajectory(tmp_path, mass_change_time=mass_change_time)
     plant_config, controller_config = load_scenario(params)
     assert controller_config.trajectory is not None
     result = simulate(plant_config, controller_config, duration=duration).trajectory
     samples = len(result.t)
     with ros_harness() as harness:
-        plant, controller, tap = start_loop(harness, duration, controller_extra={
+        plant, controller, tap = start_loop(harness, duration, plant_extra={
+            'mass_change_time': mass_change_time}, controller_extra={
             'reference_type': 'joint_trajectory', 'trajectory_file': str(trajectory)})
         states = []
         harness.subscribe(tap.node, type(controller.trajectory._state),
@@ -52,6 +57,7 @@ def test_a_lockstep_loop_with_a_trajectory_file_equals_dsmc_sim_bit_for_bit(tmp_
         assert plant.exit_code == 0
         harness.spin_for(0.2)
         assert [outcome for outcome, _, _ in controller.trajectory.events] == ['accepted']
+    assert len(tap.mass_events) == (2 if mass_change_time < duration else 1)
     tap.states = unique_states(tap.states)
     assert len(tap.states) == samples + 1
     positions = np.array([list(s.position) for s in tap.states[:samples]])
