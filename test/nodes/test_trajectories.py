@@ -18,11 +18,13 @@ from typing import Any
 
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
+from dsmc_ros import bag
 from dsmc_ros.core.trajectory_manager import TrajectoryManager
 from dsmc_ros.core.trajectory_points import TrajectoryRules
 from dsmc_ros.core.trajectory_spline import HoldReference
 from dsmc_ros.nodes.controller import DsmcController
 from dsmc_ros.nodes.glue import seconds_to_stamp, stamp_to_seconds, STATE_QOS
+from dsmc_ros.nodes.recorder import Recorder
 from dsmc_ros.nodes.trajectory_input import trajectory_from_message
 from dsmc_ros.params import check_node_arguments, ConfigError
 from harness.paths import ROOT
@@ -419,3 +421,43 @@ def test_a_trajectory_of_100000_points_is_taken_and_one_more_is_refused():
         taken = rig.node.trajectory
         assert not taken._inbox and taken._inbox_bytes == 0  # nothing kept but the manager's
         assert len(taken.manager._pieces) <= 2
+
+
+def test_the_recorder_records_the_trajectory_topics_when_its_topics_name_them(tmp_path):
+    with ros_harness() as harness:
+        rig = TrajectoryRig(harness)
+        recorder = Recorder(context=harness.context, parameter_overrides=overrides(
+            bag_path=str(tmp_path / 'bag'), topics=[
+                TOPIC, 'dsmc_controller/controller_state', 'dsmc_controller/trajectory_outcome']))
+        try:
+            def serve_until(condition: Any) -> bool:
+                deadline = time.monotonic() + TIMEOUT
+                while not condition() and time.monotonic() < deadline:
+                    recorder.take_pending()
+                    recorder.housekeeping()
+                    harness.spin_some()
+                return condition()
+
+            taken = rig.node.trajectory
+            assert serve_until(lambda: taken.subscription.get_publisher_count() >= 1
+                               and taken.state_publisher.get_subscription_count() >= 2
+                               and rig.trajectories.get_subscription_count() >= 2)
+            rig.state()
+            message = trajectory(JOINTS, [point(0.001, (1.1, 0.9))])
+            rig.publish(message)
+            for _ in range(3):
+                rig.state()
+            counts = {'/dsmc_controller/joint_trajectory': 1,
+                      '/dsmc_controller/controller_state': 4,
+                      '/dsmc_controller/trajectory_outcome': 1}
+            assert serve_until(lambda: recorder.message_counts == counts), (
+                recorder.message_counts)
+        finally:
+            recorder.close()
+            recorder.destroy_node()
+    recorded = bag.read_bag(tmp_path / 'bag')
+    sent = recorded['/dsmc_controller/joint_trajectory'][0][1]
+    assert list(sent.points[0].positions) == [1.1, 0.9]
+    states = [m for _, m in recorded['/dsmc_controller/controller_state']]
+    assert [list(s.points[0].positions) for s in states] == [
+        list(s.points[0].positions) for s in rig.states]
