@@ -127,8 +127,10 @@ VIEWER_TRACKING: Final = Topic('/dsmc_viewer/tracking', 'sensor_msgs/msg/JointSt
 
 LOOP_TOPICS: Final = (JOINT_STATES, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
                       PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS, PLANT_PARAMETER_CHANGES,
-                      CONTROLLER_PARAMETER_CHANGES, ROBOT_DESCRIPTION)
-"""What the recorder records by default, in this order."""
+                      CONTROLLER_PARAMETER_CHANGES, ROBOT_DESCRIPTION, JOINT_TRAJECTORY,
+                      CONTROLLER_STATE, TRAJECTORY_OUTCOME)
+"""What the recorder records by default, in this order (the trajectory topics exist with
+`reference_type: joint_trajectory` only)."""
 STAMPED_TOPICS: Final = frozenset({JOINT_STATES.name, JOINT_COMMANDS.name, REFERENCE.name,
                                    SLIDING_SURFACE.name, CLOCK.name})
 """Per-sample topics whose messages begin with the sample's stamp (a header, or /clock's time):
@@ -146,7 +148,7 @@ CONTROLLER_LOOP_CONFIG: Final = Topic('dsmc_controller/loop_config',
 """Controller: the same for the plant to check (sample_time, joints, torque limit)."""
 TRANSIENT_LOCAL_TOPICS: Final = frozenset({MASS_CHANGE.name, PLANT_PARAMETER_CHANGES.name,
                                            CONTROLLER_PARAMETER_CHANGES.name,
-                                           ROBOT_DESCRIPTION.name})
+                                           ROBOT_DESCRIPTION.name, TRAJECTORY_OUTCOME.name})
 """Topics whose publishers are transient local (a late subscriber still gets their history)."""
 TOPIC_TYPES: Final = {topic.name: topic.msgtype for topic in LOOP_TOPICS}
 

@@ -423,12 +423,11 @@ def test_a_trajectory_of_100000_points_is_taken_and_one_more_is_refused():
         assert len(taken.manager._pieces) <= 2
 
 
-def test_the_recorder_records_the_trajectory_topics_when_its_topics_name_them(tmp_path):
+def test_the_recorder_records_the_trajectory_topics_by_default(tmp_path):
     with ros_harness() as harness:
         rig = TrajectoryRig(harness)
         recorder = Recorder(context=harness.context, parameter_overrides=overrides(
-            bag_path=str(tmp_path / 'bag'), topics=[
-                TOPIC, 'dsmc_controller/controller_state', 'dsmc_controller/trajectory_outcome']))
+            bag_path=str(tmp_path / 'bag')))
         try:
             def serve_until(condition: Any) -> bool:
                 deadline = time.monotonic() + TIMEOUT
@@ -450,7 +449,8 @@ def test_the_recorder_records_the_trajectory_topics_when_its_topics_name_them(tm
             counts = {'/dsmc_controller/joint_trajectory': 1,
                       '/dsmc_controller/controller_state': 4,
                       '/dsmc_controller/trajectory_outcome': 1}
-            assert serve_until(lambda: recorder.message_counts == counts), (
+            assert serve_until(lambda: all(recorder.message_counts.get(topic) == count
+                                           for topic, count in counts.items())), (
                 recorder.message_counts)
         finally:
             recorder.close()
