@@ -21,6 +21,7 @@ and the answer is the plain one. Per answered sample k (docs/trajectories.md):
 """
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 import time
@@ -72,6 +73,10 @@ MAX_INBOX: Final = 100
 """Most messages kept between two samples (a flood: the oldest go unread, `dropped`)."""
 MAX_INBOX_BYTES: Final = 128 * 2**20
 """Most bytes kept between two samples (the newest message always stays)."""
+MAX_NAMES_KEPT: Final = 1000
+"""Publisher names remembered by `PublisherFilter` before it forgets them all."""
+MAX_EVENTS_KEPT: Final = 1000
+"""Events kept in `TrajectoryInput.events` (a flood must not grow the memory)."""
 PENDING_FOR: Final = 2.0
 """Longest wait for the node name of a trajectory's publisher to be discovered [s]."""
 MAX_PENDING: Final = 10
@@ -108,6 +113,8 @@ class PublisherFilter:
     def name_of(self, gid: bytes) -> str | None:
         """Return the publisher's '/namespace/node', or None while it is not known."""
         if gid not in self._names:
+            if len(self._names) > MAX_NAMES_KEPT:  # publishers come and go: forget the old
+                self._names.clear()
             for info in self._node.get_publishers_info_by_topic(self._topic):
                 if info.node_name == UNKNOWN_NODE_NAME:
                     continue
@@ -175,8 +182,8 @@ class TrajectoryInput:
         self.table: TrajectoryReferenceTable | None = None
         self.evaluator: ToleranceEvaluator | None = None
         self._last_arrival = -1
-        self.events: list[tuple[str, int | None, str]] = []
-        """(outcome, trajectory id, reason) of every event so far, in order (tests read it)."""
+        self.events: deque[tuple[str, int | None, str]] = deque(maxlen=MAX_EVENTS_KEPT)
+        """(outcome, trajectory id, reason) of the last events, in order (tests read it)."""
 
     @property
     def publishers(self) -> tuple[Any, ...]:
