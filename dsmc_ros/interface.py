@@ -91,6 +91,18 @@ CONTROLLER_PARAMETER_CHANGES: Final = Topic('dsmc_controller/parameter_changes',
                                             'diagnostic_msgs/msg/DiagnosticArray',
                                             '~/parameter_changes')
 """Controller: as PLANT_PARAMETER_CHANGES, for its parameters."""
+JOINT_TRAJECTORY: Final = Topic('dsmc_controller/joint_trajectory',
+                                'trajectory_msgs/msg/JointTrajectory', '~/joint_trajectory')
+"""Anyone -> controller (reference_type joint_trajectory): a trajectory to follow, with JTC's
+semantics (docs/trajectories.md)."""
+CONTROLLER_STATE: Final = Topic('dsmc_controller/controller_state',
+                                'trajectory_msgs/msg/JointTrajectory', '~/controller_state')
+"""Controller (joint_trajectory): JTC's state per answered sample, points [reference,
+feedback, error, output], stamped with the answered state's stamp."""
+TRAJECTORY_OUTCOME: Final = Topic('dsmc_controller/trajectory_outcome',
+                                  'diagnostic_msgs/msg/DiagnosticArray', '~/trajectory_outcome')
+"""Controller (joint_trajectory): one message per trajectory event (accepted, rejected,
+succeeded, aborted, failed, preempted); reliable, transient local."""
 CLOCK: Final = Topic('/clock', 'rosgraph_msgs/msg/Clock')
 """Plant: simulation time t_k, before each joint_states."""
 DIAGNOSTICS: Final = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
@@ -129,8 +141,10 @@ def viewer_bag_path(bag_path: str | os.PathLike[str]) -> str:
 
 LOOP_TOPICS: Final = (JOINT_STATES, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE,
                       PARAMETER_EVENTS, MASS_CHANGE, CLOCK, DIAGNOSTICS, PLANT_PARAMETER_CHANGES,
-                      CONTROLLER_PARAMETER_CHANGES, ROBOT_DESCRIPTION)
-"""What the recorder records by default, in this order."""
+                      CONTROLLER_PARAMETER_CHANGES, ROBOT_DESCRIPTION, JOINT_TRAJECTORY,
+                      CONTROLLER_STATE, TRAJECTORY_OUTCOME)
+"""What the recorder records by default, in this order (the trajectory topics exist with
+`reference_type: joint_trajectory` only)."""
 STAMPED_TOPICS: Final = frozenset({JOINT_STATES.name, JOINT_COMMANDS.name, REFERENCE.name,
                                    SLIDING_SURFACE.name, CLOCK.name})
 """Per-sample topics whose messages begin with the sample's stamp (a header, or /clock's time):
@@ -148,7 +162,7 @@ CONTROLLER_LOOP_CONFIG: Final = Topic('dsmc_controller/loop_config',
 """Controller: the same for the plant to check (sample_time, joints, torque limit)."""
 TRANSIENT_LOCAL_TOPICS: Final = frozenset({MASS_CHANGE.name, PLANT_PARAMETER_CHANGES.name,
                                            CONTROLLER_PARAMETER_CHANGES.name,
-                                           ROBOT_DESCRIPTION.name})
+                                           ROBOT_DESCRIPTION.name, TRAJECTORY_OUTCOME.name})
 """Topics whose publishers are transient local (a late subscriber still gets their history)."""
 TOPIC_TYPES: Final = {topic.name: topic.msgtype for topic in LOOP_TOPICS}
 

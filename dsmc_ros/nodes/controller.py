@@ -21,6 +21,10 @@ Bad states are rejected (counted on /diagnostics) and never reach the law; a non
 is never published (`non_finite_output`; the law's state stays that of the last answer). The
 status turns WARN while |e| exceeds `error_warn_bound` or ||sigma|| exceeds `sigma_warn_bound`.
 Gains are ROS parameters, validated on set and applied from the next sample on.
+
+With `reference_type: joint_trajectory` the reference is the trajectories of
+`~/joint_trajectory` and `trajectory_file` instead of the sinusoid, with `~/controller_state`
+and `~/trajectory_outcome` (dsmc_ros.nodes.trajectory_input, docs/trajectories.md).
 """
 from __future__ import annotations
 
@@ -45,6 +49,9 @@ from .process import apply_realtime
 from .publisher_take import gid_text
 from .runner import run_node
 from .state_input import StateInput
+from .trajectory_input import (
+    attach_trajectory_input, declare_joint_constraints, joint_constraint_overrides,
+    TrajectoryInput)
 from .waitset import WaitSet
 from ..core.laws import DiscreteSlidingModeController
 from ..core.reference import ReferenceTable
@@ -81,7 +88,7 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         super().__init__(CONTROLLER_NODE, CONTROLLER_PARAMETERS, COUNTERS,
                          late=ROBOT_PARAMETERS, **node_options)
         self.key = NodeKey.from_parameter(self._values['key_file'])
-        self._given = self.given_values()
+        self._given = {**self.given_values(), **joint_constraint_overrides(self)}
         self.configured = False
         self.realtime = apply_realtime(self._values['realtime_priority'],
                                        self._values['lock_memory'])
@@ -134,6 +141,8 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         self.joint_count = len(self.joints)
         robot = None if self.nominal.source == 'closed_form' else as_robot_model(config.nominal)
         self.declare_late(robot_defaults(CONTROLLER_NODE, self._given, robot))
+        if config.trajectory is not None:
+            declare_joint_constraints(self)
         self.sample_time = config.sample_time
         self.reference = config.reference
         self.reference_table = ReferenceTable(config.reference, config.sample_time)
@@ -146,6 +155,10 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         self._subscription = self.states.subscription
         self._binding = self.states.binding
         self._start_subscribers = config.start_subscribers
+        # joint_trajectory: its input wraps _answer and sets the table at the first state;
+        # the sinusoid's path stays as it is
+        self.trajectory: TrajectoryInput | None = (
+            None if config.trajectory is None else attach_trajectory_input(self, config))
         self.handshake = Handshake(self, self._loop_settings(), CONTROLLER_LOOP_CONFIG,
                                    PLANT_LOOP_CONFIG, self._values['plant_name'])
         self.parameter_record = ParameterRecord(self, CONTROLLER_PARAMETER_CHANGES, self.key,
@@ -153,7 +166,8 @@ class DsmcController(ControllerParameters, CountedParametersNode):
                                                 self._values)
         self.diagnostics.set_status(Diagnostics.OK_LEVEL, 'waiting for joint_states')
         # Every entity exists now: the wait set holds the subscription, services and timers.
-        self._wait_set = WaitSet(self.context, [self.states.handle], self)
+        self._wait_set = WaitSet(self.context, [self.states.handle] + (
+            [] if self.trajectory is None else [self.trajectory.handle]), self)
         self.configured = True
         self.get_logger().info(
             f'law {config.gains.law.value} eq. {config.gains.law.equation}, '
@@ -241,9 +255,13 @@ class DsmcController(ControllerParameters, CountedParametersNode):
         if self.configured and self.exit_code == EXIT_PEER_MISMATCH:
             self.handshake.linger()
         self.diagnostics.publish()
-        wait_for_acknowledgements(self, self.outputs.publishers, ACK_TIMEOUT)
+        trajectory = getattr(self, 'trajectory', None)
+        wait_for_acknowledgements(self, self.outputs.publishers + (
+            () if trajectory is None else trajectory.publishers), ACK_TIMEOUT)
         if self.configured:
             self.states.close()
+            if trajectory is not None:
+                trajectory.close()
             self.handshake.close()
         if self.nominal.input is not None:
             self.nominal.input.close()
