@@ -200,7 +200,9 @@ def test_a_nonzero_stamp_is_loop_time_and_a_trajectory_that_ended_is_refused():
         rig.expect(rig.state(), 20)  # the running trajectory's hold of its last point
         assert rig.counts['joint_trajectory_ended_in_past'] == (
             before['joint_trajectory_ended_in_past'] + 1)
-        assert rig.outcomes[-1]['outcome'] == 'rejected'
+        # the outcome comes on its own topic: wait for it (the success of `later` came first)
+        assert harness.spin_until(lambda: rig.outcomes[-1]['outcome'] == 'rejected',
+                                  timeout=TIMEOUT), rig.outcomes
         assert 'ended_in_past' in rig.outcomes[-1]['message']
 
 
@@ -283,7 +285,9 @@ def test_a_strangers_trajectory_is_refused_and_the_commanders_taken():
         rig.publish(trajectory(JOINTS, [point(0.001, (0.0, 0.0))]), forged)
         rig.expect(rig.state(), 1)  # still the hold
         assert rig.counts['joint_trajectory_publisher'] == 1
-        assert 'stranger' in rig.outcomes[-1]['message']
+        assert harness.spin_until(  # the outcome comes on its own topic
+            lambda: rig.outcomes and 'stranger' in rig.outcomes[-1]['message'],
+            timeout=TIMEOUT), rig.outcomes
         good = trajectory(JOINTS, [point(0.001, (1.1, 0.9))])
         rig.publish(good)
         rig.offline.submit(trajectory_from_message(good), 2)
