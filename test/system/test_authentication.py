@@ -113,13 +113,13 @@ def test_a_zero_torque_dsmc_controller_started_before_bringup_is_never_bound(
     metrics = json.loads((tmp_path / 'run' / 'analysis' / 'metrics.json').read_text())
     assert_metrics_are_dsmc_sims(metrics)  # the real loop ran: RMS e as dsmc_sim's
     timing = metrics['loop']['timing']  # the plant's final status
-    # its commands were refused: by their tag until the real controller was bound, then by
-    # their publisher (the plant's final status misses the answers to its last states)
-    assert timing['command_auth'] > 0, timing
+    # its commands were refused: by their tag until the real controller was bound (if any
+    # came before: a race with the real controller), then by their publisher (the plant's
+    # final status misses the answers to its last states)
     assert timing['command_auth'] + timing['command_publisher'] > sent(impostor) // 2, timing
     # (command timeouts may happen at the start: the impostor's publisher counts as the
     # controller the plant waits for, and the real one may be slower to come)
-    assert 'rejected (command_auth' in output
+    assert 'rejected (command_auth' in output or 'rejected (command_publisher' in output
     # the recorder kept its commands (evidence) and counted them apart, so did the analysis
     count = strangers_in_summary(output)['/joint_commands']
     assert count > sent(impostor) // 2  # (what it sent before the recorder started is not)

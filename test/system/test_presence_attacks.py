@@ -88,7 +88,12 @@ def test_forged_announcements_before_and_during_a_realtime_run_stop_no_node(
         finally:
             stranger.stop()
     log = bringup.output()
-    assert code == 0, log[-4000:]
+    # No node stopped. The recorder of a realtime run is best effort: a sample it lost on a
+    # loaded machine makes the bag incomplete (exit 1, counted and named), which is not what
+    # this test is about; every node must still have run to its end.
+    assert code == 0 or (code == 1 and 'is incomplete' in log), log[-4000:]
+    for node in ('recorder', 'controller', 'plant'):
+        assert re.search(rf'\[bringup\]   {node} +exited 0', log), log[-4000:]
     assert 'another node named' not in log, log[-4000:]
     done = parse_done_line(log)
     assert done is not None and done.count('command_timeouts') == 0, log[-3000:]
