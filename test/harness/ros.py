@@ -16,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from dsmc_ros.core.simulation import make_controller
 from dsmc_ros.nodes.controller import DsmcController
 from dsmc_ros.nodes.plant import DsmcPlant
+from dsmc_ros.nodes.recorder import Recorder
 from dsmc_ros.nodes.waitset import HotSubscription, ManualCallbackGroup
 from dsmc_ros.params import load_scenario
 from harness.paths import PAPER
@@ -218,6 +219,18 @@ def start_loop(harness: Harness, duration: float, plant_extra: dict | None = Non
 PUBLISHER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                            reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
+
+
+def record_until(recorder: Recorder, condition: Any, timeout: float = 15.0) -> bool:
+    """Run the recorder's loop by hand (take, housekeeping) until condition() holds."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        if not recorder.take_pending():
+            time.sleep(0.005)
+        recorder.housekeeping()
+    return True
 
 
 def joint_state(k: int) -> JointState:

@@ -16,7 +16,8 @@ from dsmc_ros.nodes.authentication import PLANT_STATUS, STATE
 from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.nodes.recorder import Recorder
 from dsmc_ros.runkey import Tagger, write_key_file
-from harness.ros import joint_state, params_file_args, PUBLISHER_QOS, ros_context
+from harness.ros import (
+    joint_state, params_file_args, PUBLISHER_QOS, record_until, ros_context)
 import pytest
 from rclpy.context import Context
 from rclpy.node import Node
@@ -32,18 +33,6 @@ import yaml
 def make_recorder(context: Context, **values: Any) -> Recorder:
     return Recorder(context=context, parameter_overrides=[
         Parameter(name, value=value) for name, value in values.items()])
-
-
-def record_until(recorder: Recorder, condition: Any, timeout: float = 15.0) -> bool:
-    """Run the recorder's loop by hand (take, housekeeping) until condition() holds."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        if not recorder.take_pending():
-            time.sleep(0.005)
-        recorder.housekeeping()
-    return True
 
 
 def test_in_process_records_known_and_discovered_topics(

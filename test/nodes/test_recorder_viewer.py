@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -30,7 +29,7 @@ from dsmc_ros.params.robots import robot_description_text
 from dsmc_ros.runkey import Tagger, write_key_file
 from harness.mcap_read import read_mcap, tool_in_root
 from harness.paths import UR5_URDF
-from harness.ros import PUBLISHER_QOS, ros_context
+from harness.ros import PUBLISHER_QOS, record_until, ros_context
 from harness.runs import ur5_dh, ur5_model
 import numpy as np
 import pytest
@@ -41,18 +40,6 @@ from std_msgs.msg import String
 
 SAMPLES = 300
 """Signed states at Ts = 1 ms: 0.3 s, so /tf at 0, 20, ..., 280 ms."""
-
-
-def record_until(recorder: Recorder, condition: Any, timeout: float = 15.0) -> bool:
-    """Run the recorder's loop by hand (take, housekeeping) until condition() holds."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        if not recorder.take_pending():
-            time.sleep(0.005)
-        recorder.housekeeping()
-    return True
 
 
 def _plant(arm: str) -> tuple[dict[str, Any], tuple[str, ...], Any]:
