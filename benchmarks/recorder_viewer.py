@@ -28,13 +28,12 @@ import time
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from dsmc_ros.analysis.robot import plant_model  # noqa: E402
 from dsmc_ros.bag import BagWriter  # noqa: E402
 from dsmc_ros.interface import description_sha256, PLANT_NODE  # noqa: E402
 from dsmc_ros.nodes.recorder_viewer import LiveViewer  # noqa: E402
 from dsmc_ros.nodes.robot_description import PlantRecord  # noqa: E402
 from dsmc_ros.params.files import defaults  # noqa: E402
-from dsmc_ros.params.robots import robot_description_text  # noqa: E402
+from dsmc_ros.params.robots import plant_model, robot_description_text  # noqa: E402
 import numpy as np  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402

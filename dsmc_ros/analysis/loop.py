@@ -25,11 +25,12 @@ from typing import Any
 import numpy as np
 
 from .recorded import BagRun, TOPICS
-from .robot import is_urdf_plant, plant_model, run_urdf
+from .robot import run_urdf
 from ..core.integrator import make_plant_step
 from ..core.model import ArmParameters
 from ..core.record import Trajectory
 from ..core.robot_model import MassChange, PlantStep, RobotModel, RobotModelError
+from ..params.robots import is_urdf_plant, plant_model
 from ..results.timing import DurationHistogram
 
 MAX_LISTED_GAPS = 10

@@ -13,40 +13,23 @@ robot_description(_file) when those match it:
 - without a key the text whose SHA-256 is the record's is used, the others counted as
   conflicts; without a SHA-256 in the bag the first text is used.
 
-`plant_model` builds the model with the plant's locked joints and g (its parameter values).
+`dsmc_ros.params.robots.plant_model` builds the model with the plant's locked joints and g
+(its parameter values).
 The closed form (no robot_description(_file) in the plant's values) needs none of this: its
 replay is eq. (29) from m1, m2, l1, l2, g (dsmc_ros.analysis.loop).
 """
 from __future__ import annotations
 
 from collections.abc import Mapping
-import hashlib
 from typing import Any, Final
 
-from ..core.robot_model import RobotModel
-from ..interface import PLANT_NODE, Topic
+from ..interface import (
+    description_sha256, PLANT_NODE, ROBOT_DESCRIPTION, ROBOT_DESCRIPTION_SHA256)
 from ..params import ConfigError
-from ..params.robots import load_robot, locked_joints_of, robot_source, RobotSource
-
-try:  # the nodes' side of issue 16 names them in dsmc_ros.interface
-    from ..interface import (  # type: ignore[attr-defined]
-        ROBOT_DESCRIPTION, ROBOT_DESCRIPTION_SHA256)
-except ImportError:
-    ROBOT_DESCRIPTION = Topic('robot_description', 'std_msgs/msg/String')
-    ROBOT_DESCRIPTION_SHA256 = 'robot_description_sha256'
+from ..params.robots import robot_source
 
 ROBOT_DESCRIPTION_TOPIC: Final = ROBOT_DESCRIPTION.absolute
 """Where a bag holds the plant's URDF text ('/robot_description')."""
-
-
-def description_sha256(text: str) -> str:
-    """Return the SHA-256 of a robot_description text (its UTF-8 bytes), as hex."""
-    return hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()
-
-
-def is_urdf_plant(plant: Mapping[str, Any]) -> bool:
-    """Return True if the plant's values name a URDF (not the paper's closed form)."""
-    return bool(plant.get('robot_description') or plant.get('robot_description_file'))
 
 
 def recorded_sha256(run: Any) -> str | None:
@@ -107,12 +90,3 @@ def _local_text(plant: Mapping[str, Any]) -> str | None:
     except ConfigError:
         return None
     return None if source is None else source.text
-
-
-def plant_model(text: str, plant: Mapping[str, Any]) -> RobotModel | None:
-    """Return the plant's model from its URDF text, locked joints and g (None if refused)."""
-    try:
-        return load_robot(RobotSource(text, 'robot_description'), locked_joints_of(plant),
-                          float(plant.get('g', 9.81)))
-    except (ConfigError, KeyError, TypeError, ValueError):
-        return None

@@ -22,15 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from ..bag import BagWriter, TIMESTAMP_KEY
-from ..bag.viewer import DEFAULT_RATE, ViewerTopics
+from ..bag.viewer import (  # the constants: also what the recorder's viewer bag uses
+    DEFAULT_RATE, FIRST_STAMP_NS, VIEWER_TIMESTAMP_MEANING, ViewerTopics)
 from ..core.kinematics import Kinematics
 from ..core.record import Trajectory
 from ..interface import TF
-
-FIRST_STAMP_NS = 1
-"""The stamp of a state at t = 0 in the viewer bag [ns] (Foxglove's URDF layer owns stamp 0)."""
-VIEWER_TIMESTAMP_MEANING = 'simulation time (= the header stamps), ns'
-"""metadata.yaml's custom_data dsmc_ros.timestamp of a viewer bag."""
 
 
 @dataclass(frozen=True)

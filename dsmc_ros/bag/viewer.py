@@ -37,6 +37,11 @@ from rosbags.typesys import get_typestore, Stores
 from .writer import BagWriter
 from ..interface import ROBOT_DESCRIPTION, TF, TF_STATIC, VIEWER_TRACKING
 
+FIRST_STAMP_NS = 1
+"""The stamp of a state at t = 0 in the viewer bag [ns] (Foxglove's URDF layer owns stamp 0)."""
+VIEWER_TIMESTAMP_MEANING = 'simulation time (= the header stamps), ns'
+"""metadata.yaml's custom_data dsmc_ros.timestamp of a viewer bag."""
+
 DEFAULT_RATE = 50.0
 """/tf messages per second of simulation time [Hz]: smooth in a viewer, a few % of a bag."""
 

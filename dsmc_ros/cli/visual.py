@@ -200,7 +200,8 @@ def recorded_run(bag: Path, run: Any,
     defaults: `node_values`).
     """
     from ..analysis.recorded import node_values
-    from ..analysis.robot import is_urdf_plant, plant_model, run_urdf
+    from ..analysis.robot import run_urdf
+    from ..params.robots import is_urdf_plant, plant_model
     from ..params import ConfigError, controller_config, plant_config
     from ..results.report import scenario_facts
     plant_values, controller_values = node_values(run, params)

@@ -37,12 +37,13 @@ from typing import Any, Final
 
 import numpy as np
 
-from ..analysis.robot import description_sha256, is_urdf_plant, plant_model
-from ..analysis.viewer import FIRST_STAMP_NS, VIEWER_TIMESTAMP_MEANING
 from ..bag import BagError, BagWriter, TIMESTAMP_KEY
-from ..bag.viewer import DEFAULT_RATE, ViewerRate, ViewerTopics
+from ..bag.viewer import (
+    DEFAULT_RATE, FIRST_STAMP_NS, VIEWER_TIMESTAMP_MEANING, ViewerRate, ViewerTopics)
 from ..core.kinematics import Kinematics
+from ..interface import description_sha256
 from ..params import ConfigError, plant_config
+from ..params.robots import is_urdf_plant, plant_model
 from ..runkey.cdr import JointStateCdrReader
 
 RECORD_WAIT: Final = 3.0

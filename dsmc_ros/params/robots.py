@@ -246,3 +246,17 @@ def robot_description_text(values: Mapping[str, Any]) -> str:
         raise ConfigError('the closed form has 2 joints: joints and torque_limit need 2 values')
     return paper_arm_urdf(merged['joints'], merged['m1'], merged['m2'], merged['l1'],
                           merged['l2'], efforts)
+
+
+def is_urdf_plant(plant: Mapping[str, Any]) -> bool:
+    """Return True if the plant's values name a URDF (not the paper's closed form)."""
+    return bool(plant.get('robot_description') or plant.get('robot_description_file'))
+
+
+def plant_model(text: str, plant: Mapping[str, Any]) -> RobotModel | None:
+    """Return the plant's model from its URDF text, locked joints and g (None if refused)."""
+    try:
+        return load_robot(RobotSource(text, 'robot_description'), locked_joints_of(plant),
+                          float(plant.get('g', 9.81)))
+    except (ConfigError, KeyError, TypeError, ValueError):
+        return None
