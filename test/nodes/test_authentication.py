@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from dsmc_ros import runkey
@@ -146,6 +147,10 @@ def test_with_a_key_impostors_racing_from_the_start_are_never_bound(key_file: Pa
                     answer.header = state.header
                     commands.publish(answer)
                 executor.spin_once(timeout_sec=0.005)
+                # A thread of this process that never sleeps takes the GIL from the loop for
+                # up to 5 ms at each of its rclpy calls (a 20 s stall under CI): separate
+                # processes, the attack itself, do not share it.
+                time.sleep(0.001)
             executor.shutdown(timeout_sec=0.0)
         thread = threading.Thread(target=impostors, daemon=True)
         thread.start()
