@@ -177,6 +177,10 @@ class ViewerRate:
             return True
         return False
 
+    def may_be_due(self, stamp_ns: int) -> bool:
+        """Return True if a state of this stamp, not seen yet, would be due (no change)."""
+        return self._next_ns is None or stamp_ns >= self._next_ns
+
 
 class ViewerTopics:
     """The viewer topics registered on one open bag (module docstring).

@@ -73,7 +73,7 @@ from ..core.simulation import ArmPlant
 from ..interface import (
     APPLY_MASS_CHANGE_SERVICE, CONTROLLER_LOOP_CONFIG, EXIT_DIVERGED, EXIT_OK,
     EXIT_PEER_MISMATCH, EXIT_START_TIMEOUT, format_done_line, format_progress_line,
-    PLANT_LOOP_CONFIG, PLANT_NODE, PLANT_PARAMETER_CHANGES, ROBOT_DESCRIPTION,
+    PLANT_LOOP_CONFIG, PLANT_NODE, PLANT_PARAMETER_CHANGES, RECORDER_NODE, ROBOT_DESCRIPTION,
     ROBOT_DESCRIPTION_SHA256)
 from ..params import plant_config, PLANT_PARAMETERS, robot_defaults, robot_description_text
 from ..params.configs import per_joint_tuple
@@ -342,6 +342,8 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
                 or self.output.clock_publisher.get_subscription_count() < others
                 or self.payload.publisher.get_subscription_count() < others):
             return
+        if others and not self._recorders_take_states():
+            return
         self._start_timer.cancel()
         self._start_wall = self._progress_wall = time.monotonic()
         self._last_answer_wall = time.monotonic()
@@ -352,6 +354,21 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
             self._phase = 'starting'
             self._start_deadline = time.monotonic() + self._values['start_timeout']
         self._publish_state()
+
+    def _recorders_take_states(self) -> bool:
+        """Return True if every dsmc_recorder on /clock subscribes joint_states too.
+
+        A stranger's joint_states subscription (a node named like the controller that answers
+        states) would otherwise make up the count while the recorder's has not come yet, and
+        the first states would be missing from the bag.
+        """
+        def nodes(topic: str) -> set[tuple[str, str]]:
+            return {(info.node_namespace, info.node_name)
+                    for info in self.get_subscriptions_info_by_topic(topic)
+                    if info.node_name == RECORDER_NODE}
+
+        return nodes(self.output.clock_publisher.topic_name) <= nodes(
+            self.output.state_publisher.topic_name)
 
     def _report_progress(self) -> None:
         now = time.monotonic()

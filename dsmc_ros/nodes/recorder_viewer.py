@@ -53,6 +53,8 @@ TRACKING_WAIT: Final = 3
 without /dsmc_viewer/tracking (60 ms of simulation time at 50 Hz)."""
 MAX_PENDING: Final = 200_000
 """Most due states kept while the model is not known yet (40 min of a run at 50 Hz)."""
+EARLY_REFERENCES: Final = 64
+"""References kept that came before their state (on another socket: one or two at a time)."""
 
 
 def _closed_form(values: Mapping[str, Any]) -> Any:
@@ -96,6 +98,7 @@ class LiveViewer:
         # per due state: [stamp, its CDR, the reference of its stamp, the next state's CDR]
         self._pending: list[list[Any]] = []
         self._by_stamp: dict[int, list[Any]] = {}  # due states still without their reference
+        self._early: dict[int, bytes] = {}  # references that came before their state (bounded)
         self._last: list[Any] | None = None  # the due state still without its next state
         self._reader = JointStateCdrReader()
         self._reference_reader = JointStateCdrReader()
@@ -120,9 +123,10 @@ class LiveViewer:
             self._last[3] = data
             self._last = None
         if self._rate.due(stamp_ns) and len(self._pending) < MAX_PENDING:
-            entry = [stamp_ns, data, None, None]
+            entry = [stamp_ns, data, self._early.pop(stamp_ns, None), None]
             self._pending.append(entry)
-            self._by_stamp[stamp_ns] = entry
+            if entry[2] is None:
+                self._by_stamp[stamp_ns] = entry
             self._last = entry
 
     def reference(self, data: bytes, stamp_ns: int) -> None:
@@ -130,6 +134,10 @@ class LiveViewer:
         entry = self._by_stamp.pop(stamp_ns, None)
         if entry is not None:
             entry[2] = data
+        elif self._rate.may_be_due(stamp_ns):  # its state may still come (another socket)
+            if len(self._early) >= EARLY_REFERENCES:
+                del self._early[next(iter(self._early))]
+            self._early[stamp_ns] = data
 
     def description(self, data: bytes) -> None:
         """Note a /robot_description text."""
