@@ -196,13 +196,13 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     # controller for this many command subscribers (plant, recorder) before its first answer,
     # so the recorder sees the run from sample 0.
     subscribers = ['-p', f'start_subscribers:={2 if plan.bag is not None else 1}']
+    # ... and, by name, for this recorder: a stranger's subscriptions cannot make up the count
+    recorder = [] if plan.bag is None else ['-p', f'start_recorder:={RECORDER_NODE}']
     specs.append(ChildSpec(
         'controller',
         command(CONTROLLER_EXECUTABLE, 'dsmc_ros.nodes.controller') + params + subscribers
-        + realtime_overrides(file_values, CONTROLLER_NODE, REALTIME_LOOP),
+        + recorder + realtime_overrides(file_values, CONTROLLER_NODE, REALTIME_LOOP),
         stop_timeout=plan.stop_timeout, error_marker=f'{CONTROLLER_NODE}: error'))
-    # ... and, by name, for this recorder: a stranger's subscriptions cannot make up the count
-    recorder = [] if plan.bag is None else ['-p', f'start_recorder:={RECORDER_NODE}']
     plant_overrides = subscribers + recorder + realtime_overrides(file_values, PLANT_NODE,
                                                                   REALTIME_LOOP)
     if plan.duration is not None:

@@ -294,10 +294,13 @@ class DsmcController(ControllerParameters, CountedParametersNode):
     def _outputs_ready(self) -> bool:
         """Return True once the plant (and a recorder, if awaited) have matched our outputs."""
         wanted = self._start_subscribers
-        self._outputs_matched = self.outputs.matched(wanted)
+        recorder = self._values['start_recorder']
+        self._outputs_matched = self.outputs.matched(wanted) and (
+            not recorder or self.outputs.subscribed_by(recorder))
         if not self._outputs_matched:
             self.get_logger().info(
-                f'waiting for {wanted} subscriber(s) of the command topics before answering',
+                f'waiting for {wanted} subscriber(s) of the command topics'
+                + (f' and {recorder}' if recorder else '') + ' before answering',
                 throttle_duration_sec=2.0)
         return self._outputs_matched
 

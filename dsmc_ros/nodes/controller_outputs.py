@@ -58,6 +58,7 @@ class AnswerOutput:
         self.sigma_publisher = node.create_publisher(
             JointState, SLIDING_SURFACE.published_as, stream)
         self._key = key
+        self._node = node
         self.set_joints(())
 
     def set_joints(self, joints: Sequence[str]) -> None:
@@ -88,6 +89,18 @@ class AnswerOutput:
                 + self.effort_publisher.get_subscription_count() >= wanted
                 and self.reference_publisher.get_subscription_count() >= wanted - 1
                 and self.sigma_publisher.get_subscription_count() >= wanted - 1)
+
+    def subscribed_by(self, name: str) -> bool:
+        """Return True if a node named `name` subscribes every answer topic (in the graph).
+
+        The counts of `matched` alone are made up by anyone's subscriptions: a plot of the
+        reference started before the run let the controller answer before the recorder had
+        matched, and the bag would lack those answers.
+        """
+        node = self._node
+        return all(any(info.node_name == name
+                       for info in node.get_subscriptions_info_by_topic(publisher.topic_name))
+                   for publisher in self.publishers)
 
     def publish(self, stamp: Any, answer: Sequence[float], row: Sequence[float]) -> None:
         """Publish the answer (tau, sigma: n each) to the state of `stamp` (sec, nanosec).

@@ -251,6 +251,11 @@ CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'for before answering the first state (the plant; 2 with a recorder, which '
                   'must then also match reference and sliding_surface)', minimum=1,
                   maximum=100, read_only=True),
+    ParameterSpec('start_recorder', '', 'Node name of a recorder to wait for as well before '
+                  "answering the first state ('' = none by name): its subscriptions of "
+                  'joint_commands, effort_controller/commands, reference and sliding_surface in '
+                  "the graph, so a stranger's cannot make up start_subscribers (dsmc_bringup: "
+                  'dsmc_recorder)', read_only=True),
     ParameterSpec('plant_name', PLANT_NODE, 'Node whose joint_states are answered: the '
                   'controller binds to its publisher and rejects every other; empty: the first '
                   'publisher of a valid state', read_only=True),

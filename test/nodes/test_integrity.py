@@ -261,3 +261,44 @@ def test_a_strangers_subscriptions_do_not_start_the_plant_before_its_named_recor
     samples = sorted({round(stamp_to_seconds(state.header.stamp) / 1e-4)
                       for state in heard['dsmc_recorder']})
     assert samples == list(range(round(DURATION / 1e-4) + 1))  # from sample 0 on
+
+
+@pytest.mark.parametrize('start_recorder', ['dsmc_recorder', ''])
+def test_a_strangers_subscriptions_do_not_let_the_controller_answer_before_its_named_recorder(
+        start_recorder: str) -> None:
+    """A plot of the controller's topics, started before the run, made up its start count.
+
+    With start_subscribers 2 alone the controller answered once the plant and the stranger
+    had matched, and a recorder that matched its topics later lacked those answers. With
+    `start_recorder` it answers once a node of that name subscribes all four answer topics,
+    so the recorder gets every answer from sample 0; without, the stranger starts it (the
+    second case: what the parameter is for).
+    """
+    heard: dict[str, list[JointState]] = {'plotter': [], 'dsmc_recorder': []}
+
+    def subscribe_the_answers(harness: Harness, name: str) -> None:
+        node = harness.node(name)
+        harness.subscribe(node, JointState, 'joint_commands', heard[name].append)
+        for message_type, topic in ((Float64MultiArray, 'effort_controller/commands'),
+                                    (JointState, 'dsmc_controller/reference'),
+                                    (JointState, 'dsmc_controller/sliding_surface')):
+            harness.subscribe(node, message_type, topic, lambda message: None)
+
+    with ros_harness() as harness:
+        subscribe_the_answers(harness, 'plotter')  # the stranger, before the run
+        harness.add(DsmcController(
+            context=harness.context, cli_args=params_file_args(),
+            parameter_overrides=overrides(start_subscribers=2, start_recorder=start_recorder)))
+        plant = harness.add(DsmcPlant(context=harness.context, cli_args=params_file_args(),
+                                      parameter_overrides=overrides(duration=DURATION)))
+        harness.spin_for(3.0)
+        if not start_recorder:
+            assert heard['plotter'], 'the stranger made up the count'
+            return
+        assert not heard['plotter'], 'the controller answered without its recorder'
+        subscribe_the_answers(harness, 'dsmc_recorder')
+        assert harness.spin_until(lambda: plant.finished, timeout=TIMEOUT)
+        harness.spin_for(0.5)  # the last answers
+    samples = sorted({round(stamp_to_seconds(answer.header.stamp) / 1e-4)
+                      for answer in heard['dsmc_recorder']})
+    assert samples == list(range(round(DURATION / 1e-4) + 1))  # every answer, from 0 on

@@ -93,7 +93,8 @@ def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> N
     bringup.check_inputs(plan, specs)
     assert specs[0].ready_line == interface.RECORDER_READY_PREFIX
     # Overrides after the params file, where rcl lets them win; both wait for the recorder.
-    assert controller[-7:] == params + ['-p', 'start_subscribers:=2']
+    assert controller[-9:] == params + ['-p', 'start_subscribers:=2',
+                                        '-p', 'start_recorder:=dsmc_recorder']
     assert plant[-11:] == params + ['-p', 'start_subscribers:=2', '-p',
                                     'start_recorder:=dsmc_recorder', '-p', 'duration:=2.0']
 
@@ -102,6 +103,7 @@ def test_build_child_specs_starts_recorder_controller_plant(tmp_path: Path) -> N
     specs, _ = bringup.build_child_specs(plan)
     assert [spec.name for spec in specs] == ['controller', 'plant']
     assert list(specs[1].command)[-2:] == ['-p', 'start_subscribers:=1']
+    assert 'start_recorder' not in ' '.join(specs[0].command)  # no recorder to wait for
 
 
 def test_a_realtime_plant_gets_a_best_effort_recorder_and_short_writer_histories(
