@@ -12,7 +12,7 @@ alternating too, so a drift of the machine's load hits both alike:
   PYTHONPATH, this checkout's interpreter and packages), config/paper.yaml of that tree, for
   `--samples` samples; the figure is the plant's samples/s (samples / wall time of its run);
 - with `--bringup S`: also `dsmc_bringup --duration S --no-record` of each tree (its wall time,
-  start-up and stop included), as a user runs it;
+  start-up and stop included), as a user runs it: with the tree's own `.venv`, as below;
 - with `--main-command` (alone): the README's main command of each tree, `dsmc_bringup --params
   config/paper.yaml --output DIR` (the whole run recorded, then analysed: what each tree's
   analysis writes), its wall time; each tree runs its own `.venv` (made by its
@@ -99,24 +99,20 @@ def loop_rate(tree: Path, modules: dict[str, str], samples: int, domain: int) ->
     return int(match.group(2)) / float(match.group(3))
 
 
-def bringup_wall(tree: Path, modules: dict[str, str], duration: float | None, domain: int,
-                 scratch: Path) -> float:
+def bringup_wall(tree: Path, duration: float | None, domain: int, scratch: Path) -> float:
     """Run `dsmc_bringup` of `tree`; return its wall time [s].
 
     With a duration: `--duration D --no-record`; without: the README's main command (the whole
     paper run, recorded, then analysed), its output removed afterwards.
     """
     output = scratch / f'run{domain}'
-    if duration is None:  # as the README says, with the tree's own .venv (tools/setup.sh)
-        program = [str(tree / '.venv' / 'bin' / 'dsmc_bringup')]
-        options: list[str] = []
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        env.pop('PYTHONPATH', None)
-    else:
-        program = [sys.executable, '-m', modules['bringup']]
-        options = ['--duration', repr(duration), '--no-record']
-        env = environment(tree, domain)
+    # As a user runs it, with the tree's own .venv (tools/setup.sh): bringup starts the nodes
+    # by their console scripts, and this checkout's would run this checkout's modules (or
+    # none, in the flat layout of early commits).
+    program = [str(tree / '.venv' / 'bin' / 'dsmc_bringup')]
+    options = [] if duration is None else ['--duration', repr(duration), '--no-record']
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    env.pop('PYTHONPATH', None)
     started = time.perf_counter()
     completed = subprocess.run(
         program + ['--params', str(tree / 'config' / 'paper.yaml'), *options, '--domain-id',
@@ -166,7 +162,7 @@ def main() -> int:
         other = checkout(args.commit, scratch)
         try:
             trees = {'this': ROOT, 'commit': other}
-            if args.main_command:  # each tree with its own environment, as on a fresh clone
+            if args.main_command or args.bringup is not None:  # each its own, as a clone
                 for tree in trees.values():
                     if not (tree / '.venv' / 'bin' / 'dsmc_bringup').exists():
                         print(f'bash tools/setup.sh in {tree} ...', flush=True)
@@ -181,15 +177,14 @@ def main() -> int:
                 for name in order:
                     domain = domain % 100 + 1
                     if args.main_command:
-                        walls[name].append(bringup_wall(trees[name], modules[name], None,
-                                                        domain, scratch))
+                        walls[name].append(bringup_wall(trees[name], None, domain, scratch))
                         continue
                     rates[name].append(loop_rate(trees[name], modules[name], args.samples,
                                                  domain))
                     if args.bringup is not None:
                         domain = domain % 100 + 1
-                        walls[name].append(bringup_wall(trees[name], modules[name],
-                                                        args.bringup, domain, scratch))
+                        walls[name].append(bringup_wall(trees[name], args.bringup, domain,
+                                                        scratch))
                 if args.main_command:
                     print(f'pair {pair + 1}: main command {walls["this"][-1]:.1f} / '
                           f'{walls["commit"][-1]:.1f} s (this / commit)', flush=True)
