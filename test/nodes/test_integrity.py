@@ -225,6 +225,28 @@ def test_a_flood_of_bad_states_never_pushes_a_valid_state_out(tmp_path):
     assert controller.diagnostics.counts['joint_states_publisher'] > 0
 
 
+def assert_the_loop_waits_for_its_named_recorder(
+        harness: Harness, plant: DsmcPlant, start_recorder: str,
+        heard: dict[str, list[JointState]], stranger: str,
+        subscribe: Callable[[Harness, str], None]) -> None:
+    """Check that nothing reaches the stranger before `start_recorder` subscribes, then all.
+
+    `subscribe(harness, name)` makes a node of that name that appends what it hears to
+    `heard[name]`; without `start_recorder` the stranger's subscriptions must start the loop.
+    """
+    harness.spin_for(3.0)
+    if not start_recorder:
+        assert heard[stranger], 'the stranger made up the count'
+        return
+    assert not heard[stranger], 'the loop ran without its recorder'
+    subscribe(harness, 'dsmc_recorder')
+    assert harness.spin_until(lambda: plant.finished, timeout=TIMEOUT)
+    harness.spin_for(0.5)  # the last messages
+    samples = sorted({round(stamp_to_seconds(message.header.stamp) / 1e-4)
+                      for message in heard['dsmc_recorder']})
+    assert samples == list(range(round(DURATION / 1e-4) + 1))  # every one, from sample 0 on
+
+
 @pytest.mark.parametrize('start_recorder', ['dsmc_recorder', ''])
 def test_a_strangers_subscriptions_do_not_start_the_plant_before_its_named_recorder(
         start_recorder: str) -> None:
@@ -250,17 +272,8 @@ def test_a_strangers_subscriptions_do_not_start_the_plant_before_its_named_recor
             context=harness.context, cli_args=params_file_args(),
             parameter_overrides=overrides(duration=DURATION, start_subscribers=2,
                                           start_recorder=start_recorder)))
-        harness.spin_for(3.0)
-        if not start_recorder:
-            assert heard['dsmc_controller'], 'the stranger made up the count'
-            return
-        assert not heard['dsmc_controller'], 'the plant started without its recorder'
-        subscribe_as_a_recorder(harness, 'dsmc_recorder')
-        assert harness.spin_until(lambda: plant.finished, timeout=TIMEOUT)
-        harness.spin_for(0.5)  # the last states
-    samples = sorted({round(stamp_to_seconds(state.header.stamp) / 1e-4)
-                      for state in heard['dsmc_recorder']})
-    assert samples == list(range(round(DURATION / 1e-4) + 1))  # from sample 0 on
+        assert_the_loop_waits_for_its_named_recorder(
+            harness, plant, start_recorder, heard, 'dsmc_controller', subscribe_as_a_recorder)
 
 
 @pytest.mark.parametrize('start_recorder', ['dsmc_recorder', ''])
@@ -291,14 +304,5 @@ def test_a_strangers_subscriptions_do_not_let_the_controller_answer_before_its_n
             parameter_overrides=overrides(start_subscribers=2, start_recorder=start_recorder)))
         plant = harness.add(DsmcPlant(context=harness.context, cli_args=params_file_args(),
                                       parameter_overrides=overrides(duration=DURATION)))
-        harness.spin_for(3.0)
-        if not start_recorder:
-            assert heard['plotter'], 'the stranger made up the count'
-            return
-        assert not heard['plotter'], 'the controller answered without its recorder'
-        subscribe_the_answers(harness, 'dsmc_recorder')
-        assert harness.spin_until(lambda: plant.finished, timeout=TIMEOUT)
-        harness.spin_for(0.5)  # the last answers
-    samples = sorted({round(stamp_to_seconds(answer.header.stamp) / 1e-4)
-                      for answer in heard['dsmc_recorder']})
-    assert samples == list(range(round(DURATION / 1e-4) + 1))  # every answer, from 0 on
+        assert_the_loop_waits_for_its_named_recorder(
+            harness, plant, start_recorder, heard, 'plotter', subscribe_the_answers)
