@@ -28,7 +28,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .authentication import COMMAND, EFFORT_COMMAND, NodeKey, REFERENCE_OUT, SIGMA_OUT
-from .glue import stream_qos
+from .glue import stream_qos, subscribing_nodes
 from ..cdr.joint_state import JointStateWriter
 from ..interface import EFFORT_COMMANDS, JOINT_COMMANDS, REFERENCE, SLIDING_SURFACE
 
@@ -97,10 +97,7 @@ class AnswerOutput:
         reference started before the run let the controller answer before the recorder had
         matched, and the bag would lack those answers.
         """
-        node = self._node
-        return all(any(info.node_name == name
-                       for info in node.get_subscriptions_info_by_topic(publisher.topic_name))
-                   for publisher in self.publishers)
+        return all(subscribing_nodes(self._node, publisher, name) for publisher in self.publishers)
 
     def publish(self, stamp: Any, answer: Sequence[float], row: Sequence[float]) -> None:
         """Publish the answer (tau, sigma: n each) to the state of `stamp` (sec, nanosec).

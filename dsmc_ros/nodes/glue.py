@@ -184,6 +184,17 @@ def all_finite(values: Iterable[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def subscribing_nodes(node: Node, publisher: Any, name: str) -> set[tuple[str, str]]:
+    """Return (namespace, name) of every node named `name` that subscribes `publisher`'s topic.
+
+    From the graph, which shows an endpoint once it is discovered: the start gates that must
+    not count a stranger's subscriptions wait for a recorder by its name.
+    """
+    return {(info.node_namespace, info.node_name)
+            for info in node.get_subscriptions_info_by_topic(publisher.topic_name)
+            if info.node_name == name}
+
+
 def wait_for_acknowledgements(node: Node, publishers: Iterable[Any], timeout: float) -> None:
     """Wait up to `timeout` [s] in all until every subscriber acknowledged what `publishers` sent.
 

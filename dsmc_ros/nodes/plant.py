@@ -53,7 +53,8 @@ from std_srvs.srv import Trigger
 from .authentication import NodeKey, PLANT_PARAMETERS as PARAMETERS_PREFIX, PLANT_STATUS
 from .backpressure import ACK_CHECK_PERIOD, Backpressure
 from .commands import Answer, CommandInput, COUNTERS as COMMAND_COUNTERS
-from .glue import CountedParametersNode, Diagnostics, wait_for_acknowledgements
+from .glue import CountedParametersNode, Diagnostics, subscribing_nodes
+from .glue import wait_for_acknowledgements
 from .handshake import Handshake, LoopSettings
 from .parameter_record import ParameterRecord
 from .payload import configured_change, Payload
@@ -365,16 +366,14 @@ class DsmcPlant(PlantParameters, CountedParametersNode):
         `start_recorder` that node must subscribe all three (the graph shows an endpoint once
         matched); without, every dsmc_recorder on /clock must subscribe joint_states too.
         """
-        def nodes(publisher: Any, name: str) -> set[tuple[str, str]]:
-            return {(info.node_namespace, info.node_name) for info in
-                    self.get_subscriptions_info_by_topic(publisher.topic_name)
-                    if info.node_name == name}
         state, clock, payload = (self.output.state_publisher, self.output.clock_publisher,
                                  self.payload.publisher)
         name = self._values['start_recorder']
         if not name:
-            return nodes(clock, RECORDER_NODE) <= nodes(state, RECORDER_NODE)
-        return all(nodes(publisher, name) for publisher in (state, clock, payload))
+            return (subscribing_nodes(self, clock, RECORDER_NODE)
+                    <= subscribing_nodes(self, state, RECORDER_NODE))
+        return all(subscribing_nodes(self, publisher, name)
+                   for publisher in (state, clock, payload))
 
     def _report_progress(self) -> None:
         now = time.monotonic()
