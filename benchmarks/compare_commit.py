@@ -42,8 +42,7 @@ import time
 ROOT = Path(__file__).resolve().parents[1]
 DONE = re.compile(r'dsmc_plant: done exit=(\d+) samples=(\d+) wall_s=([0-9.]+)')
 MODULES = {'plant': ('dsmc_ros.nodes.plant', 'dsmc_ros.plant_node'),
-           'controller': ('dsmc_ros.nodes.controller', 'dsmc_ros.controller_node'),
-           'bringup': ('dsmc_ros.cli.bringup', 'dsmc_ros.bringup')}
+           'controller': ('dsmc_ros.nodes.controller', 'dsmc_ros.controller_node')}
 """Where each program is, in today's layout and in the early flat one."""
 
 
