@@ -18,10 +18,12 @@ import time
 
 from dsmc_ros.bag import read_bag
 from dsmc_ros.core.simulation import simulate
-from dsmc_ros.interface import EXIT_CONFIG, EXIT_START_TIMEOUT, parse_done_line
+from dsmc_ros.interface import (
+    DIAGNOSTICS, EXIT_CONFIG, EXIT_START_TIMEOUT, JOINT_COMMANDS, JOINT_STATES, parse_done_line,
+    ROLE_CONTROLLER, ROLE_PLANT, SIGNED_BY, Topic)
 from dsmc_ros.params import load_scenario
 from dsmc_ros.results.metrics import compute_metrics
-from dsmc_ros.runkey import write_key_file
+from dsmc_ros.runkey import KEY_FILE_NAME, purpose, read_key_file, Tagger, write_key_file
 from harness.paths import PAPER, REALTIME, ROOT
 from harness.processes import LoggedProcess, node_env, NodeProcess
 import pytest
@@ -99,6 +101,28 @@ def final_status(bag: Path, node: str) -> dict[str, str]:
     return values
 
 
+def strangers_while_running(run: Path, topic: Topic, listener: str) -> tuple[int, int]:
+    """Return the bag's messages on `topic` without the run's tag: all, and those heard.
+
+    Those heard: recorded after the plant's first state and before the final status of the
+    run's node of role `listener` (its last signed one on /diagnostics), so that node was
+    taking `topic` all along. An impostor's answers from the backlog of its own queue, which it
+    works off after the loop has ended on a busy machine, come after it: no node of the run
+    hears them, only the recorder while it drains. Counts by the bag's receive times.
+    """
+    tagger = Tagger(read_key_file(run / KEY_FILE_NAME))
+    bag_topic = topic.name if topic.name.startswith('/') else '/' + topic.name
+    data = read_bag(run / 'bag', topics=sorted({bag_topic, '/joint_states', DIAGNOSTICS.name}))
+    start = min(bag_ns for bag_ns, message in data['/joint_states']
+                if tagger.verify(purpose(JOINT_STATES.name, ROLE_PLANT), message))
+    end = max(bag_ns for bag_ns, message in data[DIAGNOSTICS.name]
+              if tagger.verify(purpose(DIAGNOSTICS.name, listener), message))
+    prefix = purpose(topic.name, SIGNED_BY[topic.name])
+    strangers = [bag_ns for bag_ns, message in data[bag_topic]
+                 if not tagger.verify(prefix, message)]
+    return len(strangers), sum(start <= bag_ns <= end for bag_ns in strangers)
+
+
 def test_a_zero_torque_dsmc_controller_started_before_bringup_is_never_bound(
         tmp_path: Path, ros_env: dict[str, str], fresh_domain_id: int) -> None:
     """Issue 21: it used to get all 20,000 samples (zero torque, RMS e 1.42 rad, exit 0)."""
@@ -113,16 +137,18 @@ def test_a_zero_torque_dsmc_controller_started_before_bringup_is_never_bound(
     metrics = json.loads((tmp_path / 'run' / 'analysis' / 'metrics.json').read_text())
     assert_metrics_are_dsmc_sims(metrics)  # the real loop ran: RMS e as dsmc_sim's
     timing = metrics['loop']['timing']  # the plant's final status
+    recorded, heard = strangers_while_running(tmp_path / 'run', JOINT_COMMANDS, ROLE_PLANT)
     # its commands were refused: by their tag until the real controller was bound (if any
-    # came before: a race with the real controller), then by their publisher (the plant's
-    # final status misses the answers to its last states)
-    assert timing['command_auth'] + timing['command_publisher'] > sent(impostor) // 2, timing
+    # came before: a race with the real controller), then by their publisher; each one the
+    # plant heard (those queued when it stopped taking are left out: at most a few)
+    assert heard > 0 and timing['command_auth'] + timing['command_publisher'] > heard // 2, (
+        timing, heard)
     # (command timeouts may happen at the start: the impostor's publisher counts as the
     # controller the plant waits for, and the real one may be slower to come)
     assert 'rejected (command_auth' in output or 'rejected (command_publisher' in output
     # the recorder kept its commands (evidence) and counted them apart, so did the analysis
     count = strangers_in_summary(output)['/joint_commands']
-    assert count > sent(impostor) // 2  # (what it sent before the recorder started is not)
+    assert count == recorded >= heard
     assert metrics['authentication']['ignored']['/joint_commands'] == count
 
 
@@ -141,9 +167,10 @@ def test_a_dsmc_plant_mirroring_states_started_before_the_real_plant_is_never_an
     assert_metrics_are_dsmc_sims(metrics)  # the controller answered the real plant only
     status = final_status(tmp_path / 'run' / 'bag', 'dsmc_controller')
     rejected = int(status['joint_states_auth']) + int(status['joint_states_publisher'])
-    assert int(status['joint_states_auth']) > 0 and rejected > sent(impostor) // 2, status
+    recorded, heard = strangers_while_running(tmp_path / 'run', JOINT_STATES, ROLE_CONTROLLER)
+    assert int(status['joint_states_auth']) > 0 and rejected > heard // 2, (status, heard)
     assert status['bound_plant'] == '/dsmc_plant'
-    assert metrics['authentication']['ignored']['/joint_states'] > sent(impostor) // 2
+    assert metrics['authentication']['ignored']['/joint_states'] == recorded >= heard > 0
 
 
 def test_strangers_on_the_recorded_topics_are_recorded_counted_and_left_out(
