@@ -1,8 +1,8 @@
 """A recorded run rebuilt from a rosbag2 bag, on the sample grid (what `dsmc_analyze` writes).
 
-`read_run` decodes a bag of either storage (mcap, sqlite3) with rosbags; `build_trajectory`
-rebuilds per sample k the state, reference, torque and sliding surface, and the payload and
-parameter changes, as the same `Trajectory` the offline simulator produces.
+`read_run` decodes a bag of either storage (mcap, sqlite3) with `read_bag(views=True)`;
+`build_trajectory` rebuilds per sample k the state, reference, torque and sliding surface, and
+the payload and parameter changes, as the same `Trajectory` the offline simulator produces.
 
 How the bag maps onto samples (simulation time comes from the messages, never from the bag's
 receive-time stamps):
@@ -122,7 +122,7 @@ def read_run(bag: Path, topics: Mapping[str, str] = TOPICS, key: bytes | None = 
         AnalysisError: It cannot be read (damaged, not a bag) or has no joint_states.
     """
     try:
-        data = read_bag(bag, topics=list(topics.values()))
+        data = read_bag(bag, topics=list(topics.values()), views=True)
     except IncompleteBagError as error:
         raise IncompleteRecordingError(f'cannot read bag {bag}: {error}') from None
     except (BagError, OSError) as error:

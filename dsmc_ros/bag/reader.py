@@ -4,16 +4,25 @@ Messages are decoded with the definitions stored in the bag (so bags of other to
 types work). Timestamps: see dsmc_ros.bag.layout; analysis uses the header stamps
 (`header_stamp_ns`), never the bag's receive times.
 
+`read_bag(..., views=True)` (what the analysis reads a run with) decodes the loop's two message
+types without rosbags: a sensor_msgs/JointState of the layout last seen on its topic is
+unpacked with one struct call (dsmc_ros.cdr.joint_state, the nodes' reader), a
+std_msgs/Float64MultiArray by dsmc_ros.runkey.cdr. Their views have the same values (the same
+8 bytes per double, the same text) under the attributes the analysis and the tags read; any
+other message, and one those readers refuse (another layout first, big-endian CDR), is
+decoded by rosbags as before. About 45 us per message less: a paper run has 600,000.
+
 Damaged input never escapes as a rosbags, SQLite or decoding error: every reading function
 raises `BagError` (`IncompleteBagError` for a bag that was not closed) with one line naming
 the bag and the cause.
 """
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 import os
 from pathlib import Path
+import struct
 
 import numpy as np
 from rosbags.highlevel import AnyReader
@@ -23,6 +32,14 @@ from rosbags.typesys import get_typestore, Stores
 from .layout import (
     BagError, BagRecord, error_text, has_mcap_end_magic, IncompleteBagError, METADATA_FILE,
     RawRecord, STORAGE_MCAP, storage_path)
+from ..cdr.joint_state import JointStateReader
+from ..runkey.cdr import CdrEffortCommand, effort_command_from_cdr
+
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+FLOAT64_MULTI_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
+Decoder = Callable[[int, bytes], object]
+MAX_LAYOUTS = 16
+"""JointState layouts kept per topic by `read_bag(views=True)` (bounded: strangers)."""
 
 
 def _damaged(path: Path, error: Exception) -> BagError:
@@ -128,19 +145,69 @@ def iter_bag(
                             _decode(reader, connection, timestamp_ns, data))
 
 
+def _view_decoder(reader: AnyReader, connection: Connection) -> Decoder:
+    """Return the decoder of `read_bag(views=True)` for one connection's messages."""
+    def decode(timestamp_ns: int, data: bytes) -> object:
+        return _decode(reader, connection, timestamp_ns, data)
+
+    if connection.msgtype == JOINT_STATE_TYPE:
+        # the last layout of each message size: a stranger's messages of another layout on
+        # the topic, in between the run's, do not send all of these back to rosbags
+        readers: dict[int, JointStateReader] = {}
+
+        def joint_state(timestamp_ns: int, data: bytes) -> object:
+            joint_states = readers.get(len(data))
+            view = None if joint_states is None else joint_states.read(data)
+            if view is None:  # a layout not seen yet: rosbags decodes it, and it is learned
+                message = decode(timestamp_ns, data)
+                if joint_states is None:
+                    if len(readers) >= MAX_LAYOUTS:
+                        readers.clear()
+                    joint_states = readers[len(data)] = JointStateReader()
+                joint_states.learn(message)
+                view = joint_states.read(data)
+                return message if view is None else view
+            return view
+        return joint_state
+    if connection.msgtype == FLOAT64_MULTI_ARRAY_TYPE:
+        def effort_command(timestamp_ns: int, data: bytes) -> object:
+            view = effort_command_from_cdr(bytes(data))
+            if view is None:
+                return decode(timestamp_ns, data)
+            values = view.data  # little-endian doubles: as floats, like a message's
+            return CdrEffortCommand([dim.label for dim in view.layout.dim],
+                                    struct.unpack(f'<{len(values) // 8}d', values))
+        return effort_command
+    return decode
+
+
 def read_bag(
     path: str | os.PathLike[str],
     topics: Iterable[str] | None = None,
+    views: bool = False,
 ) -> dict[str, list[tuple[int, object]]]:
     """Return {topic: [(bag timestamp ns, decoded message), ...]} in timestamp order.
 
     Every selected topic registered in the bag is a key, also one without messages.
+
+    Args:
+        path: Bag directory (with metadata.yaml) or a single .mcap / .db3 file.
+        topics: Only these fully qualified topic names (default: all).
+        views: JointStates and Float64MultiArrays as the views of the module's docstring
+            (header, name, position, velocity, effort as tuples; layout.dim[i].label, data),
+            not rosbags messages.
 
     Raises:
         IncompleteBagError: The bag was not closed; `repair` it first.
     """
     with _messages(path, topics) as (reader, connections, messages):
         result: dict[str, list[tuple[int, object]]] = {c.topic: [] for c in connections}
+        if views:
+            decoders = {c.id: _view_decoder(reader, c) for c in connections}
+            for connection, timestamp_ns, data in messages:
+                result[connection.topic].append(
+                    (timestamp_ns, decoders[connection.id](timestamp_ns, data)))
+            return result
         deserialize = reader.deserialize
         for connection, timestamp_ns, data in messages:
             try:
