@@ -33,7 +33,7 @@ from .layout import (
     BagError, BagRecord, error_text, has_mcap_end_magic, IncompleteBagError, METADATA_FILE,
     RawRecord, STORAGE_MCAP, storage_path)
 from ..cdr.joint_state import JointStateReader
-from ..runkey.cdr import CdrEffortCommand, effort_command_from_cdr
+from ..runkey.cdr import effort_command_from_cdr
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 FLOAT64_MULTI_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
@@ -145,11 +145,13 @@ def iter_bag(
                             _decode(reader, connection, timestamp_ns, data))
 
 
-def _view_decoder(reader: AnyReader, connection: Connection) -> Decoder:
-    """Return the decoder of `read_bag(views=True)` for one connection's messages."""
+def _decoder(reader: AnyReader, connection: Connection, views: bool) -> Decoder:
+    """Return the decoder of `read_bag` for one connection's messages."""
     def decode(timestamp_ns: int, data: bytes) -> object:
         return _decode(reader, connection, timestamp_ns, data)
 
+    if not views:
+        return decode
     if connection.msgtype == JOINT_STATE_TYPE:
         # the last layout of each message size: a stranger's messages of another layout on
         # the topic, in between the run's, do not send all of these back to rosbags
@@ -174,9 +176,8 @@ def _view_decoder(reader: AnyReader, connection: Connection) -> Decoder:
             view = effort_command_from_cdr(bytes(data))
             if view is None:
                 return decode(timestamp_ns, data)
-            values = view.data  # little-endian doubles: as floats, like a message's
-            return CdrEffortCommand([dim.label for dim in view.layout.dim],
-                                    struct.unpack(f'<{len(values) // 8}d', values))
+            view.data = struct.unpack(f'<{len(view.data) // 8}d', view.data)  # as a message's
+            return view
         return effort_command
     return decode
 
@@ -202,19 +203,10 @@ def read_bag(
     """
     with _messages(path, topics) as (reader, connections, messages):
         result: dict[str, list[tuple[int, object]]] = {c.topic: [] for c in connections}
-        if views:
-            decoders = {c.id: _view_decoder(reader, c) for c in connections}
-            for connection, timestamp_ns, data in messages:
-                result[connection.topic].append(
-                    (timestamp_ns, decoders[connection.id](timestamp_ns, data)))
-            return result
-        deserialize = reader.deserialize
+        decoders = {c.id: _decoder(reader, c, views) for c in connections}
         for connection, timestamp_ns, data in messages:
-            try:
-                message = deserialize(data, connection.msgtype)
-            except Exception:
-                message = _decode(reader, connection, timestamp_ns, data)  # raises its BagError
-            result[connection.topic].append((timestamp_ns, message))
+            result[connection.topic].append(
+                (timestamp_ns, decoders[connection.id](timestamp_ns, data)))
         return result
 
 

@@ -148,7 +148,8 @@ class _Layout:
 class CdrEffortCommand:
     """The fields of a Float64MultiArray read from its CDR bytes.
 
-    The dimensions' labels, and the data as little-endian double bytes.
+    The dimensions' labels, and the data as little-endian double bytes (`read_bag(views=True)`
+    of dsmc_ros.bag replaces them by the floats; `message_bytes` takes either).
     """
 
     __slots__ = ('layout', 'data')

@@ -111,11 +111,12 @@ def strangers_while_running(run: Path, topic: Topic, listener: str) -> tuple[int
     hears them, only the recorder while it drains. Counts by the bag's receive times.
     """
     tagger = Tagger(read_key_file(run / KEY_FILE_NAME))
-    bag_topic = topic.name if topic.name.startswith('/') else '/' + topic.name
-    data = read_bag(run / 'bag', topics=sorted({bag_topic, '/joint_states', DIAGNOSTICS.name}))
-    start = min(bag_ns for bag_ns, message in data['/joint_states']
+    bag_topic = topic.absolute
+    data = read_bag(run / 'bag', topics=sorted({bag_topic, JOINT_STATES.absolute,
+                                                DIAGNOSTICS.absolute}))
+    start = min(bag_ns for bag_ns, message in data[JOINT_STATES.absolute]
                 if tagger.verify(purpose(JOINT_STATES.name, ROLE_PLANT), message))
-    end = max(bag_ns for bag_ns, message in data[DIAGNOSTICS.name]
+    end = max(bag_ns for bag_ns, message in data[DIAGNOSTICS.absolute]
               if tagger.verify(purpose(DIAGNOSTICS.name, listener), message))
     prefix = purpose(topic.name, SIGNED_BY[topic.name])
     strangers = [bag_ns for bag_ns, message in data[bag_topic]
