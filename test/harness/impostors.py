@@ -1,7 +1,9 @@
 """Impostors and strangers as processes of their own: `python test/harness/impostors.py MODE`.
 
 Modes (each runs until SIGINT or SIGTERM, prints ``impostor: ready`` once its node exists and
-``impostor: sent <n>`` when it stops):
+``impostor: sent <n>`` when it stops). Each loads test/harness/fastdds_impostor.xml (unless
+the environment names a Fast DDS profile): it announces itself every 100 ms, so nodes started
+after it know it within that time (the file says why).
 
 - `zero_controller`: a node named `dsmc_controller` that answers every state with zero torque,
   on joint_commands (the state's stamp, its frame_id copied: a tag it cannot make) and on
@@ -26,6 +28,8 @@ Modes (each runs until SIGINT or SIGTERM, prints ``impostor: ready`` once its no
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 import signal
 import struct
 import sys
@@ -51,6 +55,7 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 TS_NS = 100_000
 """The paper's sample time [ns]."""
 FORGED_SAMPLES = range(1000, 1200)
+PROFILE = Path(__file__).with_name('fastdds_impostor.xml')
 
 
 def zero_controller(node, counter) -> None:
@@ -193,6 +198,9 @@ MODES = {'zero_controller': ('dsmc_controller', zero_controller),
 def main() -> None:
     """Run the impostor of sys.argv[1] until SIGINT or SIGTERM."""
     name, build = MODES[sys.argv[1]]
+    if not (os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
+            or os.environ.get('FASTDDS_DEFAULT_PROFILES_FILE')):
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(PROFILE)  # read when rclpy starts DDS
     rclpy.init()
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     node = rclpy.create_node(name)

@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Any, Callable
 
 from dsmc_ros.bag import read_bag
 from dsmc_ros.core.simulation import simulate
@@ -101,14 +102,17 @@ def final_status(bag: Path, node: str) -> dict[str, str]:
     return values
 
 
-def strangers_while_running(run: Path, topic: Topic, listener: str) -> tuple[int, int]:
+def strangers_while_running(run: Path, topic: Topic, listener: str,
+                            which: Callable[[Any], bool] = lambda message: True,
+                            ) -> tuple[int, int]:
     """Return the bag's messages on `topic` without the run's tag: all, and those heard.
 
     Those heard: recorded after the plant's first state and before the final status of the
     run's node of role `listener` (its last signed one on /diagnostics), so that node was
     taking `topic` all along. An impostor's answers from the backlog of its own queue, which it
     works off after the loop has ended on a busy machine, come after it: no node of the run
-    hears them, only the recorder while it drains. Counts by the bag's receive times.
+    hears them, only the recorder while it drains. Counts by the bag's receive times, of the
+    strangers that `which` is true of.
     """
     tagger = Tagger(read_key_file(run / KEY_FILE_NAME))
     bag_topic = topic.absolute
@@ -120,7 +124,7 @@ def strangers_while_running(run: Path, topic: Topic, listener: str) -> tuple[int
               if tagger.verify(purpose(DIAGNOSTICS.name, listener), message))
     prefix = purpose(topic.name, SIGNED_BY[topic.name])
     strangers = [bag_ns for bag_ns, message in data[bag_topic]
-                 if not tagger.verify(prefix, message)]
+                 if not tagger.verify(prefix, message) and which(message)]
     return len(strangers), sum(start <= bag_ns <= end for bag_ns in strangers)
 
 
@@ -163,7 +167,7 @@ def test_a_dsmc_plant_mirroring_states_started_before_the_real_plant_is_never_an
         impostor.stop(signal.SIGINT)
     output = completed.stdout + completed.stderr
     assert completed.returncode == 0, output[-4000:]
-    assert sent(impostor) > 1000, impostor.output()  # it mirrored the run's states
+    assert sent(impostor) > 0, impostor.output()
     metrics = json.loads((tmp_path / 'run' / 'analysis' / 'metrics.json').read_text())
     assert_metrics_are_dsmc_sims(metrics)  # the controller answered the real plant only
     status = final_status(tmp_path / 'run' / 'bag', 'dsmc_controller')
@@ -172,6 +176,12 @@ def test_a_dsmc_plant_mirroring_states_started_before_the_real_plant_is_never_an
     assert int(status['joint_states_auth']) > 0 and rejected > heard // 2, (status, heard)
     assert status['bound_plant'] == '/dsmc_plant'
     assert metrics['authentication']['ignored']['/joint_states'] == recorded >= heard > 0
+    # the controller heard the impostor's copies of the run's states (a later stamp than the
+    # initial state's, which its own leading message has), not only its leading message
+    _, copies_heard = strangers_while_running(
+        tmp_path / 'run', JOINT_STATES, ROLE_CONTROLLER,
+        which=lambda message: message.header.stamp.sec + message.header.stamp.nanosec > 0)
+    assert copies_heard > 0, (heard, impostor.output())
 
 
 def test_strangers_on_the_recorded_topics_are_recorded_counted_and_left_out(
