@@ -14,6 +14,11 @@
   - Writers send a heartbeat every 50 ms instead of every 3 s: a lost sample is resent within
     50 ms, and a node that stops waits at most that long for its subscribers to acknowledge
     its last samples (Publisher.wait_for_all_acked), instead of up to 3 s.
+  - A participant announces itself 30 times at 100 ms when it starts instead of 5 times: a node
+    learns of one started before it only from that one's announcements, and dsmc_bringup's
+    recorder is up some 0.5 s before the plant and the controller, after its 5 announcements,
+    so they matched it only at its next periodic one, 3 s later (the loop's start held that
+    long in 5 of 6 bringups; docs/performance.md "Discovery at the start").
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -46,6 +51,17 @@
     </data_writer>
     <participant profile_name="dsmc_nodes" is_default_profile="true">
       <rtps>
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>30</count>
+              <period>
+                <sec>0</sec>
+                <nanosec>100000000</nanosec>
+              </period>
+            </initialAnnouncements>
+          </discovery_config>
+        </builtin>
         <userTransports>
           <transport_id>dsmc_nodes_shm</transport_id>
           <transport_id>dsmc_nodes_udp</transport_id>

@@ -18,6 +18,9 @@
   strangers' messages can overflow a socket where a shared-memory port queues 16,384: so
   lockstep keeps shared memory for the plant and the controller.
 
+  As in fastdds_nodes.xml (which says why): writers' heartbeats every 50 ms, and 30
+  announcements at 100 ms when the participant starts.
+
   dsmc_ros.nodes.process.use_transport loads it under ROS_AUTOMATIC_DISCOVERY_RANGE LOCALHOST
   (rmw_fastrtps adds its own shared-memory transport there, so the process runs as SUBNET with
   this loopback-only whitelist and 127.0.0.1 as static peer: nothing leaves the host, as
@@ -46,6 +49,17 @@
     </data_writer>
     <participant profile_name="dsmc_nodes_udp_only" is_default_profile="true">
       <rtps>
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>30</count>
+              <period>
+                <sec>0</sec>
+                <nanosec>100000000</nanosec>
+              </period>
+            </initialAnnouncements>
+          </discovery_config>
+        </builtin>
         <userTransports>
           <transport_id>dsmc_nodes_udp_only</transport_id>
         </userTransports>
