@@ -43,7 +43,7 @@ from .provenance import (
     authenticated_only, check_against_params, first_by_stamp, forged_parameter_events,
     Provenance)
 from .robot import ROBOT_DESCRIPTION_TOPIC
-from ..bag import BagError, header_stamp_ns, IncompleteBagError, read_bag
+from ..bag import BagError, cyclic_gc_paused, header_stamp_ns, IncompleteBagError, read_bag
 from ..core.record import Event, Trajectory
 from ..core.robot_model import MassChange, RobotModelError
 from ..interface import (
@@ -121,6 +121,11 @@ def read_run(bag: Path, topics: Mapping[str, str] = TOPICS, key: bytes | None = 
         IncompleteRecordingError: The bag was not closed.
         AnalysisError: It cannot be read (damaged, not a bag) or has no joint_states.
     """
+    with cyclic_gc_paused():  # the checks and indexes of 600,000 messages make no cycles
+        return _read_run(bag, topics, key)
+
+
+def _read_run(bag: Path, topics: Mapping[str, str], key: bytes | None) -> BagRun:
     try:
         data = read_bag(bag, topics=list(topics.values()), views=True)
     except IncompleteBagError as error:

@@ -12,6 +12,13 @@ std_msgs/Float64MultiArray by dsmc_ros.runkey.cdr. Their views have the same val
 other message, and one those readers refuse (another layout first, big-endian CDR), is
 decoded by rosbags as before. About 45 us per message less: a paper run has 600,000.
 
+`read_bag` and `read_raw` run with Python's cyclic garbage collector paused
+(`cyclic_gc_paused`). A bag's messages are millions of objects without reference cycles, and
+the full collections their allocations trigger walked all those already read, again and again
+as the heap grew (reading a paper run's 600,000 messages: 9.0 s, 4.4 to 5.5 s paused). The
+first collections after the reading still walk them, once per generation; a caller that keeps
+them to its end can `gc.freeze()` them before (dsmc_analyze does: docs/performance.md).
+
 Damaged input never escapes as a rosbags, SQLite or decoding error: every reading function
 raises `BagError` (`IncompleteBagError` for a bag that was not closed) with one line naming
 the bag and the cause.
@@ -20,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager, suppress
+import gc
 import os
 from pathlib import Path
 import struct
@@ -40,6 +48,22 @@ FLOAT64_MULTI_ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
 Decoder = Callable[[int, bytes], object]
 MAX_LAYOUTS = 16
 """JointState layouts kept per topic by `read_bag(views=True)` (bounded: strangers)."""
+
+
+@contextmanager
+def cyclic_gc_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector in the block (nested: the outermost resumes it).
+
+    For blocks that allocate many objects without reference cycles (freed by their reference
+    counts all the same), where each collection would walk every object already made.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def _damaged(path: Path, error: Exception) -> BagError:
@@ -201,7 +225,7 @@ def read_bag(
     Raises:
         IncompleteBagError: The bag was not closed; `repair` it first.
     """
-    with _messages(path, topics) as (reader, connections, messages):
+    with cyclic_gc_paused(), _messages(path, topics) as (reader, connections, messages):
         result: dict[str, list[tuple[int, object]]] = {c.topic: [] for c in connections}
         decoders = {c.id: _decoder(reader, c, views) for c in connections}
         for connection, timestamp_ns, data in messages:
@@ -215,7 +239,7 @@ def read_raw(
     topics: Iterable[str] | None = None,
 ) -> dict[str, list[tuple[int, bytes]]]:
     """Return {topic: [(bag timestamp ns, CDR bytes), ...]} in timestamp order."""
-    with _messages(path, topics) as (_, connections, messages):
+    with cyclic_gc_paused(), _messages(path, topics) as (_, connections, messages):
         result: dict[str, list[tuple[int, bytes]]] = {c.topic: [] for c in connections}
         for connection, timestamp_ns, data in messages:
             result[connection.topic].append((timestamp_ns, bytes(data)))

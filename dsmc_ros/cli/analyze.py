@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+import gc
 from pathlib import Path
 import sys
 from typing import Any
@@ -50,6 +51,7 @@ from ..analysis.recorded import (
     AnalysisError, BagRun, build_trajectory, check_conflicts, IncompleteRecordingError,
     node_values, read_run, TOPICS)
 from ..analysis.trajectories import trajectory_section, trajectory_settings
+from ..bag import cyclic_gc_paused
 from ..core.record import Trajectory
 from ..interface import viewer_bag_path
 from ..params import ConfigError, load_scenario
@@ -157,6 +159,15 @@ def trajectory_lines(section: dict[str, Any]) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of dsmc_analyze."""
+    frozen_before = gc.get_freeze_count()
+    try:
+        return _analyze(argv)
+    finally:
+        if not frozen_before:  # (the caller's own frozen objects would be unfrozen too)
+            gc.unfreeze()  # the run's objects, frozen in _analyze, go back to the collector
+
+
+def _analyze(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     topics = {name: getattr(args, f'{name}_topic') for name in TOPICS}
     problem = output_path_problem(args.output)
@@ -170,7 +181,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             load_scenario(args.params)  # the checks of dsmc_sim and dsmc_bringup
         key = read_key_file(args.key_file) if args.key_file is not None else None
         print(f'{PROG}: reading {args.bag}', file=sys.stderr, flush=True)
-        run = read_run(args.bag, topics, key)
+        with cyclic_gc_paused():
+            run = read_run(args.bag, topics, key)
+            # its 600,000 messages live until the end: no collection needs to walk them (three
+            # walks, 3.5 s, came with the next allocations; docs/performance.md)
+            gc.freeze()
         if key is None:
             check_conflicts(run, args.params, topics)
         trajectory = build_trajectory(run, args.params, args.sample_time)

@@ -1,6 +1,7 @@
 """dsmc_analyze of bags written by other means (rosbags directly), and of unusable ones."""
 from __future__ import annotations
 
+import gc
 import json
 from pathlib import Path
 
@@ -77,3 +78,17 @@ def test_analysis_of_a_bag_without_joint_states_is_a_clear_error(tmp_path, capsy
     assert analyze_main([str(bag), '--output', str(tmp_path / 'out')]) == 2
     assert 'joint_states' in capsys.readouterr().err
     assert analyze_main([str(tmp_path / 'missing'), '--output', str(tmp_path / 'o')]) == 2
+
+
+def test_the_analysis_leaves_the_garbage_collector_as_it_found_it(tmp_path):
+    """Leave nothing frozen or paused: dsmc_bringup and the tests call dsmc_analyze in-process.
+
+    It freezes the run's objects for its own collections, and unfreezes them at its end.
+    """
+    bag = tmp_path / 'foreign'
+    write_foreign_bag(bag, StoragePlugin.MCAP)
+    frozen = gc.get_freeze_count()
+    assert analyze_main([str(bag), '--output', str(tmp_path / 'analysis')]) == 0
+    assert gc.isenabled() and gc.get_freeze_count() == frozen
+    assert analyze_main([str(tmp_path / 'missing'), '--output', str(tmp_path / 'a2')]) != 0
+    assert gc.isenabled() and gc.get_freeze_count() == frozen

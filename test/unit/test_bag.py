@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import filecmp
+import gc
 import os
 from pathlib import Path
 import signal
@@ -283,3 +284,52 @@ def test_read_of_a_missing_path_raises(tmp_path: Path) -> None:
     with pytest.raises(bag.BagError):
         bag.read_bag(tmp_path / 'nothing')
     assert os.listdir(tmp_path) == []
+
+
+def test_cyclic_gc_paused_resumes_the_collector_only_as_it_found_it() -> None:
+    assert gc.isenabled()
+    with bag.cyclic_gc_paused():
+        assert not gc.isenabled()
+        with bag.cyclic_gc_paused():
+            assert not gc.isenabled()
+        assert not gc.isenabled()  # the inner block leaves it to the outer one
+    assert gc.isenabled()
+    with pytest.raises(ValueError), bag.cyclic_gc_paused():
+        raise ValueError('a bag that cannot be read')
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with bag.cyclic_gc_paused():
+            pass
+        assert not gc.isenabled()  # paused by someone else before: stays so
+    finally:
+        gc.enable()
+
+
+@pytest.mark.parametrize('read', [bag.read_bag, bag.read_raw])
+def test_reading_a_bag_runs_no_garbage_collection_on_its_way(tmp_path: Path, read) -> None:
+    """A bag's messages are acyclic: no collection walks them while they are read (the docs).
+
+    At most one comes at the end: the first allocation after the reading, in gen 0 (it walks
+    what was read once). Collected every 700 allocations, 10,000 messages took some dozens.
+    """
+    path = tmp_path / 'many'
+    write_sample_bag(path, 'mcap', 5000)
+    collections: list[int] = []
+
+    def count(phase: str, info: dict) -> None:
+        if phase == 'start':
+            collections.append(info['generation'])
+    gc.callbacks.append(count)
+    try:
+        kept = []
+        for _ in range(2):  # 20,000 messages kept alive
+            collections.clear()
+            kept.append(read(path))
+            assert collections in ([], [0]) and gc.isenabled()
+        collections.clear()
+        [[] for _ in range(2000)]
+        assert collections  # the callback does see the collections outside the reading
+    finally:
+        gc.callbacks.remove(count)
+    assert len(kept[1]['/joint_states']) == 5000
