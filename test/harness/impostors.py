@@ -1,9 +1,10 @@
 """Impostors and strangers as processes of their own: `python test/harness/impostors.py MODE`.
 
 Modes (each runs until SIGINT or SIGTERM, prints ``impostor: ready`` once its node exists and
-``impostor: sent <n>`` when it stops). Each loads test/harness/fastdds_impostor.xml (unless
-the environment names a Fast DDS profile): it announces itself every 100 ms, so nodes started
-after it know it within that time (the file says why).
+``impostor: sent <n>`` when it stops). Each loads test/harness/fastdds_impostor.xml, unless
+the user configured Fast DDS (decided as for the dsmc nodes: `fastdds_profile_to_use`): it
+announces itself every 100 ms, so nodes started after it know it within that time (the file
+says why).
 
 - `zero_controller`: a node named `dsmc_controller` that answers every state with zero torque,
   on joint_commands (the state's stamp, its frame_id copied: a tag it cannot make) and on
@@ -38,6 +39,7 @@ import time
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from dsmc_ros.nodes.process import fastdds_profile_to_use
 from rcl_interfaces.msg import Parameter, ParameterEvent, ParameterType, ParameterValue
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -198,9 +200,9 @@ MODES = {'zero_controller': ('dsmc_controller', zero_controller),
 def main() -> None:
     """Run the impostor of sys.argv[1] until SIGINT or SIGTERM."""
     name, build = MODES[sys.argv[1]]
-    if not (os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE')
-            or os.environ.get('FASTDDS_DEFAULT_PROFILES_FILE')):
-        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(PROFILE)  # read when rclpy starts DDS
+    profile, _ = fastdds_profile_to_use(os.environ, Path.cwd(), PROFILE)
+    if profile is not None:
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(profile)  # read when rclpy starts DDS
     rclpy.init()
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     node = rclpy.create_node(name)

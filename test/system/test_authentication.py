@@ -15,7 +15,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Callable
+from typing import Any
 
 from dsmc_ros.bag import read_bag
 from dsmc_ros.core.simulation import simulate
@@ -102,17 +102,14 @@ def final_status(bag: Path, node: str) -> dict[str, str]:
     return values
 
 
-def strangers_while_running(run: Path, topic: Topic, listener: str,
-                            which: Callable[[Any], bool] = lambda message: True,
-                            ) -> tuple[int, int]:
-    """Return the bag's messages on `topic` without the run's tag: all, and those heard.
+def strangers_while_running(run: Path, topic: Topic, listener: str) -> tuple[int, list[Any]]:
+    """Return the bag's messages on `topic` without the run's tag: how many, and those heard.
 
     Those heard: recorded after the plant's first state and before the final status of the
     run's node of role `listener` (its last signed one on /diagnostics), so that node was
     taking `topic` all along. An impostor's answers from the backlog of its own queue, which it
     works off after the loop has ended on a busy machine, come after it: no node of the run
-    hears them, only the recorder while it drains. Counts by the bag's receive times, of the
-    strangers that `which` is true of.
+    hears them, only the recorder while it drains. By the bag's receive times.
     """
     tagger = Tagger(read_key_file(run / KEY_FILE_NAME))
     bag_topic = topic.absolute
@@ -123,9 +120,9 @@ def strangers_while_running(run: Path, topic: Topic, listener: str,
     end = max(bag_ns for bag_ns, message in data[DIAGNOSTICS.absolute]
               if tagger.verify(purpose(DIAGNOSTICS.name, listener), message))
     prefix = purpose(topic.name, SIGNED_BY[topic.name])
-    strangers = [bag_ns for bag_ns, message in data[bag_topic]
-                 if not tagger.verify(prefix, message) and which(message)]
-    return len(strangers), sum(start <= bag_ns <= end for bag_ns in strangers)
+    strangers = [(bag_ns, message) for bag_ns, message in data[bag_topic]
+                 if not tagger.verify(prefix, message)]
+    return len(strangers), [message for bag_ns, message in strangers if start <= bag_ns <= end]
 
 
 def test_a_zero_torque_dsmc_controller_started_before_bringup_is_never_bound(
@@ -142,7 +139,9 @@ def test_a_zero_torque_dsmc_controller_started_before_bringup_is_never_bound(
     metrics = json.loads((tmp_path / 'run' / 'analysis' / 'metrics.json').read_text())
     assert_metrics_are_dsmc_sims(metrics)  # the real loop ran: RMS e as dsmc_sim's
     timing = metrics['loop']['timing']  # the plant's final status
-    recorded, heard = strangers_while_running(tmp_path / 'run', JOINT_COMMANDS, ROLE_PLANT)
+    recorded, heard_messages = strangers_while_running(tmp_path / 'run', JOINT_COMMANDS,
+                                                       ROLE_PLANT)
+    heard = len(heard_messages)
     # its commands were refused: by their tag until the real controller was bound (if any
     # came before: a race with the real controller), then by their publisher; each one the
     # plant heard (those queued when it stopped taking are left out: at most a few)
@@ -172,15 +171,16 @@ def test_a_dsmc_plant_mirroring_states_started_before_the_real_plant_is_never_an
     assert_metrics_are_dsmc_sims(metrics)  # the controller answered the real plant only
     status = final_status(tmp_path / 'run' / 'bag', 'dsmc_controller')
     rejected = int(status['joint_states_auth']) + int(status['joint_states_publisher'])
-    recorded, heard = strangers_while_running(tmp_path / 'run', JOINT_STATES, ROLE_CONTROLLER)
+    recorded, heard_messages = strangers_while_running(tmp_path / 'run', JOINT_STATES,
+                                                       ROLE_CONTROLLER)
+    heard = len(heard_messages)
     assert int(status['joint_states_auth']) > 0 and rejected > heard // 2, (status, heard)
     assert status['bound_plant'] == '/dsmc_plant'
     assert metrics['authentication']['ignored']['/joint_states'] == recorded >= heard > 0
     # the controller heard the impostor's copies of the run's states (a later stamp than the
     # initial state's, which its own leading message has), not only its leading message
-    _, copies_heard = strangers_while_running(
-        tmp_path / 'run', JOINT_STATES, ROLE_CONTROLLER,
-        which=lambda message: message.header.stamp.sec + message.header.stamp.nanosec > 0)
+    copies_heard = sum(message.header.stamp.sec + message.header.stamp.nanosec > 0
+                       for message in heard_messages)
     assert copies_heard > 0, (heard, impostor.output())
 
 
