@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
-import re
 import shutil
 import statistics
 import subprocess
@@ -32,10 +31,11 @@ import sys
 import tempfile
 import time
 
+from dsmc_ros.interface import parse_done_line
+
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ('plant_node', 'controller_node', 'recorder_node')
 """The node processes' names (their console scripts, as bringup starts them from a .venv)."""
-DONE = re.compile(r'dsmc_plant: done exit=(\d+) samples=(\d+) wall_s=([0-9.]+)')
 SHARED_MEMORY_RECORDER = '@recorder-on-shared-memory'
 """The params 'file' of the default second variant: config/paper.yaml, recorder on shared
 memory."""
@@ -107,10 +107,10 @@ def recorded_run(tree: Path, params: Path, duration: float, domain: int,
     wall = time.perf_counter() - started
     text = log_path.read_text()
     shutil.rmtree(output, ignore_errors=True)
-    match = DONE.search(text)
-    if bringup.returncode != 0 or match is None:
+    done = parse_done_line(text)  # the plant's final line, of any commit since the start
+    if bringup.returncode != 0 or done is None:
         raise RuntimeError(f'{tree}: bringup failed ({bringup.returncode}): {text[-2000:]}')
-    figures = {'samples/s': int(match.group(2)) / float(match.group(3)), 'wall': wall}
+    figures = {'samples/s': done.samples / done.wall_time, 'wall': wall}
     for name in NODES:
         total, main = readings.get(name, (float('nan'), float('nan')))
         figures[name] = total
