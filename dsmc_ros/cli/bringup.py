@@ -65,8 +65,9 @@ from .run_stop import analyze_unless_stopped, later_analysis, stop_line
 from .stop_signals import StopSignals
 from .supervisor import signal_name, Supervisor
 from ..interface import (
-    CONTROLLER_EXECUTABLE, CONTROLLER_NODE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE,
-    RECORDER_EXECUTABLE, RECORDER_NODE, RECORDER_READY_PREFIX, viewer_bag_path)
+    CLOCK, CONTROLLER_EXECUTABLE, CONTROLLER_NODE, EFFORT_COMMANDS, JOINT_COMMANDS, JOINT_STATES,
+    MASS_CHANGE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE, RECORDER_EXECUTABLE, RECORDER_NODE,
+    RECORDER_READY_PREFIX, REFERENCE, SLIDING_SURFACE, viewer_bag_path)
 from ..params import check_node_arguments, ConfigError, load_params_file, load_scenario
 from ..runkey import KeyFileError, write_key_file
 
@@ -213,15 +214,43 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
     return specs, needs_python_path
 
 
+RECORDER_GATE_TOPICS: Final = (
+    JOINT_STATES, CLOCK, MASS_CHANGE, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE)
+"""What the plant and the controller wait for the run's recorder to subscribe before the first
+sample (`start_recorder`), so the bag holds the run from sample 0."""
+
+
 def check_inputs(plan: RunPlan, specs: Sequence[ChildSpec]) -> None:
     """Check the params file as dsmc_sim does, and each child's command line as its node does.
 
     Raises:
-        ConfigError: One line: the loader's message (the one dsmc_sim and the node give).
+        ConfigError: One line: the loader's message (the one dsmc_sim and the node give), or
+            the recorder's `topics` leave out one the loop waits for.
     """
     load_scenario(plan.params_file)
     for spec in specs:
         check_node_arguments(spec.command, CHILD_NODES[spec.name])
+    if plan.bag is not None:
+        check_recorder_topics(load_params_file(plan.params_file))
+
+
+def check_recorder_topics(nodes: Mapping[str, Mapping[str, Any]]) -> None:
+    """Raise ConfigError if the params file's recorder `topics` lack a topic of the start gate.
+
+    The plant and the controller would wait for the recorder to subscribe it for ever (the
+    controller says so every 2 s, and the loop never starts).
+    """
+    topics = nodes.get(RECORDER_NODE, {}).get('topics')
+    if not isinstance(topics, (list, tuple)):
+        return  # the default list, or a type error the node's own check reports
+    recorded = {str(topic).lstrip('/') for topic in topics}
+    missing = [topic.name for topic in RECORDER_GATE_TOPICS
+               if topic.name.lstrip('/') not in recorded]
+    if missing:
+        raise ConfigError(
+            f'{RECORDER_NODE}.topics leaves out {", ".join(missing)}: the plant and the '
+            'controller wait for the recorder to subscribe to these before the first sample; '
+            'add them, or run with --no-record')
 
 
 def prepare_output(plan: RunPlan) -> None:

@@ -139,6 +139,39 @@ def test_a_realtime_plant_gets_a_best_effort_recorder_and_short_writer_histories
                and 'reliable:=' not in ' '.join(spec.command) for spec in specs)
 
 
+def test_recorder_topics_that_leave_out_a_start_gate_topic_are_refused_before_anything_starts(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A recorder that does not record effort_controller/commands: the loop would never start.
+
+    The controller waits for the recorder to subscribe to each of its answer topics (and the
+    plant to each of its state topics), so bringup names what is missing and exits 2 instead.
+    Without a recorder (--no-record) the same file runs.
+    """
+    topics = [topic.name for topic in interface.LOOP_TOPICS
+              if topic is not interface.EFFORT_COMMANDS]
+    params = tmp_path / 'no_effort.yaml'
+    params.write_text(PAPER.read_text() + '\ndsmc_recorder:\n  ros__parameters:\n    topics: ['
+                      + ', '.join(f"'{name}'" for name in topics) + ']\n')
+    plan = bringup.plan_from_arguments(parse(['--params', str(params), '--output',
+                                              str(tmp_path / 'r')]), {})
+    with pytest.raises(bringup.ConfigError, match=r'dsmc_recorder\.topics leaves out '
+                       r'effort_controller/commands: '):
+        bringup.check_inputs(plan, bringup.build_child_specs(plan)[0])
+    assert bringup.main(['--params', str(params), '--output', str(tmp_path / 'r')]) == 2
+    assert 'leaves out effort_controller/commands' in capsys.readouterr().err
+    assert not (tmp_path / 'r').exists()  # nothing created
+    plan = bringup.plan_from_arguments(parse(['--params', str(params), '--output',
+                                              str(tmp_path / 's'), '--no-record']), {})
+    bringup.check_inputs(plan, bringup.build_child_specs(plan)[0])
+    # the default list, and one with a leading slash, pass
+    params.write_text(PAPER.read_text() + '\ndsmc_recorder:\n  ros__parameters:\n    topics: ['
+                      + ', '.join(f"'/{topic.name.lstrip('/')}'" for topic in
+                                  interface.LOOP_TOPICS) + ']\n')
+    plan = bringup.plan_from_arguments(parse(['--params', str(params), '--output',
+                                              str(tmp_path / 't')]), {})
+    bringup.check_inputs(plan, bringup.build_child_specs(plan)[0])
+
+
 def test_resolve_node_command_falls_back_to_the_module() -> None:
     command, fallback = bringup.resolve_node_command('no_such_executable_xyz', 'dsmc_ros.cli.sim')
     assert fallback
