@@ -65,9 +65,9 @@ from .run_stop import analyze_unless_stopped, later_analysis, stop_line
 from .stop_signals import StopSignals
 from .supervisor import signal_name, Supervisor
 from ..interface import (
-    CLOCK, CONTROLLER_EXECUTABLE, CONTROLLER_NODE, EFFORT_COMMANDS, JOINT_COMMANDS, JOINT_STATES,
-    MASS_CHANGE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE, RECORDER_EXECUTABLE, RECORDER_NODE,
-    RECORDER_READY_PREFIX, REFERENCE, SLIDING_SURFACE, viewer_bag_path)
+    CONTROLLER_EXECUTABLE, CONTROLLER_NODE, CONTROLLER_SAMPLE_TOPICS, EFFORT_COMMANDS,
+    MASS_CHANGE, PACKAGE, PLANT_EXECUTABLE, PLANT_NODE, PLANT_SAMPLE_TOPICS, RECORDER_EXECUTABLE,
+    RECORDER_NODE, RECORDER_READY_PREFIX, viewer_bag_path)
 from ..params import check_node_arguments, ConfigError, load_params_file, load_scenario
 from ..runkey import KeyFileError, write_key_file
 
@@ -215,7 +215,7 @@ def build_child_specs(plan: RunPlan) -> tuple[list[ChildSpec], bool]:
 
 
 RECORDER_GATE_TOPICS: Final = (
-    JOINT_STATES, CLOCK, MASS_CHANGE, JOINT_COMMANDS, EFFORT_COMMANDS, REFERENCE, SLIDING_SURFACE)
+    *PLANT_SAMPLE_TOPICS, MASS_CHANGE.name, *CONTROLLER_SAMPLE_TOPICS, EFFORT_COMMANDS.name)
 """What the plant and the controller wait for the run's recorder to subscribe before the first
 sample (`start_recorder`), so the bag holds the run from sample 0."""
 
@@ -244,8 +244,7 @@ def check_recorder_topics(nodes: Mapping[str, Mapping[str, Any]]) -> None:
     if not isinstance(topics, (list, tuple)):
         return  # the default list, or a type error the node's own check reports
     recorded = {str(topic).lstrip('/') for topic in topics}
-    missing = [topic.name for topic in RECORDER_GATE_TOPICS
-               if topic.name.lstrip('/') not in recorded]
+    missing = [name for name in RECORDER_GATE_TOPICS if name.lstrip('/') not in recorded]
     if missing:
         raise ConfigError(
             f'{RECORDER_NODE}.topics leaves out {", ".join(missing)}: the plant and the '

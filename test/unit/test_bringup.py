@@ -163,7 +163,7 @@ def test_recorder_topics_that_leave_out_a_start_gate_topic_are_refused_before_an
     plan = bringup.plan_from_arguments(parse(['--params', str(params), '--output',
                                               str(tmp_path / 's'), '--no-record']), {})
     bringup.check_inputs(plan, bringup.build_child_specs(plan)[0])
-    # the default list, and one with a leading slash, pass
+    # every loop topic, each written with a leading slash, passes
     params.write_text(PAPER.read_text() + '\ndsmc_recorder:\n  ros__parameters:\n    topics: ['
                       + ', '.join(f"'/{topic.name.lstrip('/')}'" for topic in
                                   interface.LOOP_TOPICS) + ']\n')
