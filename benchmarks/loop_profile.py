@@ -14,8 +14,8 @@ time per sample, which is what each guarantee of the loop costs:
   publisher's GID (`PublisherTake.take`), reading the message (`JointStateReader.read`, and
   rclpy's `deserialize_message` for a layout not known yet);
 - the publisher binding (`PeerBinding.admit`, `confirm`), the run key (`NodeKey.verify`,
-  `joint_state_tag`), the plausibility checks (the controller's `StateInput.read` and
-  `classify`, the plant's `CommandInput._read`);
+  `joint_state_tag`, `sign`, `effort_label`), the plausibility checks (the controller's
+  `StateInput.read` and `classify`, the plant's `CommandInput._read`);
 - the plant's step (`ArmPlant.advance`: RK4 over the sample), the controller's answer (the
   reference rows and the law, `_answer` without its publishes);
 - executor rounds (`SingleThreadedExecutor.spin_once`: services, the presence, diagnostics and
@@ -48,6 +48,8 @@ TIMED = {
     'binding confirm': ('dsmc_ros.nodes.binding', 'PeerBinding', 'confirm'),
     'run key: verify': ('dsmc_ros.nodes.authentication', 'NodeKey', 'verify'),
     'run key: tag': ('dsmc_ros.nodes.authentication', 'NodeKey', 'joint_state_tag'),
+    'run key: sign a message': ('dsmc_ros.nodes.authentication', 'NodeKey', 'sign'),
+    'run key: effort label': ('dsmc_ros.nodes.authentication', 'NodeKey', 'effort_label'),
     'checks: state read': ('dsmc_ros.nodes.state_input', 'StateInput', 'read'),
     'checks: state classify': ('dsmc_ros.nodes.state_input', 'StateInput', 'classify'),
     'checks: command read': ('dsmc_ros.nodes.commands', 'CommandInput', '_read'),

@@ -92,6 +92,15 @@ class NodeKey:
         return self.tagger.tag(joint_state_bytes(prefix, sec, nanosec, names, position,
                                                  velocity, effort))
 
+    def effort_label(self, prefix: bytes, sec: int, nanosec: int,
+                     data: Sequence[float]) -> str:
+        """Return the first dimension's label that signs a Float64MultiArray ('' without a key).
+
+        What `sign` puts into the message itself, for one written as CDR bytes.
+        """
+        return '' if self.tagger is None else self.tagger.effort_label(prefix, sec, nanosec,
+                                                                       data)
+
     def describe(self) -> str:
         """Return what the log says about the key."""
         return ('run key: loop messages are signed, untagged ones rejected' if self.enabled
@@ -121,9 +130,14 @@ class RecordedTags:
             return None
         verify = self._tagger.verify
         if topic in JOINT_STATE_TOPICS:
-            read = JointStateCdrReader().read
+            reader = JointStateCdrReader()
+            read, signed_parts = reader.read, reader.signed_parts
+            check_text_bytes = self._tagger.check_text_bytes
 
             def check_joint_state(data: bytes) -> bool:
+                parts = signed_parts(data)  # a message of the layout last seen: no view
+                if parts is not None:
+                    return check_text_bytes(prefix + parts[1], parts[0])
                 view = read(data)
                 return view is not None and verify(prefix, view)
             return check_joint_state

@@ -10,9 +10,9 @@ Per answered state k, each stamped with state k's stamp (dsmc_ros.interface):
 - `~/reference` (JointState): position qd(k), velocity dqd(k), effort ddqd(k);
 - `~/sliding_surface` (JointState): position = sigma(k) per joint.
 
-The three JointStates are written as CDR bytes and published as such (dsmc_ros.cdr: no
-conversion of a message by rclpy); the reference and the sliding surface, and the effort
-command, only while something subscribes to them. The publishers
+The three JointStates and the Float64MultiArray are written as CDR bytes and published as
+such (dsmc_ros.cdr: no conversion of a message by rclpy); the reference and the sliding
+surface, and the effort command, only while something subscribes to them. The publishers
 exist from the start; the writers once the joints are known (`set_joints`: a controller that
 waits for the plant's robot_description learns them from it), so subscribers such as a
 recorder have matched them by the time the first state is answered.
@@ -25,11 +25,12 @@ from typing import Any
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 
 from .authentication import COMMAND, EFFORT_COMMAND, NodeKey, REFERENCE_OUT, SIGMA_OUT
 from .glue import stream_qos, subscribing_nodes
 from ..cdr.joint_state import JointStateWriter
+from ..cdr.multi_array import MultiArrayWriter
 from ..interface import EFFORT_COMMANDS, JOINT_COMMANDS, REFERENCE, SLIDING_SURFACE
 
 
@@ -73,9 +74,9 @@ class AnswerOutput:
         self.command_effort: tuple[float, ...] = (0.0,) * count
         """The torque of the last answer [N m]."""
         self._command = b''
-        self.effort = Float64MultiArray()
-        if key.enabled:  # its first dimension's label carries the tag (dsmc_ros.runkey)
-            self.effort.layout.dim = [MultiArrayDimension(label='', size=count, stride=count)]
+        # with a key its first dimension (size and stride n) has the tag in its label
+        self._effort_writer = MultiArrayWriter(count, with_dimension=key.enabled)
+        self._effort = b''
 
     @property
     def publishers(self) -> tuple[Any, ...]:
@@ -113,10 +114,11 @@ class AnswerOutput:
             sec, nanosec, key.joint_state_tag(COMMAND, sec, nanosec, names, (), (), effort),
             (), (), effort)
         self.command_publisher.publish(self._command)
+        self._effort = b''  # (a resend sends only this answer's)
         if self.effort_publisher.get_subscription_count():
-            self.effort.data = list(effort)
-            key.sign(EFFORT_COMMAND, self.effort, (sec, nanosec))
-            self.effort_publisher.publish(self.effort)
+            self._effort = self._effort_writer.write(
+                key.effort_label(EFFORT_COMMAND, sec, nanosec, effort), effort)
+            self.effort_publisher.publish(self._effort)
         # Nobody listening (no recorder, no plot): skip the serialisation of the two topics
         # analysis uses; a volatile late subscriber would not get old samples anyway.
         if self.reference_publisher.get_subscription_count():
@@ -137,5 +139,5 @@ class AnswerOutput:
         if not self._command:
             return  # nothing answered yet
         self.command_publisher.publish(self._command)
-        if self.effort_publisher.get_subscription_count():
-            self.effort_publisher.publish(self.effort)
+        if self._effort and self.effort_publisher.get_subscription_count():
+            self.effort_publisher.publish(self._effort)

@@ -12,6 +12,7 @@ from array import array
 import struct
 from typing import Any, Final
 
+from .tags import joint_state_layout_bytes
 from ..cdr.joint_state import Header, Stamp
 
 _HEADS: Final = {0: (struct.Struct('>iI'), struct.Struct('>I')),
@@ -87,10 +88,12 @@ def _parse_joint_state(data: bytes) -> tuple[CdrJointState, tuple[Any, ...] | No
     if big_endian:
         return view, None  # (the fast path reads little-endian CDR only)
     (position_at, _, position_start, position_end), velocity_span, effort_span = spans
+    counts = (len(arrays[0]) // 8, len(arrays[1]) // 8, len(arrays[2]) // 8)
     layout = (len(data), bytes(data[12:16]), 15 + frame_length, names_start,
               bytes(data[names_start:position_at + 4]), velocity_span[0], velocity_span[1],
               effort_span[0], effort_span[1], (position_start, position_end),
-              velocity_span[2:], effort_span[2:], view.name)
+              velocity_span[2:], effort_span[2:], view.name,
+              joint_state_layout_bytes(view.name, counts))
     return view, layout
 
 
@@ -106,23 +109,48 @@ class JointStateCdrReader:
     def __init__(self) -> None:
         self._layout: tuple[Any, ...] | None = None
 
-    def read(self, data: bytes) -> CdrJointState | None:
-        """Return the fields of a serialized JointState, or None if it is not one."""
+    def _of_layout(self, data: bytes) -> tuple[Any, ...] | None:
+        """Return the layout kept if `data` is a message of it, else None."""
         layout = self._layout
         if layout is not None and len(data) == layout[0]:
-            (_, frame_bytes, frame_end, fixed_start, fixed, velocity_count_at, velocity_count,
-             effort_count_at, effort_count, position, velocity, effort, name) = layout
+            (_, frame_bytes, _, fixed_start, fixed, velocity_count_at, velocity_count,
+             effort_count_at, effort_count) = layout[:9]
             if (data[12:16] == frame_bytes and data[fixed_start:fixed_start + len(fixed)] == fixed
                     and data[velocity_count_at:velocity_count_at + 4] == velocity_count
                     and data[effort_count_at:effort_count_at + 4] == effort_count):
-                try:
-                    frame_id = data[16:frame_end].decode('utf-8')
-                except UnicodeDecodeError:
-                    return None
-                sec, nanosec = _LITTLE_STAMP.unpack_from(data, 4)
-                return CdrJointState(Header(Stamp(sec, nanosec), frame_id), name,
-                                     data[position[0]:position[1]],
-                                     data[velocity[0]:velocity[1]], data[effort[0]:effort[1]])
+                return layout
+        return None
+
+    def signed_parts(self, data: bytes) -> tuple[bytes, bytes] | None:
+        """Return (frame_id bytes, canonical bytes after the purpose) of a message, or None.
+
+        For a message of the layout kept (the recorder's tag check: no view is made); None
+        for any other, which `read` then parses (and keeps its layout). The canonical bytes
+        are those of dsmc_ros.runkey.tags.joint_state_bytes: the stamp as little-endian CDR
+        has it, the layout's counts and names, the three arrays' doubles.
+        """
+        layout = self._of_layout(data)
+        if layout is None:
+            return None
+        position, velocity, effort = layout[9:12]
+        return data[16:layout[2]], b''.join((
+            data[4:12], layout[13], data[position[0]:position[1]],
+            data[velocity[0]:velocity[1]], data[effort[0]:effort[1]]))
+
+    def read(self, data: bytes) -> CdrJointState | None:
+        """Return the fields of a serialized JointState, or None if it is not one."""
+        layout = self._of_layout(data)
+        if layout is not None:
+            frame_end = layout[2]
+            position, velocity, effort, name = layout[9:13]
+            try:
+                frame_id = data[16:frame_end].decode('utf-8')
+            except UnicodeDecodeError:
+                return None
+            sec, nanosec = _LITTLE_STAMP.unpack_from(data, 4)
+            return CdrJointState(Header(Stamp(sec, nanosec), frame_id), name,
+                                 data[position[0]:position[1]],
+                                 data[velocity[0]:velocity[1]], data[effort[0]:effort[1]])
         parsed = _parse_joint_state(data)
         if parsed is None:
             return None

@@ -20,6 +20,9 @@ TAG_BYTES: Final = 16
 TAG_PREFIX: Final = 'dsmc1:'
 """What every tag text starts with (the format's version)."""
 
+STAMP: Final = struct.Struct('<iI')
+"""A stamp's sec and nanosec in the canonical bytes (little-endian CDR has them so too)."""
+_COUNTS: Final = struct.Struct('<IIII')
 _BLOCK: Final = 64  # SHA-256's block size
 _LITTLE_ENDIAN: Final = sys.byteorder == 'little'
 _NAME_CACHE_SIZE: Final = 64
@@ -70,13 +73,22 @@ def _count(values: Any) -> int:
     return len(values) // 8 if type(values) is bytes else len(values)
 
 
+def joint_state_layout_bytes(names: Sequence[Any], counts: tuple[int, int, int]) -> bytes:
+    """Return what follows the stamp in a JointState's canonical bytes, up to its doubles.
+
+    The counts of names, position, velocity and effort, then the names: the same for every
+    message of one layout (dsmc_ros.runkey.cdr's reader keeps it per layout).
+    """
+    return _COUNTS.pack(len(names), *counts) + _names(names)
+
+
 def joint_state_bytes(prefix: bytes, sec: int, nanosec: int, names: Sequence[Any],
                       position: Any, velocity: Any, effort: Any) -> bytes:
     """Return the canonical bytes of a JointState (see the module's docstring)."""
     return b''.join((
-        prefix, struct.pack('<iIIIII', sec, nanosec, len(names), _count(position),
-                            _count(velocity), _count(effort)),
-        _names(names), _doubles(position), _doubles(velocity), _doubles(effort)))
+        prefix, STAMP.pack(sec, nanosec),
+        joint_state_layout_bytes(names, (_count(position), _count(velocity), _count(effort))),
+        _doubles(position), _doubles(velocity), _doubles(effort)))
 
 
 def effort_command_bytes(prefix: bytes, sec: int, nanosec: int, data: Any) -> bytes:
@@ -170,6 +182,13 @@ class Tagger:
         """Return True if `text` is the tag of `data` (any text: a stranger's is not ASCII)."""
         return text.isascii() and hmac.compare_digest(self.tag(data), text)
 
+    def check_text_bytes(self, data: bytes, text: bytes) -> bool:
+        """Return True if `text`, a tag text's UTF-8 as received, is the tag of `data`.
+
+        The same answer as `check` of its text (a tag is ASCII: other bytes never match).
+        """
+        return hmac.compare_digest(self.tag(data).encode(), text)
+
     # -- messages ---------------------------------------------------------------------------
 
     def sign(self, prefix: bytes, message: Any, stamp: tuple[int, int] | None = None) -> None:
@@ -178,12 +197,19 @@ class Tagger:
         A Float64MultiArray needs `stamp` (the state it answers) and a first layout dimension
         to hold the label (the caller makes it once).
         """
-        tag = self.tag(message_bytes(prefix, message, stamp))
         if _kind(message) != 'effort':
-            message.header.frame_id = tag
+            message.header.frame_id = self.tag(message_bytes(prefix, message, stamp))
         else:
             sec, nanosec = stamp if stamp is not None else (0, 0)
-            message.layout.dim[0].label = f'{TAG_PREFIX}{sec}.{nanosec:09d}:{tag[6:]}'
+            message.layout.dim[0].label = self.effort_label(prefix, sec, nanosec, message.data)
+
+    def effort_label(self, prefix: bytes, sec: int, nanosec: int, data: Any) -> str:
+        """Return the label that signs a Float64MultiArray answering the state of that stamp.
+
+        What `sign` puts into its first dimension, for one written as CDR bytes.
+        """
+        tag = self.tag(effort_command_bytes(prefix, sec, nanosec, data))
+        return f'{TAG_PREFIX}{sec}.{nanosec:09d}:{tag[len(TAG_PREFIX):]}'
 
     def verify(self, prefix: bytes, message: Any) -> bool:
         """Return True if `message` carries the right tag for `prefix` (topic and role)."""

@@ -24,6 +24,7 @@ from harness.cdr import TYPESTORE
 from harness.paths import PAPER
 from harness.ros import (
     overrides, params_file_args, ros_context, ros_harness, start_loop, Tap, unique_states)
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 import rclpy
@@ -91,6 +92,53 @@ def test_rclpy_rosbags_and_the_cdr_view_give_one_packing_and_one_tag() -> None:
             assert tagger.verify(prefix, view)
         # and a message of one topic is no message of another
         assert not tagger.verify(authentication.COMMAND, message)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.text(max_size=8), max_size=4), st.data())
+def test_the_recorders_check_without_a_view_agrees_with_the_views(names, data) -> None:
+    """The recorder's check without a view says what the check of the view says.
+
+    For a message of the layout last seen the canonical bytes are sliced from the CDR; right,
+    tampered and forged tags alike.
+    """
+    tagger = runkey.Tagger(runkey.generate_key())
+    check = authentication.RecordedTags(tagger).checker('joint_states')
+    reader = runkey.JointStateCdrReader()
+    doubles = st.floats(allow_nan=True, allow_infinity=True)
+    counts = [data.draw(st.sampled_from([0, len(names)])) for _ in range(3)]
+    last_length = -1
+    for k in range(4):
+        arrays = [data.draw(st.lists(doubles, min_size=n, max_size=n)) for n in counts]
+        message = rosbags_joint_state(k, data.draw(st.integers(0, 2**32 - 1)), names, *arrays)
+        tagger.sign(authentication.STATE, message)
+        tampered = data.draw(st.booleans())
+        if tampered:  # a forged tag, a changed one, one longer
+            message.header.frame_id = data.draw(st.sampled_from(
+                ['dsmc1:' + '0' * 32, message.header.frame_id.upper(),
+                 message.header.frame_id[:-1] + 'x', message.header.frame_id + ' ']))
+        encoded = bytes(TYPESTORE.serialize_cdr(message, 'sensor_msgs/msg/JointState'))
+        view = runkey.joint_state_from_cdr(encoded)
+        expected = view is not None and tagger.verify(authentication.STATE, view)
+        assert expected or tampered
+        parts = reader.signed_parts(encoded)
+        if len(message.header.frame_id) == last_length:  # the layout last read: no view
+            assert parts is not None
+            assert authentication.STATE + parts[1] == runkey.message_bytes(
+                authentication.STATE, view)
+        assert check(encoded) == expected
+        reader.read(encoded)
+        last_length = len(message.header.frame_id)
+
+
+def rosbags_joint_state(sec: int, nanosec: int, names, position, velocity, effort):
+    """Return a rosbags JointState (as the recorder's tests of the CDR read it)."""
+    types = TYPESTORE.types
+    return types['sensor_msgs/msg/JointState'](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=''),
+        name=list(names), position=np.array(position, dtype=np.float64),
+        velocity=np.array(velocity, dtype=np.float64), effort=np.array(effort, dtype=np.float64))
 
 
 def test_a_keyed_loop_equals_dsmc_sim_and_everything_it_publishes_is_signed(

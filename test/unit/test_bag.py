@@ -324,6 +324,9 @@ def test_reading_a_bag_runs_no_garbage_collection_on_its_way(tmp_path: Path, rea
     try:
         kept = []
         for _ in range(2):  # 20,000 messages kept alive
+            # every generation's count from zero: what came before (other tests) must not
+            # decide which generation the one collection at the end is
+            gc.collect()
             collections.clear()
             kept.append(read(path))
             assert collections in ([], [0]) and gc.isenabled()
