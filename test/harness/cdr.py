@@ -10,6 +10,18 @@ FLOAT64_ARRAY = 'std_msgs/msg/Float64MultiArray'
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 
 
+def joint_state(sec: int = 1, nanosec: int = 500, names=('joint1', 'joint2'),
+                position=(1.0, 0.8), velocity=(0.1, -0.2), effort=(3.0, 4.0)):
+    """Return a rosbags JointState (frame_id empty: a test signs it)."""
+    types = TYPESTORE.types
+    return types[JOINT_STATE](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=''),
+        name=list(names), position=np.array(position, dtype=np.float64),
+        velocity=np.array(velocity, dtype=np.float64),
+        effort=np.array(effort, dtype=np.float64))
+
+
 def joint_state_cdr(k: int) -> bytes:
     """Return the CDR of a JointState of sample k (stamp k ms, two joints, values of k)."""
     types = TYPESTORE.types

@@ -20,7 +20,7 @@ from dsmc_ros.nodes.controller import DsmcController
 from dsmc_ros.nodes.glue import seconds_to_stamp, STATE_QOS
 from dsmc_ros.nodes.plant import DsmcPlant
 from dsmc_ros.params import load_scenario
-from harness.cdr import TYPESTORE
+from harness.cdr import joint_state, TYPESTORE
 from harness.paths import PAPER
 from harness.ros import (
     overrides, params_file_args, ros_context, ros_harness, start_loop, Tap, unique_states)
@@ -110,7 +110,7 @@ def test_the_recorders_check_without_a_view_agrees_with_the_views(names, data) -
     last_length = -1
     for k in range(4):
         arrays = [data.draw(st.lists(doubles, min_size=n, max_size=n)) for n in counts]
-        message = rosbags_joint_state(k, data.draw(st.integers(0, 2**32 - 1)), names, *arrays)
+        message = joint_state(k, data.draw(st.integers(0, 2**32 - 1)), names, *arrays)
         tagger.sign(authentication.STATE, message)
         tampered = data.draw(st.booleans())
         if tampered:  # a forged tag, a changed one, one longer
@@ -129,16 +129,6 @@ def test_the_recorders_check_without_a_view_agrees_with_the_views(names, data) -
         assert check(encoded) == expected
         reader.read(encoded)
         last_length = len(message.header.frame_id)
-
-
-def rosbags_joint_state(sec: int, nanosec: int, names, position, velocity, effort):
-    """Return a rosbags JointState (as the recorder's tests of the CDR read it)."""
-    types = TYPESTORE.types
-    return types['sensor_msgs/msg/JointState'](
-        header=types['std_msgs/msg/Header'](
-            stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=''),
-        name=list(names), position=np.array(position, dtype=np.float64),
-        velocity=np.array(velocity, dtype=np.float64), effort=np.array(effort, dtype=np.float64))
 
 
 def test_a_keyed_loop_equals_dsmc_sim_and_everything_it_publishes_is_signed(

@@ -13,7 +13,7 @@ import sys
 
 from dsmc_ros import runkey
 from dsmc_ros.runkey.__main__ import main as runkey_main
-from harness.cdr import FLOAT64_ARRAY, JOINT_STATE, TYPESTORE
+from harness.cdr import FLOAT64_ARRAY, JOINT_STATE, joint_state, TYPESTORE
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
@@ -21,17 +21,6 @@ import pytest
 TYPES = TYPESTORE.types
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 STATE = runkey.purpose('joint_states', 'plant')
-
-
-def joint_state(sec: int = 1, nanosec: int = 500, names=('joint1', 'joint2'),
-                position=(1.0, 0.8), velocity=(0.1, -0.2), effort=(3.0, 4.0)):
-    """Return a rosbags JointState."""
-    return TYPES[JOINT_STATE](
-        header=TYPES['std_msgs/msg/Header'](
-            stamp=TYPES['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec), frame_id=''),
-        name=list(names), position=np.array(position, dtype=np.float64),
-        velocity=np.array(velocity, dtype=np.float64),
-        effort=np.array(effort, dtype=np.float64))
 
 
 def diagnostic_array(values=(('states', '3'), ('mode', 'lockstep')), level: int = 0):
